@@ -1,0 +1,249 @@
+"""Per-row derotation: remove the camera's rotation from every kept row using the gyro.
+
+Two methods, both mapping each output pixel to a source position in the captured frame and
+sampling it bilinearly (subsampled sensor rows at their true vertical positions):
+
+``"exact"``
+    The pinhole warp ``K R^T K^-1`` of each row, with ``R`` the rotation of the camera at that
+    row's capture time relative to the reference orientation.
+``"thesis"``
+    Thesis section 4.3: for each row, shift the whole frame by that row's yaw and pitch angles,
+    rotate the shifted frame by its roll angle about the image centre, resample the row. The
+    angles are the per-axis integrated gyro (the thesis's angle signal) since the reference time.
+    It agrees with ``"exact"`` to first order in the angles.
+
+References (which orientation the frames are expressed in), for a pair of frames ``k, k + 1``:
+
+``"pair"``
+    Both frames in the orientation at the mean capture time of frame ``k`` (no drift builds up).
+``"sequence"``
+    Every frame in the orientation at the first row of the first frame (the thesis).
+``"smoothed"``
+    Each frame in a low-pass orientation (zero-phase Butterworth on the quaternion path,
+    ``smooth_cutoff_hz``) taken at its own mean time: the path's slow turns stay in the flow.
+
+Pixels whose source falls outside the captured rows and columns are invalid: they are NaN in
+the flow and left out of :func:`halteres.integrate`, never filled with a value that fakes an edge.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+from scipy.spatial.transform import Rotation
+
+from .errors import EmptyRecordingError, ShapeError, check_choice
+from .flow.emd import FlowArray, emd_flow, emd_pairs
+from .motion import Trajectory, trajectory
+from .recording import Camera, Recording
+
+__all__ = ["Method", "Reference", "derotate", "derotated_flow", "warp_rows"]
+
+Method = Literal["exact", "thesis"]
+Reference = Literal["pair", "sequence", "smoothed"]
+METHODS: tuple[str, ...] = ("exact", "thesis")
+REFERENCES: tuple[str, ...] = ("pair", "sequence", "smoothed")
+FloatArray = NDArray[np.float64]
+
+
+def _sample(
+    frames: NDArray[np.float32], camera: Camera, cols: FloatArray, srows: FloatArray
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Bilinear samples of ``frames`` (P, H, W) at (column, sensor-row) positions (P, H, W)."""
+    P, H, W = frames.shape
+    rows = camera.sensor_rows
+    eps = 1e-9
+    valid = (
+        (cols >= -eps) & (cols <= W - 1 + eps) & (srows >= rows[0] - eps) & (srows <= rows[-1] + eps)
+    )
+    c = np.clip(cols, 0, W - 1)
+    r = np.interp(np.clip(srows, rows[0], rows[-1]), rows, np.arange(H, dtype=float))
+    c0 = np.minimum(np.floor(c).astype(np.intp), W - 2)
+    r0 = np.minimum(np.floor(r).astype(np.intp), H - 2)
+    fc = (c - c0).astype(np.float32)
+    fr = (r - r0).astype(np.float32)
+    base = (np.arange(P, dtype=np.intp) * (H * W))[:, None, None] + r0 * W + c0
+    flat = frames.reshape(-1)
+    top = flat[base] * (1 - fc) + flat[base + 1] * fc
+    bot = flat[base + W] * (1 - fc) + flat[base + W + 1] * fc
+    out = top * (1 - fr) + bot * fr
+    out[~valid] = 0.0
+    return out.astype(np.float32), valid
+
+
+def warp_rows(
+    frames: NDArray[np.float32],
+    row_time_s: FloatArray,
+    ref_time_s: FloatArray,
+    camera: Camera,
+    traj: Trajectory,
+    *,
+    method: Method = "exact",
+    ref_rotations: Rotation | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Express each frame in a reference orientation, row by row.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (P, H, W)
+    row_time_s : ndarray, shape (P, H)
+        Capture time of each row (on the gyro's clock after any offset).
+    ref_time_s : ndarray, shape (P,)
+        Reference time of each frame.
+    camera : Camera
+    traj : Trajectory
+    method : {"exact", "thesis"}, keyword-only
+    ref_rotations : Rotation of length P, optional, keyword-only
+        Reference orientations (default: the trajectory at ``ref_time_s``); ``"exact"`` only.
+
+    Returns
+    -------
+    warped : ndarray, shape (P, H, W), float32
+    valid : ndarray of bool, shape (P, H, W)
+    """
+    check_choice("method", method, METHODS)
+    P, H, W = frames.shape
+    cols = np.arange(W, dtype=float)[None, None, :]
+    srows = camera.sensor_rows[None, :, None]
+    if method == "exact":
+        R_ref = traj.at(ref_time_s) if ref_rotations is None else ref_rotations
+        R_ref_rows = Rotation.from_quat(np.repeat(R_ref.as_quat(), H, axis=0))
+        R_rel = R_ref_rows.inv() * traj.at(row_time_s)  # camera at row time, in reference axes
+        rays = camera.rays(np.broadcast_to(cols, (P, H, W)), np.broadcast_to(srows, (P, H, W)))
+        # A reference ray d is seen by the camera at row time as R_rel^T d.
+        mats = R_rel.inv().as_matrix().reshape(P, H, 3, 3)
+        d_t = np.einsum("phij,phwj->phwi", mats, rays)
+        src_c, src_s, front = camera.project(d_t)
+        out, valid = _sample(frames, camera, src_c, src_s)
+        valid &= front
+        out[~front] = 0.0
+        return out, valid
+    # Thesis: per-axis angles since the reference time; shifts, then roll about the centre.
+    ang = traj.angle_at(row_time_s) - traj.angle_at(ref_time_s)[:, None, :]
+    roll, pitch, yaw = (ang[..., i][:, :, None] for i in range(3))
+    x = (cols - camera.cx) * camera.ifov_x_rad  # angular position, rightward
+    y = (srows - camera.cy) * camera.ifov_y_rad  # angular position, downward
+    cr, sr = np.cos(roll), np.sin(roll)
+    xs = cr * x + sr * y + yaw
+    ys = -sr * x + cr * y - pitch
+    src_c = camera.cx + xs / camera.ifov_x_rad
+    src_s = camera.cy + ys / camera.ifov_y_rad
+    return _sample(frames, camera, src_c, src_s)
+
+
+def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> Rotation:
+    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ShapeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
+    q = traj.rotations.as_quat()
+    flips = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))  # keep the quaternion path continuous
+    q = q * np.concatenate([[1.0], np.cumprod(np.where(flips == 0, 1, flips))])[:, None]
+    fs = 1.0 / float(np.median(np.diff(traj.time_s)))
+    if cutoff_hz >= fs / 2:
+        raise ShapeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
+    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
+    padlen = min(len(q) - 1, 3 * int(fs / cutoff_hz))
+    qs = signal.sosfiltfilt(sos, q, axis=0, padlen=padlen)
+    qi = np.stack([np.interp(t_s, traj.time_s, qs[:, i]) for i in range(4)], axis=-1)
+    return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
+
+
+def derotated_flow(
+    rec: Recording,
+    *,
+    method: Method = "exact",
+    reference: Reference = "pair",
+    levels: int = 1,
+    bias_rad_s: FloatArray | None = None,
+    time_offset_s: float = 0.0,
+    smooth_cutoff_hz: float = 1.0,
+) -> FlowArray:
+    """EMD flow of derotated frame pairs.
+
+    Parameters
+    ----------
+    rec : Recording
+    method : {"exact", "thesis"}, keyword-only
+    reference : {"pair", "sequence", "smoothed"}, keyword-only
+        See the module docstring.
+    levels : int, keyword-only
+        Pyramid levels of :func:`halteres.emd_flow`.
+    bias_rad_s : ndarray, shape (3,), optional, keyword-only
+        Gyro bias to remove before integrating.
+    time_offset_s : float, keyword-only
+        Gyro stamps run this far ahead of the camera (see :class:`halteres.Truth`).
+    smooth_cutoff_hz : float, keyword-only
+        Low-pass cutoff of the ``"smoothed"`` reference.
+
+    Returns
+    -------
+    flow : ndarray, shape (T - 1, H - 1, W - 1, 2), float32
+        NaN where a pixel rotated in from outside the frame.
+    """
+    check_choice("method", method, METHODS)
+    check_choice("reference", reference, REFERENCES)
+    if not isinstance(rec, Recording):
+        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
+    rec.require_frames(2, "derotated_flow")
+    traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
+    frames, rt = rec.frames, rec.row_time_s
+    t_mid = rec.frame_time_s
+    if reference == "pair":
+        # Frame k and frame k + 1 both in the orientation at frame k's mean time.
+        ref = t_mid[:-1]
+        a, va = warp_rows(frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
+        b, vb = warp_rows(frames[1:], rt[1:], ref, rec.camera, traj, method=method)
+        if rec.mask is not None:
+            va &= rec.mask[:-1]
+            vb &= rec.mask[1:]
+        if levels == 1:
+            return emd_pairs(a, b, mask0=va, mask1=vb)
+        flows = [emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]])) for k in range(len(a))]
+        return np.concatenate(flows)
+    der = derotate(rec, method=method, reference=reference, bias_rad_s=bias_rad_s,
+                   time_offset_s=time_offset_s, smooth_cutoff_hz=smooth_cutoff_hz)
+    return emd_flow(der, levels=levels)
+
+
+def derotate(
+    rec: Recording,
+    *,
+    method: Method = "exact",
+    reference: Literal["sequence", "smoothed"] = "sequence",
+    bias_rad_s: FloatArray | None = None,
+    time_offset_s: float = 0.0,
+    smooth_cutoff_hz: float = 1.0,
+) -> Recording:
+    """A Recording whose frames are stabilised (for viewing and for further flow).
+
+    Every frame is expressed in the ``reference`` orientation (``"sequence"``: the start of the
+    recording, as the thesis; ``"smoothed"``: a low-pass path). Invalid pixels are 0 in
+    ``frames`` and False in ``mask``; the gyro and times are kept, ``meta["derotated"]`` records
+    the method.
+    """
+    check_choice("method", method, METHODS)
+    check_choice("reference", reference, ("sequence", "smoothed"))
+    if not isinstance(rec, Recording):
+        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
+    if rec.n_frames < 1:
+        raise EmptyRecordingError("derotate needs at least one frame")
+    traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
+    T = rec.n_frames
+    t_mid = rec.frame_time_s
+    ref_rot: Rotation | None = None
+    if reference == "sequence":
+        ref_t = np.full(T, rec.row_time_s[0, 0])
+    else:
+        if method == "thesis":
+            raise ShapeError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
+        ref_t = t_mid
+        ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
+    frames, valid = warp_rows(rec.frames, rec.row_time_s, ref_t, rec.camera, traj, method=method,
+                              ref_rotations=ref_rot)
+    if rec.mask is not None:
+        valid &= rec.mask
+    meta: dict[str, Any] = dict(rec.meta)
+    meta["derotated"] = f"{method}/{reference}"
+    return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)

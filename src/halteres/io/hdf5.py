@@ -1,0 +1,155 @@
+"""The canonical file: one recording per HDF5 file, schema ``halteres.recording`` version 1.
+
+The layout is written down in ``docs/format.md``. Writes are atomic: the file is written under a
+temporary name in the target folder and renamed into place only when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..errors import FormatError, HalteresError
+from ..recording import Camera, Pose, Recording, Truth
+
+__all__ = ["SCHEMA", "VERSION", "load", "save"]
+
+SCHEMA = "halteres.recording"
+VERSION = 1
+_COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+
+
+def save(rec: Recording, path: str | os.PathLike[str]) -> Path:
+    """Write ``rec`` to ``path`` atomically (nothing appears there unless the write succeeds)."""
+    if not isinstance(rec, Recording):
+        raise HalteresError(f"rec must be a Recording; got {type(rec).__name__}")
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.attrs["version"] = VERSION
+            _write_recording(f, rec)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _write_recording(g: h5py.Group, rec: Recording) -> None:
+    T, H, W = rec.frames.shape
+    g.create_dataset("frames", data=rec.frames, chunks=(min(T, 64), H, W), **_COMPRESSION)
+    g.create_dataset("row_time_s", data=rec.row_time_s)
+    gyro = g.create_group("gyro")
+    gyro.create_dataset("time_s", data=rec.gyro_time_s)
+    gyro.create_dataset("rate_rad_s", data=rec.gyro_rad_s)
+    cam = g.create_group("camera")
+    c = rec.camera
+    for name in ("width", "height", "ifov_x_rad", "ifov_y_rad", "cx", "cy"):
+        cam.attrs[name] = getattr(c, name)
+    cam.create_dataset("sensor_rows", data=c.sensor_rows)
+    cam.create_dataset("R_cam_gyro", data=c.R_cam_gyro)
+    g.attrs["meta"] = json.dumps(rec.meta, sort_keys=True)
+    if rec.mask is not None:
+        g.create_dataset("mask", data=rec.mask, chunks=(min(T, 64), H, W), **_COMPRESSION)
+    if rec.pose is not None:
+        p = g.create_group("pose")
+        p.create_dataset("time_s", data=rec.pose.time_s)
+        p.create_dataset("position_m", data=rec.pose.position_m)
+        p.create_dataset("orientation_wxyz", data=rec.pose.orientation_wxyz)
+    if rec.truth is not None:
+        tr = g.create_group("truth")
+        t = rec.truth
+        for name in ("gyro_rad_s", "bias_rad_s"):
+            if getattr(t, name) is not None:
+                tr.create_dataset(name, data=getattr(t, name))
+        for name in ("time_offset_s", "scale"):
+            if getattr(t, name) is not None:
+                tr.attrs[name] = getattr(t, name)
+        extra = tr.create_group("extra")
+        for key, value in t.extra.items():
+            extra.create_dataset(key, data=value)
+        if t.smooth is not None:
+            _write_recording(tr.create_group("smooth"), t.smooth)
+
+
+def load(path: str | os.PathLike[str]) -> Recording:
+    """Read a recording written by :func:`save`.
+
+    Raises
+    ------
+    FormatError
+        The file is missing, truncated, not HDF5, not a halteres recording, or of a newer version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(f"path {str(path)!r} is not a file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
+    with f:
+        schema = f.attrs.get("schema")
+        if isinstance(schema, bytes):
+            schema = schema.decode()
+        if schema != SCHEMA:
+            raise FormatError(f"file {str(path)!r} has schema {schema!r}, expected {SCHEMA!r}")
+        version = f.attrs.get("version")
+        if version is None or int(version) > VERSION or int(version) < 1:
+            raise FormatError(f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}")
+        try:
+            return _read_recording(f)
+        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
+            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
+
+
+def _read_recording(g: h5py.Group) -> Recording:
+    cam = g["camera"]
+    camera = Camera(
+        width=int(cam.attrs["width"]),
+        height=int(cam.attrs["height"]),
+        ifov_x_rad=float(cam.attrs["ifov_x_rad"]),
+        ifov_y_rad=float(cam.attrs["ifov_y_rad"]),
+        sensor_rows=cam["sensor_rows"][()],
+        cx=float(cam.attrs["cx"]),
+        cy=float(cam.attrs["cy"]),
+        R_cam_gyro=cam["R_cam_gyro"][()],
+    )
+    pose = None
+    if "pose" in g:
+        p = g["pose"]
+        pose = Pose(p["time_s"][()], p["position_m"][()], p["orientation_wxyz"][()])
+    truth = None
+    if "truth" in g:
+        tr = g["truth"]
+        kw: dict[str, Any] = {}
+        for name in ("gyro_rad_s", "bias_rad_s"):
+            if name in tr:
+                kw[name] = tr[name][()]
+        for name in ("time_offset_s", "scale"):
+            if name in tr.attrs:
+                kw[name] = float(tr.attrs[name])
+        kw["extra"] = {k: v[()] for k, v in tr["extra"].items()} if "extra" in tr else {}
+        if "smooth" in tr:
+            kw["smooth"] = _read_recording(tr["smooth"])
+        truth = Truth(**kw)
+    meta_raw = g.attrs.get("meta", "{}")
+    return Recording(
+        frames=g["frames"][()],
+        row_time_s=g["row_time_s"][()],
+        gyro_time_s=g["gyro"]["time_s"][()],
+        gyro_rad_s=g["gyro"]["rate_rad_s"][()],
+        camera=camera,
+        pose=pose,
+        truth=truth,
+        meta=json.loads(meta_raw),
+        mask=g["mask"][()] if "mask" in g else None,
+    )

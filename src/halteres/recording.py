@@ -1,0 +1,314 @@
+"""The data model: :class:`Camera`, :class:`Pose`, :class:`Truth` and :class:`Recording`.
+
+Convention: the camera frame has x forward along the optical axis (roll), y to the left (pitch)
+and z up (yaw), right-handed. In the image the column index grows to the right and the row index
+grows downward. A pixel at column ``c`` of a kept row recorded from sensor row ``s`` looks along
+``(1, -(c - cx) * ifov_x_rad, -(s - cy) * ifov_y_rad)`` (pinhole), so a positive yaw (turning left)
+moves the scene to the right in the image and a positive pitch (nose down) moves it up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validate import as_array, check_finite, check_increasing, check_shape
+from .errors import EmptyRecordingError, ShapeError, TimestampError
+
+__all__ = ["Camera", "Pose", "Recording", "Truth"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """Geometry of the kept pixels.
+
+    Parameters
+    ----------
+    width, height : int
+        Pixels per kept row and number of kept rows.
+    ifov_x_rad, ifov_y_rad : float
+        Angular size of one pixel along a row and of one *sensor* row at the image centre.
+    sensor_rows : ndarray, shape (height,)
+        Physical sensor row of each kept row, strictly increasing (thesis board: 0, 4, ..., 116).
+    cx : float
+        Principal point along a row, in pixels of the kept row (column 0 is the first kept column).
+    cy : float
+        Principal point in sensor rows.
+    R_cam_gyro : ndarray, shape (3, 3)
+        Rotation taking gyro axes to camera axes.
+    """
+
+    width: int
+    height: int
+    ifov_x_rad: float
+    ifov_y_rad: float
+    sensor_rows: FloatArray
+    cx: float
+    cy: float
+    R_cam_gyro: FloatArray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 2:
+                raise ShapeError(f"Camera.{name} must be an integer of at least 2; got {value!r}")
+            _set(self, name, int(value))
+        for name in ("ifov_x_rad", "ifov_y_rad", "cx", "cy"):
+            value = float(getattr(self, name))
+            if not np.isfinite(value):
+                raise ShapeError(f"Camera.{name} must be finite; got {value!r}")
+            _set(self, name, value)
+        for name in ("ifov_x_rad", "ifov_y_rad"):
+            if not 0 < getattr(self, name) < 1:
+                raise ShapeError(f"Camera.{name} must lie in (0, 1) rad; got {getattr(self, name)!r}")
+        rows = as_array("Camera.sensor_rows", self.sensor_rows, ndim=1)
+        check_shape("Camera.sensor_rows", rows, (self.height,))
+        check_finite("Camera.sensor_rows", rows)
+        check_increasing("Camera.sensor_rows", rows)
+        rows.setflags(write=False)
+        _set(self, "sensor_rows", rows)
+        R = as_array("Camera.R_cam_gyro", self.R_cam_gyro, ndim=2)
+        check_shape("Camera.R_cam_gyro", R, (3, 3))
+        check_finite("Camera.R_cam_gyro", R)
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ShapeError(f"Camera.R_cam_gyro must be a rotation matrix; got {R.tolist()}")
+        R.setflags(write=False)
+        _set(self, "R_cam_gyro", R)
+
+    @classmethod
+    def thesis_board(cls) -> Camera:
+        """The thesis's OV7660 board: 152 x 30 kept pixels of a 160 x 120 sensor, every 4th row."""
+        return cls(
+            width=152,
+            height=30,
+            ifov_x_rad=0.005192,
+            ifov_y_rad=0.004765,
+            sensor_rows=np.arange(0.0, 120.0, 4.0),
+            cx=75.5,
+            cy=59.5,
+        )
+
+    def rays(self, cols: FloatArray, srows: FloatArray) -> FloatArray:
+        """Unnormalised viewing directions, shape ``cols.shape + (3,)``, of pixel positions.
+
+        ``cols`` are kept-row columns and ``srows`` sensor rows (broadcast together).
+        """
+        cols, srows = np.broadcast_arrays(np.asarray(cols, float), np.asarray(srows, float))
+        out = np.empty(cols.shape + (3,))
+        out[..., 0] = 1.0
+        out[..., 1] = -(cols - self.cx) * self.ifov_x_rad
+        out[..., 2] = -(srows - self.cy) * self.ifov_y_rad
+        return out
+
+    def project(self, d: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """Pixel position (column, sensor row) of directions ``d``, shape (..., 3).
+
+        Returns the column, the sensor row, and whether the direction lies in front of the camera.
+        """
+        x = d[..., 0]
+        front = x > 1e-12
+        xs = np.where(front, x, 1.0)
+        cols = self.cx - d[..., 1] / xs / self.ifov_x_rad
+        srows = self.cy - d[..., 2] / xs / self.ifov_y_rad
+        return cols, srows, front
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """Motion capture: times (M,), positions (M, 3) in m, orientations (M, 4) as w, x, y, z."""
+
+    time_s: FloatArray
+    position_m: FloatArray
+    orientation_wxyz: FloatArray
+
+    def __post_init__(self) -> None:
+        t = as_array("pose.time_s", self.time_s, ndim=1)
+        p = as_array("pose.position_m", self.position_m, ndim=2)
+        q = as_array("pose.orientation_wxyz", self.orientation_wxyz, ndim=2)
+        check_shape("pose.position_m", p, (t.size, 3))
+        check_shape("pose.orientation_wxyz", q, (t.size, 4))
+        for name, arr in (("pose.time_s", t), ("pose.position_m", p), ("pose.orientation_wxyz", q)):
+            check_finite(name, arr)
+        check_increasing("pose.time_s", t)
+        _set(self, "time_s", t)
+        _set(self, "position_m", p)
+        _set(self, "orientation_wxyz", q)
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """What the simulator knows and the sensors hid.
+
+    Convention: a gyro timestamp runs ``time_offset_s`` ahead of the camera clock: the true rate
+    at camera time ``t`` is stamped ``t + time_offset_s``.
+
+    Attributes
+    ----------
+    gyro_rad_s : ndarray, shape (N, 3), optional
+        True body rates in camera axes at the recording's gyro timestamps (camera clock).
+    bias_rad_s : ndarray, shape (3,), optional
+        Constant gyro bias added by the sensor model.
+    time_offset_s : float, optional
+    scale : float, optional
+        Gyro scale error factor (1 means none).
+    smooth : Recording, optional
+        The smooth twin: the same path without oscillation.
+    extra : dict of str to ndarray
+        Anything else the scenario knows (e.g. the true yaw angle at every row time).
+    """
+
+    gyro_rad_s: FloatArray | None = None
+    bias_rad_s: FloatArray | None = None
+    time_offset_s: float | None = None
+    scale: float | None = None
+    smooth: Recording | None = None
+    extra: dict[str, FloatArray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.gyro_rad_s is not None:
+            g = as_array("truth.gyro_rad_s", self.gyro_rad_s, ndim=2)
+            check_shape("truth.gyro_rad_s", g, (None, 3))
+            check_finite("truth.gyro_rad_s", g)
+            _set(self, "gyro_rad_s", g)
+        if self.bias_rad_s is not None:
+            b = as_array("truth.bias_rad_s", self.bias_rad_s, ndim=1)
+            check_shape("truth.bias_rad_s", b, (3,))
+            check_finite("truth.bias_rad_s", b)
+            _set(self, "bias_rad_s", b)
+        for name in ("time_offset_s", "scale"):
+            v = getattr(self, name)
+            if v is not None:
+                v = float(v)
+                if not np.isfinite(v):
+                    raise ShapeError(f"truth.{name} must be finite; got {v!r}")
+                _set(self, name, v)
+        extra = {}
+        for key, value in self.extra.items():
+            arr = np.asarray(value)
+            if arr.dtype.kind not in "biuf":
+                raise ShapeError(f"truth.extra[{key!r}] must be numeric; got dtype {arr.dtype}")
+            extra[str(key)] = arr
+        _set(self, "extra", extra)
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A camera and a gyro recorded together, on one clock, in SI units and camera axes.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (T, H, W)
+        Intensities as float32 (0..255 for 8-bit sources).
+    row_time_s : ndarray, shape (T, H)
+        Capture time of every kept row. Frame mean times must increase strictly.
+    gyro_time_s : ndarray, shape (N,)
+        Gyro timestamps, strictly increasing.
+    gyro_rad_s : ndarray, shape (N, 3)
+        Angular rates about the camera's x (roll), y (pitch), z (yaw), after ``R_cam_gyro``.
+    camera : Camera
+    pose : Pose, optional
+    truth : Truth, optional
+    meta : dict of str to str, int, float or bool
+    mask : ndarray of bool, shape (T, H, W), optional
+        False where a pixel holds no measurement (e.g. rotated in from outside the frame).
+    """
+
+    frames: NDArray[np.float32]
+    row_time_s: FloatArray
+    gyro_time_s: FloatArray
+    gyro_rad_s: FloatArray
+    camera: Camera
+    pose: Pose | None = None
+    truth: Truth | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    mask: NDArray[np.bool_] | None = None
+
+    def __post_init__(self) -> None:
+        frames = as_array("frames", self.frames, ndim=3, dtype=np.float32)
+        if frames.shape[0] == 0 or frames.size == 0:
+            raise EmptyRecordingError(f"frames must hold at least one frame; got shape {frames.shape}")
+        T, H, W = frames.shape
+        check_finite("frames", frames)
+        rt = as_array("row_time_s", self.row_time_s, ndim=2)
+        check_shape("row_time_s", rt, (T, H))
+        check_finite("row_time_s", rt)
+        if T > 1:
+            check_increasing("mean frame time (row_time_s averaged over rows)", rt.mean(axis=1))
+        gt = as_array("gyro_time_s", self.gyro_time_s, ndim=1)
+        if gt.size < 2:
+            raise EmptyRecordingError(f"gyro_time_s must hold at least 2 samples; got {gt.size}")
+        check_finite("gyro_time_s", gt)
+        check_increasing("gyro_time_s", gt)
+        g = as_array("gyro_rad_s", self.gyro_rad_s, ndim=2)
+        check_shape("gyro_rad_s", g, (gt.size, 3))
+        check_finite("gyro_rad_s", g)
+        if not isinstance(self.camera, Camera):
+            raise ShapeError(f"camera must be a Camera; got {type(self.camera).__name__}")
+        if (self.camera.height, self.camera.width) != (H, W):
+            raise ShapeError(
+                f"camera is {self.camera.width} x {self.camera.height} pixels but frames are "
+                f"{W} x {H} (shape {frames.shape})"
+            )
+        if self.mask is not None:
+            m = np.asarray(self.mask)
+            if m.dtype != np.bool_:
+                raise ShapeError(f"mask must be boolean; got dtype {m.dtype}")
+            check_shape("mask", m, (T, H, W))
+            _set(self, "mask", m)
+        meta: dict[str, Any] = {}
+        for key, value in self.meta.items():
+            if isinstance(value, np.generic):
+                value = value.item()
+            if not isinstance(value, str | int | float | bool):
+                raise ShapeError(f"meta[{key!r}] must be a str, int, float or bool; got {value!r}")
+            meta[str(key)] = value
+        _set(self, "frames", frames)
+        _set(self, "row_time_s", rt)
+        _set(self, "gyro_time_s", gt)
+        _set(self, "gyro_rad_s", g)
+        _set(self, "meta", meta)
+        if self.truth is not None and self.truth.gyro_rad_s is not None:
+            check_shape("truth.gyro_rad_s", self.truth.gyro_rad_s, (gt.size, 3))
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def frame_time_s(self) -> FloatArray:
+        """Mean capture time of each frame, shape (T,)."""
+        return np.asarray(self.row_time_s.mean(axis=1))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.row_time_s.max() - self.row_time_s.min())
+
+    def replace(self, **changes: Any) -> Recording:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def require_frames(self, n: int, what: str) -> None:
+        if self.n_frames < n:
+            raise EmptyRecordingError(f"{what} needs at least {n} frames; the recording has {self.n_frames}")
+
+    def check_gyro_covers(self, t_s: FloatArray, *, what: str = "row_time_s") -> None:
+        lo, hi = self.gyro_time_s[0], self.gyro_time_s[-1]
+        tol = float(np.median(np.diff(self.gyro_time_s)))
+        if t_s.min() < lo - tol or t_s.max() > hi + tol:
+            raise TimestampError(
+                f"{what} spans [{t_s.min():.6f}, {t_s.max():.6f}] s but gyro_time_s covers only "
+                f"[{lo:.6f}, {hi:.6f}] s"
+            )
