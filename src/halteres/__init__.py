@@ -1,6 +1,43 @@
-"""halteres: gyro-based camera-motion compensation and EMD optical flow for unsteady robots."""
+"""halteres: gyro-based camera-motion compensation and EMD optical flow for unsteady robots.
+
+>>> import halteres as ht
+>>> rec = ht.sim.bar2d(duration_s=1.0)
+>>> u_int, v_int = ht.integrate(ht.emd_flow(rec))
+"""
+
+from . import errors, sim
+from .analysis import compare_flow_gyro
+from .calibrate import Calibration, calibrate
+from .derotate import derotate, derotated_flow
 from .flow import emd_flow, integrate, integrate_halves
+from .flow.emd import emd_integrated
 from .io import load, save
+from .motion import integrate_gyro, trajectory
+from .optim import policy_gradient
 from .recording import Camera, Pose, Recording, Truth
-from . import sim
+
 __version__ = "0.1.0"
+
+__all__ = [
+    "Calibration",
+    "Camera",
+    "Pose",
+    "Recording",
+    "Truth",
+    "__version__",
+    "calibrate",
+    "compare_flow_gyro",
+    "derotate",
+    "derotated_flow",
+    "emd_flow",
+    "emd_integrated",
+    "errors",
+    "integrate",
+    "integrate_gyro",
+    "integrate_halves",
+    "load",
+    "policy_gradient",
+    "save",
+    "sim",
+    "trajectory",
+]

@@ -1,0 +1,103 @@
+"""Flow against gyro (thesis sections 3.3 and 3.4): interpolation to gyro times, correlation, RMSE.
+
+Convention: ``u_int`` is compared with the yaw rate ``+w_z`` and ``v_int`` with the *negative*
+pitch rate ``-w_y``, because image v is inverted with respect to pitch (see
+:mod:`halteres.flow.emd`). A flow that follows the gyro then correlates positively on both axes,
+as the thesis reports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validate import as_array, check_increasing, check_shape
+from .errors import EmptyRecordingError, ShapeError
+from .recording import Recording
+
+__all__ = ["FlowGyroComparison", "compare_flow_gyro", "correlation", "flow_at_gyro", "pair_time_s", "rmse"]
+
+FloatArray = NDArray[np.float64]
+
+
+def pair_time_s(rec: Recording) -> FloatArray:
+    """Time of each frame pair's flow: the midpoint of the two frames' mean times, shape (T-1,)."""
+    t = rec.frame_time_s
+    return np.asarray(0.5 * (t[:-1] + t[1:]))
+
+
+def flow_at_gyro(
+    values: FloatArray, value_time_s: FloatArray, gyro_time_s: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Linearly interpolate per-pair values to the gyro timestamps inside their time span.
+
+    Returns the interpolated values at the selected gyro samples and the selection mask (N,).
+    """
+    v = as_array("values", values, ndim=1)
+    t = as_array("value_time_s", value_time_s, ndim=1)
+    g = as_array("gyro_time_s", gyro_time_s, ndim=1)
+    check_shape("values", v, (t.size,))
+    if t.size < 2:
+        raise EmptyRecordingError(f"need at least 2 flow values to interpolate; got {t.size}")
+    check_increasing("value_time_s", t)
+    sel = (g >= t[0]) & (g <= t[-1])
+    return np.asarray(np.interp(g[sel], t, v)), sel
+
+
+def correlation(a: FloatArray, b: FloatArray) -> float:
+    """Pearson correlation; 0 when either signal is constant."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    if a.shape != b.shape:
+        raise ShapeError(f"signals must have equal shapes; got {a.shape} and {b.shape}")
+    da, db = a - a.mean(), b - b.mean()
+    den = float(np.sqrt((da * da).sum() * (db * db).sum()))
+    return float((da * db).sum() / den) if den > 0 else 0.0
+
+
+def rmse(a: FloatArray, b: FloatArray) -> float:
+    """Root-mean-square difference."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    if a.shape != b.shape:
+        raise ShapeError(f"signals must have equal shapes; got {a.shape} and {b.shape}")
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+@dataclass(frozen=True)
+class FlowGyroComparison:
+    """Integrated flow against the gyro at the gyro timestamps."""
+
+    rho_u: float  # correlation of u_int with +w_z
+    rho_v: float  # correlation of v_int with -w_y
+    rmse_u: float  # RMSE of scale_u * u_int against +w_z, rad/s
+    rmse_v: float  # RMSE of scale_v * v_int against -w_y, rad/s
+    n_samples: int
+
+
+def gyro_targets(rec: Recording, u_int: FloatArray, v_int: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(u at gyro times, +w_z, v at gyro times, -w_y) over the flow's time span."""
+    tp = pair_time_s(rec)
+    u = as_array("u_int", u_int, ndim=1)
+    v = as_array("v_int", v_int, ndim=1)
+    check_shape("u_int", u, (tp.size,))
+    check_shape("v_int", v, (tp.size,))
+    ug, sel = flow_at_gyro(u, tp, rec.gyro_time_s)
+    vg, _ = flow_at_gyro(v, tp, rec.gyro_time_s)
+    return ug, rec.gyro_rad_s[sel, 2], vg, -rec.gyro_rad_s[sel, 1]
+
+
+def compare_flow_gyro(
+    rec: Recording, u_int: FloatArray, v_int: FloatArray, *, scale_u: float = 1.0, scale_v: float = 1.0
+) -> FlowGyroComparison:
+    """Correlation and RMSE of integrated flow against the gyro (thesis section 3.3)."""
+    ug, wz, vg, mwy = gyro_targets(rec, u_int, v_int)
+    return FlowGyroComparison(
+        rho_u=correlation(ug, wz),
+        rho_v=correlation(vg, mwy),
+        rmse_u=rmse(scale_u * ug, wz),
+        rmse_v=rmse(scale_v * vg, mwy),
+        n_samples=int(ug.size),
+    )

@@ -1,0 +1,182 @@
+"""Calibrate the camera against the gyro: per-axis flow-to-rate scale (thesis section 3.4).
+
+The scale maps integrated flow to rad/s: ``w_z ~ scale_u * u_int`` and ``-w_y ~ scale_v * v_int``
+(see :mod:`halteres.analysis` for the sign), fitted at the gyro timestamps after the flow is
+linearly interpolated to them. Two fits:
+
+``"least_squares"``
+    The closed form ``s = sum(u w) / sum(u u)``.
+``"policy_gradient"``
+    The thesis's finite-difference policy gradient (:func:`halteres.policy_gradient`, learning
+    rate 1, threshold 1e-5) on the thesis's reward, the negative RMSE, over the dimensionless
+    parameter ``theta = s * rms(u) / rms(w)`` (the reward is divided by ``rms(w)`` too).
+
+Both minimise the same RMSE and so agree to the optimiser's threshold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .analysis import gyro_targets, rmse
+from .errors import EmptyRecordingError, ShapeError, check_choice
+from .flow.emd import emd_flow, emd_integrated, integrate
+from .motion import estimate_bias
+from .optim import policy_gradient
+from .recording import Recording
+
+__all__ = ["Calibration", "CalibrationStderr", "ScaleFit", "calibrate", "fit_scale"]
+
+FloatArray = NDArray[np.float64]
+ScaleMethod = Literal["least_squares", "policy_gradient"]
+SCALE_METHODS: tuple[str, ...] = ("least_squares", "policy_gradient")
+
+
+@dataclass(frozen=True)
+class ScaleFit:
+    scale: float
+    stderr: float
+    evaluations: int  # reward evaluations (1 for the closed form)
+    rmse_unscaled: float
+    rmse_scaled: float
+
+
+def fit_scale(
+    flow: FloatArray, rate: FloatArray, *, method: ScaleMethod = "least_squares", effective_n: int | None = None
+) -> ScaleFit:
+    """Fit ``rate ~ scale * flow``.
+
+    Parameters
+    ----------
+    flow, rate : ndarray, shape (N,)
+        Integrated flow at the gyro times, and the matching rate in rad/s.
+    method : {"least_squares", "policy_gradient"}, keyword-only
+    effective_n : int, optional, keyword-only
+        Independent samples behind ``flow`` (e.g. the frame pairs before interpolation), for the
+        standard error; default ``N``.
+    """
+    check_choice("method", method, SCALE_METHODS)
+    u = np.asarray(flow, float)
+    w = np.asarray(rate, float)
+    if u.shape != w.shape or u.ndim != 1:
+        raise ShapeError(f"flow and rate must be 1-D of equal length; got {u.shape} and {w.shape}")
+    if u.size < 3:
+        raise EmptyRecordingError(f"fit_scale needs at least 3 samples; got {u.size}")
+    uu = float(u @ u)
+    if uu == 0:
+        raise EmptyRecordingError("the flow is zero everywhere: there is no scale to fit")
+    s_ls = float(u @ w) / uu
+    evaluations = 1
+    if method == "least_squares":
+        s = s_ls
+    else:
+        ru = float(np.sqrt(np.mean(u * u)))
+        rw = float(np.sqrt(np.mean(w * w))) or 1.0
+        un, wn = u / ru, w / rw
+        res = policy_gradient(lambda th: -float(np.sqrt(np.mean((th[0] * un - wn) ** 2))), np.array([0.0]))
+        s = float(res.theta[0]) * rw / ru
+        evaluations = res.evaluations
+    resid = w - s * u
+    n = u.size
+    n_eff = n if effective_n is None else max(2, min(n, int(effective_n)))
+    stderr = float(np.sqrt((resid @ resid) / max(n - 1, 1) / uu) * np.sqrt(n / n_eff))
+    return ScaleFit(scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w))
+
+
+@dataclass(frozen=True)
+class CalibrationStderr:
+    """Standard errors of the estimated fields (NaN where a field was assumed, not estimated)."""
+
+    time_offset_s: float = float("nan")
+    bias_rad_s: FloatArray = field(default_factory=lambda: np.full(3, np.nan))
+    scale_u: float = float("nan")
+    scale_v: float = float("nan")
+    ifov_x_rad: float = float("nan")
+    ifov_y_rad: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Camera-gyro calibration. ``estimated`` names the fields that were fitted to data; the
+    others carry the values that were assumed (from the recording or the arguments)."""
+
+    time_offset_s: float
+    bias_rad_s: FloatArray
+    scale_u: float
+    scale_v: float
+    ifov_x_rad: float
+    ifov_y_rad: float
+    axis_map: str
+    stderr: CalibrationStderr
+    method: str
+    evaluations: dict[str, int]
+    estimated: tuple[str, ...]
+    fits: dict[str, ScaleFit]
+
+
+def calibrate(
+    rec: Recording,
+    *,
+    method: ScaleMethod = "least_squares",
+    still_s: tuple[float, float] | None = None,
+    flow: tuple[FloatArray, FloatArray] | None = None,
+) -> Calibration:
+    """Calibrate a recording's flow against its gyro.
+
+    Parameters
+    ----------
+    rec : Recording
+        Best a recording whose motion is mostly rotation against a distant background.
+    method : {"least_squares", "policy_gradient"}, keyword-only
+        How the per-axis scale is fitted.
+    still_s : (start, stop), optional, keyword-only
+        A still interval in s: the gyro bias is its mean rate (otherwise assumed zero).
+    flow : (u_int, v_int), optional, keyword-only
+        Integrated flow to use (default: the EMD of the raw frames).
+
+    Returns
+    -------
+    Calibration
+        Time offset 0 s, field of view from ``rec.camera`` and the identity axis map are assumed.
+    """
+    check_choice("method", method, SCALE_METHODS)
+    if not isinstance(rec, Recording):
+        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
+    rec.require_frames(3, "calibrate")
+    estimated = ["scale_u", "scale_v"]
+    bias = np.zeros(3)
+    bias_se = np.full(3, np.nan)
+    if still_s is not None:
+        bias = estimate_bias(rec.gyro_time_s, rec.gyro_rad_s, still_s=still_s)
+        sel = (rec.gyro_time_s >= still_s[0]) & (rec.gyro_time_s <= still_s[1])
+        bias_se = rec.gyro_rad_s[sel].std(axis=0, ddof=1) / np.sqrt(sel.sum())
+        estimated.append("bias_rad_s")
+    if flow is None:
+        u_int, v_int = integrate(emd_flow(rec)) if rec.mask is not None else emd_integrated(rec)
+    else:
+        u_int, v_int = flow
+    ug, wz, vg, mwy = gyro_targets(rec, u_int, v_int)
+    wz = wz - bias[2]
+    mwy = mwy + bias[1]
+    n_pairs = rec.n_frames - 1
+    fu = fit_scale(ug, wz, method=method, effective_n=n_pairs)
+    fv = fit_scale(vg, mwy, method=method, effective_n=n_pairs)
+    return Calibration(
+        time_offset_s=0.0,
+        bias_rad_s=bias,
+        scale_u=fu.scale,
+        scale_v=fv.scale,
+        ifov_x_rad=rec.camera.ifov_x_rad,
+        ifov_y_rad=rec.camera.ifov_y_rad,
+        axis_map="+x+y+z",
+        stderr=CalibrationStderr(bias_rad_s=bias_se, scale_u=fu.stderr, scale_v=fv.stderr),
+        method=method,
+        evaluations={"scale_u": fu.evaluations, "scale_v": fv.evaluations},
+        estimated=tuple(estimated),
+        fits={"u": fu, "v": fv},
+    )
+

@@ -1,0 +1,282 @@
+"""The ``halteres`` command: a thin layer over the library's functions."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import tempfile
+from enum import Enum
+from pathlib import Path
+import functools
+from collections.abc import Callable
+from typing import Annotated, Any, TypeVar
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from .errors import HalteresError
+
+app = typer.Typer(
+    no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+    help="Gyro-based camera-motion compensation and EMD optical flow for unsteady robots.",
+)
+simulate_app = typer.Typer(no_args_is_help=True, help="Write a simulated recording.")
+app.add_typer(simulate_app, name="simulate")
+console = Console()
+err_console = Console(stderr=True)
+
+
+class DerotateChoice(str, Enum):
+    none = "none"
+    exact = "exact"
+    thesis = "thesis"
+
+
+class ReferenceChoice(str, Enum):
+    pair = "pair"
+    sequence = "sequence"
+    smoothed = "smoothed"
+
+
+class ScaleChoice(str, Enum):
+    least_squares = "least_squares"
+    policy_gradient = "policy_gradient"
+
+
+class MethodChoice(str, Enum):
+    exact = "exact"
+    thesis = "thesis"
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _handled(fn: F) -> F:
+    """Bad input: one clear line on stderr and exit code 2, no traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except (HalteresError, OSError) as exc:
+            err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _progress() -> Progress:
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                    console=err_console, transient=True, disable=not err_console.is_terminal)
+
+
+@simulate_app.command("bar2d")
+@_handled
+def simulate_bar2d(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    duration_s: Annotated[float, typer.Option(help="Video length in s.")] = 4.0,
+    yaw_freq_hz: Annotated[float, typer.Option(help="Yaw oscillation frequency.")] = 3.0,
+    yaw_amplitude_deg: Annotated[float, typer.Option(help="Yaw oscillation amplitude.")] = 1.0,
+    pixel_noise: Annotated[float, typer.Option(help="Pixel noise std (intensity).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+) -> None:
+    """The thesis's 2D simulation: a white bar 50 cm away, camera yawing sinusoidally."""
+    from .io import save
+    from .sim import bar2d
+
+    with _progress() as p:
+        p.add_task("rendering bar2d", total=None)
+        rec = bar2d(duration_s=duration_s, yaw_freq_hz=yaw_freq_hz, yaw_amplitude_deg=yaw_amplitude_deg,
+                    pixel_noise=pixel_noise, seed=seed)
+        save(rec, out)
+    console.print(f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}")
+
+
+@app.command()
+@_handled
+def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")]) -> None:
+    """Durations, rates, sizes, clock span and gaps of a recording."""
+    from .io import load
+
+    rec = load(path)
+    T, H, W = rec.frames.shape
+    ft = rec.frame_time_s
+    gt = rec.gyro_time_s
+    table = Table(title=str(path), show_header=False)
+    fps = (T - 1) / (ft[-1] - ft[0]) if T > 1 else float("nan")
+    gyro_hz = (gt.size - 1) / (gt[-1] - gt[0])
+    table.add_row("source", str(rec.meta.get("source", "?")))
+    table.add_row("frames", f"{T} x {H} rows x {W} px, {fps:.3f} fps")
+    table.add_row("camera clock", f"{rec.row_time_s.min():.6f} .. {rec.row_time_s.max():.6f} s ({rec.duration_s:.3f} s)")
+    table.add_row("row readout", f"{np.mean(rec.row_time_s[:, -1] - rec.row_time_s[:, 0]) * 1e3:.3f} ms per frame")
+    table.add_row("gyro", f"{gt.size} samples, {gyro_hz:.1f} Hz, {gt[0]:.6f} .. {gt[-1]:.6f} s")
+    if T > 2:
+        d = np.diff(ft)
+        gaps = int((d > 1.5 * np.median(d)).sum())
+        table.add_row("frame gaps", f"{gaps} (intervals over 1.5x the median {np.median(d) * 1e3:.2f} ms)")
+    dg = np.diff(gt)
+    table.add_row("gyro gaps", f"{int((dg > 1.5 * np.median(dg)).sum())} (over 1.5x the median {np.median(dg) * 1e3:.3f} ms)")
+    table.add_row("gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((rec.gyro_rad_s**2).mean(axis=0))) + " rad/s")
+    table.add_row("ifov (x, y)", f"{rec.camera.ifov_x_rad:.6f}, {rec.camera.ifov_y_rad:.6f} rad")
+    table.add_row("mask", "none" if rec.mask is None else f"{rec.mask.mean() * 100:.1f}% valid")
+    table.add_row("truth", "yes" if rec.truth is not None else "no")
+    table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk, {rec.frames.nbytes / 1e6:.2f} MB of frames")
+    console.print(table)
+
+
+@app.command()
+@_handled
+def flow(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
+    derotate: Annotated[DerotateChoice, typer.Option(help="Derotation before the EMD.")] = DerotateChoice.none,
+    reference: Annotated[ReferenceChoice, typer.Option(help="Orientation the pairs are expressed in.")] = ReferenceChoice.pair,
+    levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
+) -> None:
+    """Integrated EMD flow of every frame pair, written as CSV."""
+    from .analysis import pair_time_s
+    from .derotate import derotated_flow
+    from .flow.emd import emd_flow, integrate, integrate_halves
+    from .io import load
+
+    rec = load(path)
+    rec.require_frames(2, "flow")
+    with _progress() as p:
+        p.add_task(f"EMD flow (derotate={derotate.value})", total=None)
+        if derotate is DerotateChoice.none:
+            f = emd_flow(rec, levels=levels)
+        else:
+            f = derotated_flow(rec, method=derotate.value, reference=reference.value, levels=levels)
+    u, v = integrate(f)
+    (ul, _), (ur, _) = integrate_halves(f)
+    t = pair_time_s(rec)
+    wz = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 2])
+    wy = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 1])
+    _atomic_csv(out, ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
+                np.column_stack([t, u, v, ul, ur, wz, wy]))
+    console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {u.std():.3f}, std v_int {v.std():.3f}")
+
+
+def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            w.writerows([[f"{x:.9g}" for x in row] for row in data])
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@app.command()
+@_handled
+def calibrate(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
+    method: Annotated[ScaleChoice, typer.Option(help="Scale fit.")] = ScaleChoice.least_squares,
+    still: Annotated[tuple[float, float] | None, typer.Option(help="Still interval START STOP (s) for the gyro bias.")] = None,
+) -> None:
+    """Fit the flow-to-gyro scale per axis (and the bias, given a still interval)."""
+    from .calibrate import calibrate as run
+    from .io import load
+
+    rec = load(path)
+    cal = run(rec, method=method.value, still_s=still)
+    table = Table(title=f"calibration of {path} ({cal.method})")
+    table.add_column("field")
+    table.add_column("value")
+    table.add_column("stderr")
+    table.add_column("source")
+    est = set(cal.estimated)
+    table.add_row("scale_u (rad/s per u_int)", f"{cal.scale_u:.6g}", f"{cal.stderr.scale_u:.2g}", f"fitted, {cal.evaluations['scale_u']} evaluations")
+    table.add_row("scale_v (rad/s per v_int)", f"{cal.scale_v:.6g}", f"{cal.stderr.scale_v:.2g}", f"fitted, {cal.evaluations['scale_v']} evaluations")
+    table.add_row("bias_rad_s", " ".join(f"{b:.5f}" for b in cal.bias_rad_s), " ".join(f"{b:.1g}" for b in cal.stderr.bias_rad_s),
+                  "fitted" if "bias_rad_s" in est else "assumed")
+    table.add_row("time_offset_s", f"{cal.time_offset_s:.6f}", "", "assumed")
+    table.add_row("ifov_x_rad, ifov_y_rad", f"{cal.ifov_x_rad:.6f}, {cal.ifov_y_rad:.6f}", "", "from the recording")
+    table.add_row("RMSE u vs yaw", f"{cal.fits['u'].rmse_unscaled:.4f} -> {cal.fits['u'].rmse_scaled:.4f} rad/s", "", "unscaled -> scaled")
+    table.add_row("RMSE v vs -pitch", f"{cal.fits['v'].rmse_unscaled:.4f} -> {cal.fits['v'].rmse_scaled:.4f} rad/s", "", "unscaled -> scaled")
+    console.print(table)
+
+
+@app.command("derotate")
+@_handled
+def derotate_cmd(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    method: Annotated[MethodChoice, typer.Option(help="Derotation method.")] = MethodChoice.exact,
+    reference: Annotated[ReferenceChoice, typer.Option(help="sequence or smoothed.")] = ReferenceChoice.sequence,
+) -> None:
+    """Write a recording with stabilised frames (invalid pixels masked)."""
+    from .derotate import derotate as run
+    from .io import load, save
+
+    rec = load(path)
+    if reference is ReferenceChoice.pair:
+        raise HalteresError("reference 'pair' applies to flow only; derotate takes 'sequence' or 'smoothed'")
+    with _progress() as p:
+        p.add_task(f"derotating ({method.value})", total=None)
+        der = run(rec, method=method.value, reference=reference.value)
+        save(der, out)
+    console.print(f"wrote {out}: {der.n_frames} frames, {der.mask.mean() * 100 if der.mask is not None else 100:.1f}% valid pixels")
+
+
+@app.command()
+@_handled
+def demo(out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out")) -> None:
+    """The thesis's bar2d experiment end to end: derotation, calibration, figures."""
+    from .demo import run_demo
+
+    with _progress() as p:
+        task = p.add_task("demo", total=None)
+        res = run_demo(out, step=lambda s: p.update(task, description=s))
+    table = Table(title="bar2d: yaw 3 Hz, 1 deg; 152 x 30 px at 25 Hz; gyro 1 kHz")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for r in res.rows:
+        table.add_row(r["quantity"], r["value"])
+    console.print(table)
+    for f in [*res.figures, res.table_path]:
+        console.print(f"wrote {f}")
+
+
+@app.command()
+@_handled
+def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7) -> None:
+    """Time per frame pair at 152 x 30: EMD, derotation, and OpenCV DIS / Farneback."""
+    from .bench import run_bench
+
+    with _progress() as p:
+        p.add_task("benchmarking", total=None)
+        rows = run_bench(repeats=repeats)
+    table = Table(title="time per frame pair, 152 x 30 px, one thread (median over repeats)")
+    table.add_column("method")
+    table.add_column("median (us)", justify="right")
+    table.add_column("IQR (us)", justify="right")
+    table.add_column("speed-up vs DIS", justify="right")
+    for r in rows:
+        table.add_row(r.name, f"{r.median_us:.1f}", f"{r.iqr_us:.1f}", "" if r.ratio_to_dis is None else f"{r.ratio_to_dis:.1f}x")
+    console.print(table)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    try:
+        app(args=argv, prog_name="halteres")
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    return 0
+
+
+def run() -> None:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    run()

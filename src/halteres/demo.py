@@ -1,0 +1,81 @@
+"""The built-in experiment: the thesis's 2D bar simulation end to end (``halteres demo``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import compare_flow_gyro
+from .calibrate import calibrate
+from .derotate import derotate, derotated_flow
+from .flow.emd import emd_flow, integrate
+from .report.figures import flow_gyro_figure
+from .sim import bar2d
+
+__all__ = ["DemoResult", "run_demo"]
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    rows: list[dict[str, str]]  # the printed table
+    figures: list[Path]
+    table_path: Path
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return f"{x:.{digits}f}"
+
+
+def run_demo(out_dir: Path, *, step: Callable[[str], None] = lambda _s: None) -> DemoResult:
+    """Simulate bar2d, derotate with both methods, calibrate both ways, write figures and a table."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    step("simulate bar2d (3 Hz, 1 deg yaw, 4 s)")
+    rec = bar2d()
+    step("EMD flow of the raw frames")
+    raw = emd_flow(rec)
+    u0, v0 = integrate(raw)
+    s0 = np.nansum(raw[..., 0], axis=(1, 2))
+    cmp0 = compare_flow_gyro(rec, u0, v0)
+    step("calibrate scale: least squares and policy gradient")
+    cal_ls = calibrate(rec, method="least_squares", flow=(u0, v0))
+    cal_pg = calibrate(rec, method="policy_gradient", flow=(u0, v0))
+    rows = [
+        {"quantity": "std u_int, no derotation", "value": _fmt(u0.std())},
+        {"quantity": "corr(u_int, gyro yaw), no derotation", "value": _fmt(cmp0.rho_u)},
+    ]
+    derot: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for method in ("exact", "thesis"):
+        step(f"derotate ({method}, pair reference) and EMD")
+        f = derotated_flow(rec, method=method, reference="pair")
+        u, v = integrate(f)
+        s = np.nansum(f[..., 0], axis=(1, 2))
+        derot[method] = (u, v)
+        rows += [
+            {"quantity": f"std u_int, {method} derotation", "value": _fmt(u.std())},
+            {"quantity": "  ratio to no derotation (thesis L2 norm)", "value": _fmt(u.std() / u0.std())},
+            {"quantity": "  ratio of std of raw sum(u) (no norm)", "value": _fmt(float(s.std() / s0.std()))},
+        ]
+    rows += [
+        {"quantity": "scale s_u, least squares", "value": f"{cal_ls.scale_u:.5f} +- {cal_ls.stderr.scale_u:.5f}"},
+        {"quantity": "scale s_u, policy gradient", "value": f"{cal_pg.scale_u:.5f} ({cal_pg.evaluations['scale_u']} evaluations)"},
+        {"quantity": "RMSE u vs yaw, unscaled -> scaled (rad/s)", "value": f"{cal_ls.fits['u'].rmse_unscaled:.3f} -> {cal_ls.fits['u'].rmse_scaled:.3f}"},
+    ]
+    step("figures")
+    # bar2d has no pitch motion, so no v scale can be fitted: the figures use s_u for both axes.
+    figs = [
+        flow_gyro_figure(rec, u0, v0, out_dir / "bar2d_raw.png", scale_u=cal_ls.scale_u, scale_v=cal_ls.scale_u,
+                         title="bar2d, no derotation (cf. thesis Fig. 4.11)"),
+    ]
+    der = derotate(rec, method="exact", reference="sequence")
+    figs.append(
+        flow_gyro_figure(der, *derot["exact"], out_dir / "bar2d_derotated.png",
+                         scale_u=cal_ls.scale_u, scale_v=cal_ls.scale_u,
+                         title="bar2d, exact per-row derotation (cf. thesis Fig. 4.12)")
+    )
+    table = out_dir / "summary.md"
+    lines = ["| quantity | value |", "|---|---|"] + [f"| {r['quantity'].strip()} | {r['value']} |" for r in rows]
+    table.write_text("\n".join(lines) + "\n")
+    return DemoResult(rows=rows, figures=figs, table_path=table)

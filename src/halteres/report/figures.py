@@ -1,0 +1,65 @@
+"""Figures in the style of the thesis's Figs. 4.9 to 4.12: one image row over time on top, the
+gyro and the scaled integrated flow below (yaw, pitch, roll)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from ..analysis import pair_time_s  # noqa: E402
+from ..recording import Recording  # noqa: E402
+
+__all__ = ["flow_gyro_figure"]
+
+
+def flow_gyro_figure(
+    rec: Recording,
+    u_int: NDArray[np.float64],
+    v_int: NDArray[np.float64],
+    path: str | os.PathLike[str],
+    *,
+    scale_u: float,
+    scale_v: float,
+    title: str,
+    row: int | None = None,
+) -> Path:
+    """Write the figure to ``path`` (PNG) and return the path.
+
+    ``row`` is the kept row shown over time (default: the middle one). Pitch flow is plotted as
+    ``-scale_v * v_int`` so that it lies on the pitch rate (image v is inverted w.r.t. pitch).
+    """
+    T, H, W = rec.frames.shape
+    r = H // 2 if row is None else int(row)
+    tf = rec.frame_time_s
+    tp = pair_time_s(rec)
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True, gridspec_kw={"height_ratios": [1.3, 1, 1, 1]})
+    img = rec.frames[:, r, :].T
+    axes[0].imshow(
+        img, aspect="auto", cmap="gray", origin="upper", vmin=0, vmax=max(255.0, float(img.max())),
+        extent=(tf[0], tf[-1], W - 0.5, -0.5), interpolation="nearest",
+    )
+    axes[0].set_ylabel(f"row {r}\npixel")
+    axes[0].set_title(title)
+    g = rec.gyro_time_s
+    sel = (g >= tf[0]) & (g <= tf[-1])
+    labels = [("yaw", 2, scale_u * u_int, "s_u u_int"), ("pitch", 1, -scale_v * v_int, "-s_v v_int"), ("roll", 0, None, "")]
+    for ax, (name, axis, flow, flabel) in zip(axes[1:], labels, strict=True):
+        ax.plot(g[sel], rec.gyro_rad_s[sel, axis], color="0.3", lw=1.0, label=f"gyro w_{'xyz'[axis]}")
+        if flow is not None:
+            ax.plot(tp, flow, color="tab:red", lw=1.2, marker=".", ms=3, label=flabel)
+        ax.set_ylabel(f"{name}\nrad/s")
+        ax.legend(loc="upper right", fontsize=8, frameon=False)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
