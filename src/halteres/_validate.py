@@ -13,7 +13,7 @@ from .errors import NonFiniteError, ShapeError, TimestampError
 def as_array(name: str, value: Any, *, ndim: int, dtype: type = np.float64) -> NDArray[Any]:
     """Convert ``value`` to an array of ``dtype`` and check its number of dimensions."""
     try:
-        arr = np.asarray(value, dtype=dtype)
+        arr: NDArray[Any] = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{name} must be a numeric array; got {type(value).__name__}") from exc
     if arr.ndim != ndim:
@@ -46,6 +46,5 @@ def check_increasing(name: str, t: NDArray[np.float64]) -> None:
         if not (d > 0).all():
             i = int(np.argmax(d <= 0))
             raise TimestampError(
-                f"{name} must be strictly increasing; {name}[{i + 1}] = {t[i + 1]!r} "
-                f"follows {name}[{i}] = {t[i]!r}"
+                f"{name} must be strictly increasing; {name}[{i + 1}] = {t[i + 1]!r} follows {name}[{i}] = {t[i]!r}"
             )

@@ -77,7 +77,9 @@ class FlowGyroComparison:
     n_samples: int
 
 
-def gyro_targets(rec: Recording, u_int: FloatArray, v_int: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def gyro_targets(
+    rec: Recording, u_int: FloatArray, v_int: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(u at gyro times, +w_z, v at gyro times, -w_y) over the flow's time span."""
     tp = pair_time_s(rec)
     u = as_array("u_int", u_int, ndim=1)

@@ -48,22 +48,26 @@ def run_bench(*, repeats: int = 7, duration_s: float = 4.0, seed: int = 0) -> li
     results: list[tuple[str, float, float]] = []
     core = "C core" if has_c_core() else "numpy"
     results.append((f"EMD + integration ({core})", *_time(lambda: emd_integrated(frames), pairs, repeats)))
+    slow_repeats = max(3, repeats // 2)
     for method in ("exact", "thesis"):
-        results.append(
-            (f"derotated_flow {method}, pair",
-             *_time(lambda m=method: derotated_flow(rec, method=m, reference="pair"), pairs, max(3, repeats // 2)))
-        )
+
+        def run_derotated(m: str = method) -> object:
+            return derotated_flow(rec, method=m, reference="pair")  # type: ignore[arg-type]
+
+        results.append((f"derotated_flow {method}, pair", *_time(run_derotated, pairs, slow_repeats)))
     try:
-        import cv2
+        import cv2  # type: ignore[import-not-found,unused-ignore]
+
+        have_cv2 = True
     except ImportError:
-        cv2 = None
+        have_cv2 = False
     dis_median = None
-    if cv2 is not None:
+    if have_cv2:
         cv2.setNumThreads(1)
         u8 = np.clip(frames, 0, 255).astype(np.uint8)
         pad = max(0, 32 - u8.shape[1])
         padded = np.pad(u8, ((0, 0), (0, pad), (0, 0)), mode="edge")
-        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)  # type: ignore[attr-defined,unused-ignore]
 
         def run_dis() -> None:
             for k in range(pairs):
@@ -76,7 +80,4 @@ def run_bench(*, repeats: int = 7, duration_s: float = 4.0, seed: int = 0) -> li
         dis_median, dis_iqr = _time(run_dis, pairs, repeats)
         results.append(("OpenCV DIS medium (padded to 32 rows)", dis_median, dis_iqr))
         results.append(("OpenCV Farneback", *_time(run_farneback, pairs, repeats)))
-    return [
-        BenchRow(name, med, iqr, None if dis_median is None else dis_median / med)
-        for name, med, iqr in results
-    ]
+    return [BenchRow(name, med, iqr, None if dis_median is None else dis_median / med) for name, med, iqr in results]

@@ -84,7 +84,9 @@ def fit_scale(
     n = u.size
     n_eff = n if effective_n is None else max(2, min(n, int(effective_n)))
     stderr = float(np.sqrt((resid @ resid) / max(n - 1, 1) / uu) * np.sqrt(n / n_eff))
-    return ScaleFit(scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w))
+    return ScaleFit(
+        scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w)
+    )
 
 
 @dataclass(frozen=True)
@@ -179,4 +181,3 @@ def calibrate(
         estimated=tuple(estimated),
         fits={"u": fu, "v": fv},
     )
-

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
+import functools
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-import functools
-from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
 
 import numpy as np
@@ -21,7 +21,9 @@ from rich.table import Table
 from .errors import HalteresError
 
 app = typer.Typer(
-    no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
     help="Gyro-based camera-motion compensation and EMD optical flow for unsteady robots.",
 )
 simulate_app = typer.Typer(no_args_is_help=True, help="Write a simulated recording.")
@@ -70,8 +72,14 @@ def _handled(fn: F) -> F:
 
 
 def _progress() -> Progress:
-    return Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                    console=err_console, transient=True, disable=not err_console.is_terminal)
+    return Progress(
+        SpinnerColumn(),
+        TextColumn("{task.description}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+        disable=not err_console.is_terminal,
+    )
 
 
 @simulate_app.command("bar2d")
@@ -90,8 +98,13 @@ def simulate_bar2d(
 
     with _progress() as p:
         p.add_task("rendering bar2d", total=None)
-        rec = bar2d(duration_s=duration_s, yaw_freq_hz=yaw_freq_hz, yaw_amplitude_deg=yaw_amplitude_deg,
-                    pixel_noise=pixel_noise, seed=seed)
+        rec = bar2d(
+            duration_s=duration_s,
+            yaw_freq_hz=yaw_freq_hz,
+            yaw_amplitude_deg=yaw_amplitude_deg,
+            pixel_noise=pixel_noise,
+            seed=seed,
+        )
         save(rec, out)
     console.print(f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}")
 
@@ -111,7 +124,9 @@ def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")
     gyro_hz = (gt.size - 1) / (gt[-1] - gt[0])
     table.add_row("source", str(rec.meta.get("source", "?")))
     table.add_row("frames", f"{T} x {H} rows x {W} px, {fps:.3f} fps")
-    table.add_row("camera clock", f"{rec.row_time_s.min():.6f} .. {rec.row_time_s.max():.6f} s ({rec.duration_s:.3f} s)")
+    table.add_row(
+        "camera clock", f"{rec.row_time_s.min():.6f} .. {rec.row_time_s.max():.6f} s ({rec.duration_s:.3f} s)"
+    )
     table.add_row("row readout", f"{np.mean(rec.row_time_s[:, -1] - rec.row_time_s[:, 0]) * 1e3:.3f} ms per frame")
     table.add_row("gyro", f"{gt.size} samples, {gyro_hz:.1f} Hz, {gt[0]:.6f} .. {gt[-1]:.6f} s")
     if T > 2:
@@ -119,8 +134,12 @@ def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")
         gaps = int((d > 1.5 * np.median(d)).sum())
         table.add_row("frame gaps", f"{gaps} (intervals over 1.5x the median {np.median(d) * 1e3:.2f} ms)")
     dg = np.diff(gt)
-    table.add_row("gyro gaps", f"{int((dg > 1.5 * np.median(dg)).sum())} (over 1.5x the median {np.median(dg) * 1e3:.3f} ms)")
-    table.add_row("gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((rec.gyro_rad_s**2).mean(axis=0))) + " rad/s")
+    table.add_row(
+        "gyro gaps", f"{int((dg > 1.5 * np.median(dg)).sum())} (over 1.5x the median {np.median(dg) * 1e3:.3f} ms)"
+    )
+    table.add_row(
+        "gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((rec.gyro_rad_s**2).mean(axis=0))) + " rad/s"
+    )
     table.add_row("ifov (x, y)", f"{rec.camera.ifov_x_rad:.6f}, {rec.camera.ifov_y_rad:.6f} rad")
     table.add_row("mask", "none" if rec.mask is None else f"{rec.mask.mean() * 100:.1f}% valid")
     table.add_row("truth", "yes" if rec.truth is not None else "no")
@@ -134,7 +153,9 @@ def flow(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
     derotate: Annotated[DerotateChoice, typer.Option(help="Derotation before the EMD.")] = DerotateChoice.none,
-    reference: Annotated[ReferenceChoice, typer.Option(help="Orientation the pairs are expressed in.")] = ReferenceChoice.pair,
+    reference: Annotated[
+        ReferenceChoice, typer.Option(help="Orientation the pairs are expressed in.")
+    ] = ReferenceChoice.pair,
     levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV."""
@@ -156,8 +177,11 @@ def flow(
     t = pair_time_s(rec)
     wz = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 2])
     wy = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 1])
-    _atomic_csv(out, ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
-                np.column_stack([t, u, v, ul, ur, wz, wy]))
+    _atomic_csv(
+        out,
+        ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
+        np.column_stack([t, u, v, ul, ur, wz, wy]),
+    )
     console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {u.std():.3f}, std v_int {v.std():.3f}")
 
 
@@ -179,7 +203,9 @@ def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
 def calibrate(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     method: Annotated[ScaleChoice, typer.Option(help="Scale fit.")] = ScaleChoice.least_squares,
-    still: Annotated[tuple[float, float] | None, typer.Option(help="Still interval START STOP (s) for the gyro bias.")] = None,
+    still: Annotated[
+        tuple[float, float] | None, typer.Option(help="Still interval START STOP (s) for the gyro bias.")
+    ] = None,
 ) -> None:
     """Fit the flow-to-gyro scale per axis (and the bias, given a still interval)."""
     from .calibrate import calibrate as run
@@ -193,14 +219,38 @@ def calibrate(
     table.add_column("stderr")
     table.add_column("source")
     est = set(cal.estimated)
-    table.add_row("scale_u (rad/s per u_int)", f"{cal.scale_u:.6g}", f"{cal.stderr.scale_u:.2g}", f"fitted, {cal.evaluations['scale_u']} evaluations")
-    table.add_row("scale_v (rad/s per v_int)", f"{cal.scale_v:.6g}", f"{cal.stderr.scale_v:.2g}", f"fitted, {cal.evaluations['scale_v']} evaluations")
-    table.add_row("bias_rad_s", " ".join(f"{b:.5f}" for b in cal.bias_rad_s), " ".join(f"{b:.1g}" for b in cal.stderr.bias_rad_s),
-                  "fitted" if "bias_rad_s" in est else "assumed")
+    table.add_row(
+        "scale_u (rad/s per u_int)",
+        f"{cal.scale_u:.6g}",
+        f"{cal.stderr.scale_u:.2g}",
+        f"fitted, {cal.evaluations['scale_u']} evaluations",
+    )
+    table.add_row(
+        "scale_v (rad/s per v_int)",
+        f"{cal.scale_v:.6g}",
+        f"{cal.stderr.scale_v:.2g}",
+        f"fitted, {cal.evaluations['scale_v']} evaluations",
+    )
+    table.add_row(
+        "bias_rad_s",
+        " ".join(f"{b:.5f}" for b in cal.bias_rad_s),
+        " ".join(f"{b:.1g}" for b in cal.stderr.bias_rad_s),
+        "fitted" if "bias_rad_s" in est else "assumed",
+    )
     table.add_row("time_offset_s", f"{cal.time_offset_s:.6f}", "", "assumed")
     table.add_row("ifov_x_rad, ifov_y_rad", f"{cal.ifov_x_rad:.6f}, {cal.ifov_y_rad:.6f}", "", "from the recording")
-    table.add_row("RMSE u vs yaw", f"{cal.fits['u'].rmse_unscaled:.4f} -> {cal.fits['u'].rmse_scaled:.4f} rad/s", "", "unscaled -> scaled")
-    table.add_row("RMSE v vs -pitch", f"{cal.fits['v'].rmse_unscaled:.4f} -> {cal.fits['v'].rmse_scaled:.4f} rad/s", "", "unscaled -> scaled")
+    table.add_row(
+        "RMSE u vs yaw",
+        f"{cal.fits['u'].rmse_unscaled:.4f} -> {cal.fits['u'].rmse_scaled:.4f} rad/s",
+        "",
+        "unscaled -> scaled",
+    )
+    table.add_row(
+        "RMSE v vs -pitch",
+        f"{cal.fits['v'].rmse_unscaled:.4f} -> {cal.fits['v'].rmse_scaled:.4f} rad/s",
+        "",
+        "unscaled -> scaled",
+    )
     console.print(table)
 
 
@@ -223,12 +273,15 @@ def derotate_cmd(
         p.add_task(f"derotating ({method.value})", total=None)
         der = run(rec, method=method.value, reference=reference.value)
         save(der, out)
-    console.print(f"wrote {out}: {der.n_frames} frames, {der.mask.mean() * 100 if der.mask is not None else 100:.1f}% valid pixels")
+    valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
+    console.print(f"wrote {out}: {der.n_frames} frames, {valid:.1f}% valid pixels")
 
 
 @app.command()
 @_handled
-def demo(out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out")) -> None:
+def demo(
+    out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out"),
+) -> None:
     """The thesis's bar2d experiment end to end: derotation, calibration, figures."""
     from .demo import run_demo
 
@@ -260,7 +313,9 @@ def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7)
     table.add_column("IQR (us)", justify="right")
     table.add_column("speed-up vs DIS", justify="right")
     for r in rows:
-        table.add_row(r.name, f"{r.median_us:.1f}", f"{r.iqr_us:.1f}", "" if r.ratio_to_dis is None else f"{r.ratio_to_dis:.1f}x")
+        table.add_row(
+            r.name, f"{r.median_us:.1f}", f"{r.iqr_us:.1f}", "" if r.ratio_to_dis is None else f"{r.ratio_to_dis:.1f}x"
+        )
     console.print(table)
 
 

@@ -60,20 +60,38 @@ def run_demo(out_dir: Path, *, step: Callable[[str], None] = lambda _s: None) ->
         ]
     rows += [
         {"quantity": "scale s_u, least squares", "value": f"{cal_ls.scale_u:.5f} +- {cal_ls.stderr.scale_u:.5f}"},
-        {"quantity": "scale s_u, policy gradient", "value": f"{cal_pg.scale_u:.5f} ({cal_pg.evaluations['scale_u']} evaluations)"},
-        {"quantity": "RMSE u vs yaw, unscaled -> scaled (rad/s)", "value": f"{cal_ls.fits['u'].rmse_unscaled:.3f} -> {cal_ls.fits['u'].rmse_scaled:.3f}"},
+        {
+            "quantity": "scale s_u, policy gradient",
+            "value": f"{cal_pg.scale_u:.5f} ({cal_pg.evaluations['scale_u']} evaluations)",
+        },
+        {
+            "quantity": "RMSE u vs yaw, unscaled -> scaled (rad/s)",
+            "value": f"{cal_ls.fits['u'].rmse_unscaled:.3f} -> {cal_ls.fits['u'].rmse_scaled:.3f}",
+        },
     ]
     step("figures")
     # bar2d has no pitch motion, so no v scale can be fitted: the figures use s_u for both axes.
     figs = [
-        flow_gyro_figure(rec, u0, v0, out_dir / "bar2d_raw.png", scale_u=cal_ls.scale_u, scale_v=cal_ls.scale_u,
-                         title="bar2d, no derotation (cf. thesis Fig. 4.11)"),
+        flow_gyro_figure(
+            rec,
+            u0,
+            v0,
+            out_dir / "bar2d_raw.png",
+            scale_u=cal_ls.scale_u,
+            scale_v=cal_ls.scale_u,
+            title="bar2d, no derotation (cf. thesis Fig. 4.11)",
+        ),
     ]
     der = derotate(rec, method="exact", reference="sequence")
     figs.append(
-        flow_gyro_figure(der, *derot["exact"], out_dir / "bar2d_derotated.png",
-                         scale_u=cal_ls.scale_u, scale_v=cal_ls.scale_u,
-                         title="bar2d, exact per-row derotation (cf. thesis Fig. 4.12)")
+        flow_gyro_figure(
+            der,
+            *derot["exact"],
+            out_dir / "bar2d_derotated.png",
+            scale_u=cal_ls.scale_u,
+            scale_v=cal_ls.scale_u,
+            title="bar2d, exact per-row derotation (cf. thesis Fig. 4.12)",
+        )
     )
     table = out_dir / "summary.md"
     lines = ["| quantity | value |", "|---|---|"] + [f"| {r['quantity'].strip()} | {r['value']} |" for r in rows]

@@ -10,7 +10,9 @@ sampling it bilinearly (subsampled sensor rows at their true vertical positions)
     Thesis section 4.3: for each row, shift the whole frame by that row's yaw and pitch angles,
     rotate the shifted frame by its roll angle about the image centre, resample the row. The
     angles are the per-axis integrated gyro (the thesis's angle signal) since the reference time.
-    It agrees with ``"exact"`` to first order in the angles.
+    It is the paraxial form of ``"exact"``: the two agree near the image centre, while towards
+    the edges of a wide field the uniform shift misses the pinhole's ``1 + tan^2`` stretch (15% of
+    the shift at the thesis board's edge, 0.39 rad off axis).
 
 References (which orientation the frames are expressed in), for a pair of frames ``k, k + 1``:
 
@@ -56,9 +58,7 @@ def _sample(
     P, H, W = frames.shape
     rows = camera.sensor_rows
     eps = 1e-9
-    valid = (
-        (cols >= -eps) & (cols <= W - 1 + eps) & (srows >= rows[0] - eps) & (srows <= rows[-1] + eps)
-    )
+    valid = (cols >= -eps) & (cols <= W - 1 + eps) & (srows >= rows[0] - eps) & (srows <= rows[-1] + eps)
     c = np.clip(cols, 0, W - 1)
     r = np.interp(np.clip(srows, rows[0], rows[-1]), rows, np.arange(H, dtype=float))
     c0 = np.minimum(np.floor(c).astype(np.intp), W - 2)
@@ -202,8 +202,14 @@ def derotated_flow(
             return emd_pairs(a, b, mask0=va, mask1=vb)
         flows = [emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]])) for k in range(len(a))]
         return np.concatenate(flows)
-    der = derotate(rec, method=method, reference=reference, bias_rad_s=bias_rad_s,
-                   time_offset_s=time_offset_s, smooth_cutoff_hz=smooth_cutoff_hz)
+    der = derotate(
+        rec,
+        method=method,
+        reference=reference,
+        bias_rad_s=bias_rad_s,
+        time_offset_s=time_offset_s,
+        smooth_cutoff_hz=smooth_cutoff_hz,
+    )
     return emd_flow(der, levels=levels)
 
 
@@ -240,8 +246,7 @@ def derotate(
             raise ShapeError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
         ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
-    frames, valid = warp_rows(rec.frames, rec.row_time_s, ref_t, rec.camera, traj, method=method,
-                              ref_rotations=ref_rot)
+    frames, valid = warp_rows(rec.frames, rec.row_time_s, ref_t, rec.camera, traj, method=method, ref_rotations=ref_rot)
     if rec.mask is not None:
         valid &= rec.mask
     meta: dict[str, Any] = dict(rec.meta)

@@ -32,9 +32,7 @@ _C1 = 0.5 - np.sqrt(3.0) / 6.0
 _C2 = 0.5 + np.sqrt(3.0) / 6.0
 
 
-def estimate_bias(
-    time_s: FloatArray, rate_rad_s: FloatArray, *, still_s: tuple[float, float]
-) -> FloatArray:
+def estimate_bias(time_s: FloatArray, rate_rad_s: FloatArray, *, still_s: tuple[float, float]) -> FloatArray:
     """Gyro bias as the mean rate over the still interval ``still_s = (start, stop)`` in s.
 
     Returns
@@ -169,9 +167,7 @@ def integrate_gyro(
     return Trajectory(time_s=t, rotations=_cumulative(steps), rate=spline, angle=spline.antiderivative())
 
 
-def trajectory(
-    rec: Recording, *, bias_rad_s: FloatArray | None = None, time_offset_s: float = 0.0
-) -> Trajectory:
+def trajectory(rec: Recording, *, bias_rad_s: FloatArray | None = None, time_offset_s: float = 0.0) -> Trajectory:
     """The camera trajectory of a recording, on the camera clock.
 
     ``time_offset_s`` follows :class:`halteres.Truth`: gyro stamps run that far ahead of the camera,

@@ -104,7 +104,7 @@ class Camera:
         ``cols`` are kept-row columns and ``srows`` sensor rows (broadcast together).
         """
         cols, srows = np.broadcast_arrays(np.asarray(cols, float), np.asarray(srows, float))
-        out = np.empty(cols.shape + (3,))
+        out = np.empty((*cols.shape, 3))
         out[..., 0] = 1.0
         out[..., 1] = -(cols - self.cx) * self.ifov_x_rad
         out[..., 2] = -(srows - self.cy) * self.ifov_y_rad
@@ -309,6 +309,5 @@ class Recording:
         tol = float(np.median(np.diff(self.gyro_time_s)))
         if t_s.min() < lo - tol or t_s.max() > hi + tol:
             raise TimestampError(
-                f"{what} spans [{t_s.min():.6f}, {t_s.max():.6f}] s but gyro_time_s covers only "
-                f"[{lo:.6f}, {hi:.6f}] s"
+                f"{what} spans [{t_s.min():.6f}, {t_s.max():.6f}] s but gyro_time_s covers only [{lo:.6f}, {hi:.6f}] s"
             )

@@ -139,7 +139,7 @@ def _upsample_flow(flow: FlowArray, level: int, shape: tuple[int, int]) -> FlowA
     # ((J + 0.5) * scale, (I + 0.5) * scale) in fine pixels.
     jj = (np.arange(Hf) + 0.5) / scale - 0.5
     ii = (np.arange(Wf) + 0.5) / scale - 0.5
-    P, Hc, Wc, _ = flow.shape
+    _P, Hc, Wc, _ = flow.shape
     jj = np.clip(jj, 0, Hc - 1)
     ii = np.clip(ii, 0, Wc - 1)
     j0 = np.minimum(np.floor(jj).astype(int), max(Hc - 2, 0))
@@ -194,9 +194,9 @@ def emd_flow(
         raise EmptyRecordingError(f"emd_flow needs at least 2 frames; got {arr.shape[0]}")
     if isinstance(levels, bool) or not isinstance(levels, int | np.integer) or levels < 1:
         raise ShapeError(f"levels must be a positive integer; got {levels!r}")
-    T, H, W = arr.shape
+    _T, H, W = arr.shape
     if min(H, W) < 2 ** (levels - 1) * 2:
-        raise ShapeError(f"levels={levels} needs frames of at least {2 ** levels} pixels; got {H} x {W}")
+        raise ShapeError(f"levels={levels} needs frames of at least {2**levels} pixels; got {H} x {W}")
     flow = emd_pairs(arr[:-1], arr[1:], mask0=None if m is None else m[:-1], mask1=None if m is None else m[1:])
     if levels == 1:
         return flow
@@ -295,9 +295,9 @@ def _integrate_component(comp: NDArray[Any], l2: bool) -> NDArray[np.float64]:
         c[bad] = clean
         total[bad] = clean.sum(axis=1, dtype=np.float64)
     if not l2:
-        return total
+        return np.asarray(total, dtype=np.float64)
     norm = np.sqrt(np.einsum("ij,ij->i", c, c).astype(np.float64))
-    out = np.zeros_like(total)
+    out: NDArray[np.float64] = np.zeros_like(total, dtype=np.float64)
     nz = norm > 0
     out[nz] = total[nz] / norm[nz]
     return out

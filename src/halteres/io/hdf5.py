@@ -103,7 +103,9 @@ def load(path: str | os.PathLike[str]) -> Recording:
         if schema != SCHEMA:
             raise FormatError(f"file {str(path)!r} has schema {schema!r}, expected {SCHEMA!r}")
         version = f.attrs.get("version")
-        if version is None or int(version) > VERSION or int(version) < 1:
+        if isinstance(version, np.generic):
+            version = version.item()
+        if not isinstance(version, int) or version > VERSION or version < 1:
             raise FormatError(f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}")
         try:
             return _read_recording(f)

@@ -9,12 +9,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
 
-from ..analysis import pair_time_s  # noqa: E402
-from ..recording import Recording  # noqa: E402
+from ..analysis import pair_time_s
+from ..recording import Recording
 
 __all__ = ["flow_gyro_figure"]
 
@@ -35,21 +35,31 @@ def flow_gyro_figure(
     ``row`` is the kept row shown over time (default: the middle one). Pitch flow is plotted as
     ``-scale_v * v_int`` so that it lies on the pitch rate (image v is inverted w.r.t. pitch).
     """
-    T, H, W = rec.frames.shape
+    _T, H, W = rec.frames.shape
     r = H // 2 if row is None else int(row)
     tf = rec.frame_time_s
     tp = pair_time_s(rec)
     fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True, gridspec_kw={"height_ratios": [1.3, 1, 1, 1]})
     img = rec.frames[:, r, :].T
     axes[0].imshow(
-        img, aspect="auto", cmap="gray", origin="upper", vmin=0, vmax=max(255.0, float(img.max())),
-        extent=(tf[0], tf[-1], W - 0.5, -0.5), interpolation="nearest",
+        img,
+        aspect="auto",
+        cmap="gray",
+        origin="upper",
+        vmin=0,
+        vmax=max(255.0, float(img.max())),
+        extent=(tf[0], tf[-1], W - 0.5, -0.5),
+        interpolation="nearest",
     )
     axes[0].set_ylabel(f"row {r}\npixel")
     axes[0].set_title(title)
     g = rec.gyro_time_s
     sel = (g >= tf[0]) & (g <= tf[-1])
-    labels = [("yaw", 2, scale_u * u_int, "s_u u_int"), ("pitch", 1, -scale_v * v_int, "-s_v v_int"), ("roll", 0, None, "")]
+    labels = [
+        ("yaw", 2, scale_u * u_int, "s_u u_int"),
+        ("pitch", 1, -scale_v * v_int, "-s_v v_int"),
+        ("roll", 0, None, ""),
+    ]
     for ax, (name, axis, flow, flabel) in zip(axes[1:], labels, strict=True):
         ax.plot(g[sel], rec.gyro_rad_s[sel, axis], color="0.3", lw=1.0, label=f"gyro w_{'xyz'[axis]}")
         if flow is not None:

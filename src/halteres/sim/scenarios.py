@@ -93,7 +93,7 @@ def bar2d(
     """
     fps = _positive("fps", fps)
     duration_s = _positive("duration_s", duration_s)
-    n_frames = int(round(duration_s * fps))
+    n_frames = round(duration_s * fps)
     if n_frames < 2:
         raise ShapeError(f"duration_s * fps must give at least 2 frames; got {duration_s * fps:.3f}")
     if isinstance(supersample, bool) or int(supersample) != supersample or supersample < 1:
@@ -124,8 +124,12 @@ def bar2d(
             gyro_time_s=gyro_t,
             gyro_rad_s=rates,
             camera=camera,
-            meta={"source": "halteres.sim.bar2d", "yaw_freq_hz": float(yaw_freq_hz),
-                  "yaw_amplitude_deg": float(yaw_amplitude_deg), "seed": int(seed)},
+            meta={
+                "source": "halteres.sim.bar2d",
+                "yaw_freq_hz": float(yaw_freq_hz),
+                "yaw_amplitude_deg": float(yaw_amplitude_deg),
+                "seed": int(seed),
+            },
         )
 
     smooth = make(np.zeros_like(yaw), np.zeros_like(true_rate), 0.0)

@@ -1,0 +1,39 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import halteres as ht
+
+SHARED_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def bar() -> ht.Recording:
+    """The thesis's bar2d at its defaults (seed 0): 100 frames, 3 Hz, 1 deg yaw."""
+    return ht.sim.bar2d()
+
+
+def small_recording(T: int = 4, H: int = 6, W: int = 8, seed: int = 0) -> ht.Recording:
+    rng = np.random.default_rng(seed)
+    cam = ht.Camera(
+        width=W,
+        height=H,
+        ifov_x_rad=0.005,
+        ifov_y_rad=0.005,
+        sensor_rows=np.arange(H, dtype=float),
+        cx=(W - 1) / 2,
+        cy=(H - 1) / 2,
+    )
+    row_t = np.arange(T)[:, None] * 0.04 + np.arange(H)[None, :] * 1e-3
+    gt = np.arange(0, T * 0.04 + 0.01, 1e-3)
+    return ht.Recording(
+        frames=rng.random((T, H, W)).astype(np.float32) * 255,
+        row_time_s=row_t,
+        gyro_time_s=gt,
+        gyro_rad_s=rng.normal(0, 0.1, (gt.size, 3)),
+        camera=cam,
+        meta={"source": "test"},
+    )

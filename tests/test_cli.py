@@ -1,0 +1,56 @@
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from halteres.cli import main
+
+
+@pytest.fixture(scope="module")
+def run_h5(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cli") / "run.h5"
+    assert main(["simulate", "bar2d", "-o", str(path), "--duration-s", "2"]) == 0
+    return path
+
+
+def test_info_flow_calibrate_derotate(run_h5: Path, tmp_path: Path, capsys):
+    assert main(["info", str(run_h5)]) == 0
+    assert "50 x 30 rows x 152 px" in capsys.readouterr().out
+    for mode in ("none", "exact", "thesis"):
+        out = tmp_path / f"flow_{mode}.csv"
+        assert main(["flow", str(run_h5), "--derotate", mode, "-o", str(out)]) == 0
+        rows = list(csv.DictReader(out.read_text().splitlines()))
+        assert len(rows) == 49
+        assert set(rows[0]) >= {"time_s", "u_int", "v_int", "gyro_z_rad_s"}
+    assert main(["calibrate", str(run_h5), "--method", "policy_gradient"]) == 0
+    assert "scale_u" in capsys.readouterr().out
+    out = tmp_path / "der.h5"
+    assert main(["derotate", str(run_h5), "-o", str(out), "--method", "thesis"]) == 0
+    assert out.is_file()
+
+
+def test_bad_input_exits_nonzero_with_one_line(tmp_path: Path, capsys):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 50)
+    out = tmp_path / "flow.csv"
+    assert main(["flow", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "bad.h5" in err and "Traceback" not in err
+    assert not out.exists()
+    assert main(["info", str(tmp_path / "missing.h5")]) == 2
+    assert "not a file" in capsys.readouterr().err
+
+
+def test_unknown_choice_is_a_usage_error(run_h5: Path, tmp_path: Path):
+    assert main(["flow", str(run_h5), "--derotate", "bogus", "-o", str(tmp_path / "x.csv")]) != 0
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_demo_writes_figures_and_table(tmp_path: Path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    out = capsys.readouterr().out
+    assert "std u_int, exact derotation" in out
+    for name in ("bar2d_raw.png", "bar2d_derotated.png", "summary.md"):
+        assert (tmp_path / "demo" / name).stat().st_size > 0
