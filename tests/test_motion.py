@@ -52,7 +52,7 @@ def test_constant_rate_is_exact_and_relative_rotation():
 def test_bias_from_still_interval_and_removal():
     t = np.arange(0, 3, 1e-3)
     rng = np.random.default_rng(0)
-    w = [*rng.normal(0, 0.01, (t.size, 3)), 0.02, -0.01, 0.005]
+    w = rng.normal(0, 0.01, (t.size, 3)) + np.array([0.02, -0.01, 0.005])
     w[t > 1.0] += [1.0, 2.0, 3.0]  # moving after 1 s
     b = estimate_bias(t, w, still_s=(0.0, 1.0))
     np.testing.assert_allclose(b, [0.02, -0.01, 0.005], atol=2e-3)
