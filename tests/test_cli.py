@@ -54,3 +54,14 @@ def test_demo_writes_figures_and_table(tmp_path: Path, capsys):
     assert "std u_int, exact derotation" in out
     for name in ("bar2d_raw.png", "bar2d_derotated.png", "summary.md"):
         assert (tmp_path / "demo" / name).stat().st_size > 0
+
+
+def test_bench_table_prints(capsys):
+    from halteres.bench import run_bench
+
+    rows = run_bench(repeats=1, duration_s=0.4)
+    names = [r.name for r in rows]
+    assert any(n.startswith("EMD + integration") for n in names)
+    assert any("derotated_flow exact" in n for n in names)
+    assert any("DIS medium" in n for n in names)  # opencv-python-headless is a test dependency
+    assert all(r.median_us > 0 for r in rows)
