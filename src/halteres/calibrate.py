@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .analysis import gyro_targets, rmse
 from .errors import EmptyRecordingError, ShapeError, check_choice
-from .flow.emd import emd_flow, emd_integrated, integrate
+from .flow.emd import emd_integrated
 from .motion import estimate_bias
 from .optim import policy_gradient
 from .recording import Recording
@@ -158,7 +158,7 @@ def calibrate(
         bias_se = rec.gyro_rad_s[sel].std(axis=0, ddof=1) / np.sqrt(sel.sum())
         estimated.append("bias_rad_s")
     if flow is None:
-        u_int, v_int = integrate(emd_flow(rec)) if rec.mask is not None else emd_integrated(rec)
+        u_int, v_int = emd_integrated(rec)  # honours rec.mask
     else:
         u_int, v_int = flow
     ug, wz, vg, mwy = gyro_targets(rec, u_int, v_int)

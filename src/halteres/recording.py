@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._validate import as_array, check_finite, check_increasing, check_shape
-from .errors import EmptyRecordingError, ShapeError, TimestampError
+from .errors import EmptyRecordingError, ShapeError
 
 __all__ = ["Camera", "Pose", "Recording", "Truth"]
 
@@ -303,11 +303,3 @@ class Recording:
     def require_frames(self, n: int, what: str) -> None:
         if self.n_frames < n:
             raise EmptyRecordingError(f"{what} needs at least {n} frames; the recording has {self.n_frames}")
-
-    def check_gyro_covers(self, t_s: FloatArray, *, what: str = "row_time_s") -> None:
-        lo, hi = self.gyro_time_s[0], self.gyro_time_s[-1]
-        tol = float(np.median(np.diff(self.gyro_time_s)))
-        if t_s.min() < lo - tol or t_s.max() > hi + tol:
-            raise TimestampError(
-                f"{what} spans [{t_s.min():.6f}, {t_s.max():.6f}] s but gyro_time_s covers only [{lo:.6f}, {hi:.6f}] s"
-            )

@@ -233,7 +233,7 @@ def emd_integrated(frames: Recording | NDArray[Any]) -> tuple[NDArray[np.float64
 
     Parameters
     ----------
-    frames : ndarray, shape (T, H, W), or Recording without a mask
+    frames : ndarray, shape (T, H, W), or Recording (a mask makes it take the field path)
 
     Returns
     -------
