@@ -43,9 +43,14 @@ def test_bad_input_exits_nonzero_with_one_line(tmp_path: Path, capsys):
     assert "not a file" in capsys.readouterr().err
 
 
-def test_unknown_choice_is_a_usage_error(run_h5: Path, tmp_path: Path):
-    assert main(["flow", str(run_h5), "--derotate", "bogus", "-o", str(tmp_path / "x.csv")]) != 0
+def test_unknown_choice_is_a_usage_error(run_h5: Path, tmp_path: Path, capsys):
+    assert main(["flow", str(run_h5), "--derotate", "bogus", "-o", str(tmp_path / "x.csv")]) == 2
     assert not (tmp_path / "x.csv").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("error:") and "bogus" in err[0]
+    assert main(["simulate", "bar2d"]) == 2  # missing -o
+    assert "--out" in capsys.readouterr().err
 
 
 def test_demo_writes_figures_and_table(tmp_path: Path, capsys):
