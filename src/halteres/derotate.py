@@ -61,8 +61,8 @@ def _sample(
     valid = (cols >= -eps) & (cols <= W - 1 + eps) & (srows >= rows[0] - eps) & (srows <= rows[-1] + eps)
     c = np.clip(cols, 0, W - 1)
     r = np.interp(np.clip(srows, rows[0], rows[-1]), rows, np.arange(H, dtype=float))
-    c0 = np.minimum(np.floor(c).astype(np.intp), W - 2)
-    r0 = np.minimum(np.floor(r).astype(np.intp), H - 2)
+    c0 = np.minimum(c.astype(np.intp), W - 2)  # truncation is floor: c, r >= 0
+    r0 = np.minimum(r.astype(np.intp), H - 2)
     fc = (c - c0).astype(np.float32)
     fr = (r - r0).astype(np.float32)
     base = (np.arange(P, dtype=np.intp) * (H * W))[:, None, None] + r0 * W + c0
@@ -71,7 +71,7 @@ def _sample(
     bot = flat[base + W] * (1 - fc) + flat[base + W + 1] * fc
     out = top * (1 - fr) + bot * fr
     out[~valid] = 0.0
-    return out.astype(np.float32), valid
+    return out.astype(np.float32, copy=False), valid
 
 
 def warp_rows(
@@ -110,13 +110,16 @@ def warp_rows(
     srows = camera.sensor_rows[None, :, None]
     if method == "exact":
         R_ref = traj.at(ref_time_s) if ref_rotations is None else ref_rotations
-        R_ref_rows = Rotation.from_quat(np.repeat(R_ref.as_quat(), H, axis=0))
-        R_rel = R_ref_rows.inv() * traj.at(row_time_s)  # camera at row time, in reference axes
-        rays = camera.rays(np.broadcast_to(cols, (P, H, W)), np.broadcast_to(srows, (P, H, W)))
-        # A reference ray d is seen by the camera at row time as R_rel^T d.
-        mats = R_rel.inv().as_matrix().reshape(P, H, 3, 3)
-        d_t = np.einsum("phij,phwj->phwi", mats, rays)
-        src_c, src_s, front = camera.project(d_t)
+        # A reference ray d is seen by the camera at row time as R_rel^T d, with
+        # R_rel = R_ref^T R_row; so M = R_rel^T = R_row^T R_ref, one matrix per row.
+        R_row = traj.at(row_time_s).as_matrix().reshape(P, H, 3, 3)
+        # float32 is ample here: 1e-5 px at 150 px.
+        M = np.einsum("phji,pjk->phik", R_row, R_ref.as_matrix().reshape(P, 3, 3)).astype(np.float32)
+        # Reference rays are (1, y(column), z(row)): apply M component by component.
+        y = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
+        z = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
+        d_x, d_y, d_z = (M[:, :, i, 0, None] + M[:, :, i, 1, None] * y + M[:, :, i, 2, None] * z for i in range(3))
+        src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         out, valid = _sample(frames, camera, src_c, src_s)
         valid &= front
         out[~front] = 0.0

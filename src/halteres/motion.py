@@ -70,15 +70,28 @@ def _magnus(w1: FloatArray, w2: FloatArray, h: FloatArray) -> FloatArray:
     return np.asarray(0.5 * hh * (w1 + w2) + (np.sqrt(3.0) / 12.0) * hh**2 * np.cross(w1, w2))
 
 
+def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton product of scalar-last quaternions (..., 4), the composition ``a * b``."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
 def _cumulative(steps: Rotation) -> Rotation:
     """Inclusive prefix product ``steps[0] * steps[1] * ... * steps[n]`` (Hillis-Steele scan)."""
     q = steps.as_quat()
     n = len(q)
     d = 1
     while d < n:
-        left = Rotation.from_quat(q[:-d])
-        right = Rotation.from_quat(q[d:])
-        q = np.concatenate([q[:d], (left * right).as_quat()])
+        q = np.concatenate([q[:d], _quat_mul(q[:-d], q[d:])])
         d *= 2
     return Rotation.from_quat(q)
 
@@ -94,6 +107,10 @@ class Trajectory:
     rotations: Rotation
     rate: CubicSpline
     angle: Any  # the spline's antiderivative: per-axis integrated angle since time_s[0]
+
+    @property
+    def _quats(self) -> FloatArray:
+        return np.asarray(self.rotations.as_quat())
 
     def _check(self, t: FloatArray) -> None:
         tol = float(np.median(np.diff(self.time_s)))
@@ -123,8 +140,8 @@ class Trajectory:
         h = t - self.time_s[k]
         w1 = self.rate(self.time_s[k] + _C1 * h)
         w2 = self.rate(self.time_s[k] + _C2 * h)
-        step = Rotation.from_rotvec(_magnus(w1, w2, h))
-        return self.rotations[k] * step
+        step = Rotation.from_rotvec(_magnus(w1, w2, h)).as_quat()
+        return Rotation.from_quat(_quat_mul(self._quats[k], step))
 
     def relative(self, t_from_s: FloatArray, t_to_s: FloatArray) -> Rotation:
         """``R(t_from)^T R(t_to)``, broadcast over matching flattened times."""

@@ -115,11 +115,16 @@ class Camera:
 
         Returns the column, the sensor row, and whether the direction lies in front of the camera.
         """
-        x = d[..., 0]
+        return self.project_xyz(d[..., 0], d[..., 1], d[..., 2])
+
+    def project_xyz(
+        self, x: FloatArray, y: FloatArray, z: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """:meth:`project` with the direction given as its three components (broadcast)."""
         front = x > 1e-12
         xs = np.where(front, x, 1.0)
-        cols = self.cx - d[..., 1] / xs / self.ifov_x_rad
-        srows = self.cy - d[..., 2] / xs / self.ifov_y_rad
+        cols = self.cx - y / xs / self.ifov_x_rad
+        srows = self.cy - z / xs / self.ifov_y_rad
         return cols, srows, front
 
     def to_dict(self) -> dict[str, Any]:
