@@ -116,9 +116,11 @@ def warp_rows(
         # float32 is ample here: 1e-5 px at 150 px.
         M = np.einsum("phji,pjk->phik", R_row, R_ref.as_matrix().reshape(P, 3, 3)).astype(np.float32)
         # Reference rays are (1, y(column), z(row)): apply M component by component.
-        y = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
-        z = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
-        d_x, d_y, d_z = (M[:, :, i, 0, None] + M[:, :, i, 1, None] * y + M[:, :, i, 2, None] * z for i in range(3))
+        ray_y = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
+        ray_z = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
+        d_x, d_y, d_z = (
+            M[:, :, i, 0, None] + M[:, :, i, 1, None] * ray_y + M[:, :, i, 2, None] * ray_z for i in range(3)
+        )
         src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         out, valid = _sample(frames, camera, src_c, src_s)
         valid &= front
