@@ -17,7 +17,15 @@ from ._validate import as_array, check_increasing, check_shape
 from .errors import EmptyRecordingError, ShapeError
 from .recording import Recording
 
-__all__ = ["FlowGyroComparison", "compare_flow_gyro", "correlation", "flow_at_gyro", "pair_time_s", "rmse"]
+__all__ = [
+    "FlowGyroComparison",
+    "compare_flow_gyro",
+    "correlation",
+    "flow_at_gyro",
+    "pair_time_s",
+    "rate_spectrum",
+    "rmse",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,3 +111,42 @@ def compare_flow_gyro(
         rmse_v=rmse(scale_v * vg, mwy),
         n_samples=int(ug.size),
     )
+
+
+def rate_spectrum(
+    time_s: FloatArray, rate_rad_s: FloatArray, *, discard_s: float = 1.0
+) -> tuple[FloatArray, FloatArray]:
+    """Amplitude spectrum of body rates, as thesis section 2.3 computes it.
+
+    The leading ``discard_s`` seconds are dropped (transients), the rest is resampled onto a
+    uniform grid at the median sample interval if it is not uniform already, passed through a
+    Hann window and Fourier transformed. Amplitudes are scaled so that a sinusoid of amplitude
+    ``a`` gives a peak of about ``a``.
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (N,)
+    rate_rad_s : ndarray, shape (N, 3)
+
+    Returns
+    -------
+    freq_hz : ndarray, shape (F,)
+    amplitude_rad_s : ndarray, shape (F, 3)
+    """
+    t = as_array("time_s", time_s, ndim=1)
+    w = as_array("rate_rad_s", rate_rad_s, ndim=2)
+    check_shape("rate_rad_s", w, (t.size, 3))
+    check_increasing("time_s", t)
+    keep = t >= t[0] + float(discard_s)
+    if keep.sum() < 16:
+        raise EmptyRecordingError(
+            f"rate_spectrum needs at least 16 samples after discard_s = {discard_s!r}; got {int(keep.sum())}"
+        )
+    t, w = t[keep], w[keep]
+    dt = float(np.median(np.diff(t)))
+    if not np.allclose(np.diff(t), dt, rtol=1e-6, atol=0.0):
+        grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
+        w = np.stack([np.interp(grid, t, w[:, j]) for j in range(3)], axis=-1)
+    window = np.hanning(w.shape[0])
+    spec = np.abs(np.fft.rfft(w * window[:, None], axis=0)) * 2.0 / window.sum()
+    return np.asarray(np.fft.rfftfreq(w.shape[0], dt), dtype=float), np.asarray(spec, dtype=float)

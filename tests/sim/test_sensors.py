@@ -1,0 +1,105 @@
+"""Sensor models against their datasheet figures and the clock convention.
+
+Tolerances
+----------
+- 5% on the gyro's noise std: 5000 samples estimate a std to about 1%, and quantisation at
+  1/14.375 deg/s adds about 1% of variance.
+- 2e-3 rad/s on the filtered sinusoid: a 2nd-order Butterworth at 196 Hz shifts a 5 Hz signal by
+  its group delay and attenuates it by under 1e-4; linear interpolation from 8 kHz adds ~1e-5.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import halteres as ht
+from halteres.errors import ShapeError
+
+DEG = np.pi / 180
+
+
+def rate_fn(t):
+    out = np.zeros((t.size, 3))
+    out[:, 0] = 2.0 * np.sin(2 * np.pi * 5.0 * t)
+    out[:, 2] = 0.5 * np.cos(2 * np.pi * 3.0 * t)
+    return out
+
+
+def test_ideal_gyro_records_the_true_rate_and_offset_moves_the_clock():
+    gyro = ht.sim.GyroModel.ideal()
+    stamps = gyro.timestamps(0.0, 1.0)
+    np.testing.assert_array_equal(gyro.measure(stamps, rate_fn, np.random.default_rng(0)), rate_fn(stamps))
+    shifted = ht.sim.GyroModel(**{**gyro.__dict__, "time_offset_s": 0.005})
+    stamps = shifted.timestamps(0.0, 1.0)
+    assert stamps[0] == pytest.approx(0.005)
+    # the sample stamped t measured the rate at camera time t - offset
+    np.testing.assert_allclose(shifted.measure(stamps, rate_fn, np.random.default_rng(0)), rate_fn(stamps - 0.005))
+
+
+def test_itg3200_defaults_noise_bias_quantisation():
+    gyro = ht.sim.GyroModel(bias_walk_rad_s2=0.0)
+    stamps = gyro.timestamps(0.0, 5.0)
+    still = gyro.measure(stamps, lambda t: np.zeros((t.size, 3)), np.random.default_rng(1))
+    lsb = DEG / 14.375
+    np.testing.assert_allclose(still / lsb, np.rint(still / lsb), atol=1e-9)  # whole LSBs
+    # white noise 0.03 deg/s/sqrt(Hz) through a 2nd-order Butterworth at 196 Hz, whose
+    # noise-equivalent bandwidth is (pi/4) / sin(pi/4) * 196 Hz
+    expected = 0.03 * DEG * np.sqrt(np.pi / 4 / np.sin(np.pi / 4) * 196.0)
+    np.testing.assert_allclose(still.std(axis=0), expected, rtol=0.05)
+    np.testing.assert_allclose(still.mean(axis=0), gyro.bias_rad_s, atol=4 * expected / np.sqrt(still.shape[0] / 10))
+
+
+def test_lowpass_delays_by_its_group_delay_and_saturation_clips():
+    gyro = ht.sim.GyroModel(
+        noise_density_rad_s=0.0, bias_rad_s=(0.0, 0.0, 0.0), bias_walk_rad_s2=0.0, lsb_per_deg_s=0.0
+    )
+    delay = gyro.filter_delay_s()
+    assert delay == pytest.approx(np.sqrt(2) / (2 * np.pi * 196.0), rel=0.02)  # 1.15 ms
+    stamps = gyro.timestamps(0.0, 1.0)
+    got = gyro.measure(stamps, rate_fn, np.random.default_rng(0))
+    np.testing.assert_allclose(got, rate_fn(stamps - delay), atol=2e-3)
+    sat = ht.sim.GyroModel.ideal()
+    sat = ht.sim.GyroModel(**{**sat.__dict__, "range_deg_s": 2000.0, "scale_error": 0.05})
+    fast = sat.measure(stamps, lambda t: np.full((t.size, 3), 50.0), np.random.default_rng(0))
+    np.testing.assert_allclose(fast, 2000 * DEG)  # 50 rad/s is past +-2000 deg/s
+    slow = sat.measure(stamps, rate_fn, np.random.default_rng(0))
+    np.testing.assert_allclose(slow, 1.05 * rate_fn(stamps))
+
+
+def test_camera_model_row_times_quantisation_noise():
+    model = ht.sim.CameraModel(pixel_noise=2.0)
+    t = model.row_times(3, start_s=0.1)
+    assert t.shape == (3, 30)
+    np.testing.assert_allclose(np.diff(t, axis=1), 5e-4)
+    np.testing.assert_allclose(np.diff(t[:, 0]), 0.04)
+    flat = np.full((200, 30, 152), 100.4, dtype=np.float32)
+    img = model.expose(flat, np.random.default_rng(0))
+    np.testing.assert_array_equal(img, np.rint(img))
+    assert img.std() == pytest.approx(2.0, rel=0.05)
+    clipped = model.expose(np.full((1, 30, 152), 300.0, dtype=np.float32), np.random.default_rng(0))
+    assert clipped.max() == 255.0
+    with pytest.raises(ShapeError, match="row_period_s"):
+        ht.sim.CameraModel(row_period_s=0.002)  # 30 rows of 2 ms do not fit in 40 ms
+
+
+def test_mocap_rate_and_noise():
+    mocap = ht.sim.MocapModel(rate_hz=100.0, position_noise_m=1e-3)
+    pose = mocap.measure(
+        0.0,
+        2.0,
+        lambda t: (np.zeros((t.size, 3)), np.broadcast_to(np.eye(3), (t.size, 3, 3))),
+        np.random.default_rng(0),
+    )
+    assert pose.time_s.size == 201
+    assert pose.position_m.std() == pytest.approx(1e-3, rel=0.1)
+    np.testing.assert_allclose(np.linalg.norm(pose.orientation_wxyz, axis=1), 1.0)
+
+
+def test_gyro_model_rejects_bad_values():
+    with pytest.raises(ShapeError, match="bias_rad_s"):
+        ht.sim.GyroModel(bias_rad_s=(0.0, 0.0))  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="lowpass_hz"):
+        ht.sim.GyroModel(lowpass_hz=5000.0)
+    with pytest.raises(ShapeError, match="rate_hz"):
+        ht.sim.GyroModel(rate_hz=float("nan"))
