@@ -3,8 +3,10 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+import halteres as ht
 from halteres.cli import main
 
 
@@ -57,8 +59,11 @@ def test_demo_writes_figures_and_table(tmp_path: Path, capsys):
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
     out = capsys.readouterr().out
     assert "std u_int, exact derotation" in out
-    for name in ("bar2d_raw.png", "bar2d_derotated.png", "summary.md"):
+    assert "legged" in out and "dolly" in out  # the looming table
+    for name in ("bar2d_raw.png", "bar2d_derotated.png", "looming_legged.png", "looming_dolly.png", "summary.md"):
         assert (tmp_path / "demo" / name).stat().st_size > 0
+    summary = (tmp_path / "demo" / "summary.md").read_text()
+    assert "| legged | -130.0 |" in summary
 
 
 def test_bench_table_prints(capsys):
@@ -70,3 +75,29 @@ def test_bench_table_prints(capsys):
     assert any("derotated_flow exact" in n for n in names)
     assert any("DIS medium" in n for n in names)  # opencv-python-headless is a test dependency
     assert all(r.median_us > 0 for r in rows)
+
+
+def test_render_bench_reports_both_sampling_rates():
+    from halteres.bench import run_render_bench
+
+    rows = run_render_bench(repeats=1, n_frames=3)
+    assert [r.rays_per_pixel for r in rows] == [4, 16]
+    assert all(r.fps > 0 for r in rows)
+
+
+def test_simulate_looming_and_translation(tmp_path: Path, capsys):
+    out = tmp_path / "loom.h5"
+    args = ["simulate", "looming", "-o", str(out), "--platform", "dolly", "--start-distance-m", "0.15"]
+    assert main([*args, "--supersample", "1", "--ideal-gyro"]) == 0
+    rec = ht.load(out)
+    assert rec.meta["platform"] == "dolly" and rec.truth.smooth is not None
+    np.testing.assert_array_equal(rec.truth.bias_rad_s, 0.0)
+    tr = tmp_path / "tr.h5"
+    assert main(["simulate", "translation", "-o", str(tr), "--duration-s", "0.3", "--supersample", "1"]) == 0
+    assert ht.load(tr).meta["source"] == "halteres.sim.translation"
+    capsys.readouterr()
+    bad = tmp_path / "bad.h5"
+    assert main(["simulate", "looming", "-o", str(bad), "--angle-deg", "45"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "angle_deg" in err and "45" in err
+    assert not bad.exists()

@@ -16,9 +16,10 @@ import numpy as np
 
 from .derotate import derotated_flow
 from .flow.emd import emd_integrated, has_c_core
-from .sim import bar2d
+from .sim import LeggedRobot, arena, bar2d, render
+from .sim.sensors import CameraModel
 
-__all__ = ["BenchRow", "run_bench"]
+__all__ = ["BenchRow", "RenderRow", "run_bench", "run_render_bench"]
 
 
 @dataclass(frozen=True)
@@ -81,3 +82,38 @@ def run_bench(*, repeats: int = 7, duration_s: float = 4.0, seed: int = 0) -> li
         results.append(("OpenCV DIS medium (padded to 32 rows)", dis_median, dis_iqr))
         results.append(("OpenCV Farneback", *_time(run_farneback, pairs, repeats)))
     return [BenchRow(name, med, iqr, None if dis_median is None else dis_median / med) for name, med, iqr in results]
+
+
+@dataclass(frozen=True)
+class RenderRow:
+    name: str
+    rays_per_pixel: int
+    fps: float
+    iqr_fps: float
+
+
+def run_render_bench(*, repeats: int = 7, n_frames: int = 25, seed: int = 0) -> list[RenderRow]:
+    """Frames per second of the arena ray caster at 152 x 30, one pose per kept row.
+
+    The legged robot walks toward the checkerboard (the looming scene), so every frame has its
+    own 30 row poses; the poses are computed once, outside the timing.
+    """
+    sensor = CameraModel()
+    cam = sensor.camera
+    scene = arena()
+    model = LeggedRobot(start_m=(0.9, 0.4, 0.025), heading_deg=-130.0, seed=seed)
+    row_t = sensor.row_times(n_frames, start_s=0.05)
+    st = model.state(row_t.reshape(-1))
+    pos = st.position_m.reshape(n_frames, cam.height, 3)
+    R = st.R_world_cam.reshape(n_frames, cam.height, 3, 3)
+    rows = []
+    for ss in (2, 4):
+
+        def frames(s: int = ss) -> object:
+            return render(scene, cam, pos, R, supersample=s)
+
+        med_us, iqr_us = _time(frames, n_frames, repeats)
+        fps = 1e6 / med_us
+        spread = 1e6 / max(med_us - iqr_us / 2, 1e-9) - 1e6 / (med_us + iqr_us / 2)
+        rows.append(RenderRow(f"arena, {ss}x{ss} rays per pixel", ss * ss, fps, spread))
+    return rows

@@ -109,6 +109,127 @@ def simulate_bar2d(
     console.print(f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}")
 
 
+class PlatformChoice(str, Enum):
+    legged = "legged"
+    dolly = "dolly"
+
+
+class TerrainChoice(str, Enum):
+    tile = "tile"
+    carpet = "carpet"
+    gravel = "gravel"
+
+
+def _gyro_model(bias: tuple[float, float, float] | None, time_offset_s: float, ideal: bool) -> Any:
+    from .sim import GyroModel
+
+    base = GyroModel.ideal() if ideal else GyroModel()
+    changes: dict[str, Any] = {"time_offset_s": time_offset_s}
+    if bias is not None:
+        changes["bias_rad_s"] = bias
+    return GyroModel(**{**base.__dict__, **changes})
+
+
+def _write_simulated(name: str, out: Path, make: Callable[[], Any]) -> None:
+    from .io import save
+
+    with _progress() as p:
+        p.add_task(f"rendering {name} (and its smooth twin)", total=None)
+        rec = make()
+        save(rec, out)
+    console.print(
+        f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}, "
+        f"{rec.duration_s:.2f} s, yaw gyro std {rec.gyro_rad_s[:, 2].std():.3f} rad/s"
+    )
+
+
+PlatformOpt = Annotated[PlatformChoice, typer.Option(help="legged (VelociRoACH) or dolly.")]
+StrideOpt = Annotated[float, typer.Option(help="Legged robot's stride frequency (1..25 Hz).")]
+TerrainOpt = Annotated[TerrainChoice, typer.Option(help="Legged robot's terrain.")]
+SpeedOpt = Annotated[float | None, typer.Option(help="Forward speed in m/s (default: the platform's).")]
+SuperOpt = Annotated[int, typer.Option(help="Rays per pixel along each axis.")]
+BiasOpt = Annotated[
+    tuple[float, float, float] | None, typer.Option(help="Gyro bias X Y Z in rad/s (default: ITG-3200 model's).")
+]
+OffsetOpt = Annotated[float, typer.Option(help="Gyro clock minus camera clock, s.")]
+IdealOpt = Annotated[bool, typer.Option(help="A perfect gyro (no noise, bias, filter or quantisation).")]
+SeedOpt = Annotated[int, typer.Option(help="Random seed.")]
+
+
+@simulate_app.command("looming")
+@_handled
+def simulate_looming(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    platform: PlatformOpt = PlatformChoice.legged,
+    angle_deg: Annotated[float, typer.Option(help="Approach angle (-90: head-on; thesis -51..-142).")] = -130.0,
+    start_distance_m: Annotated[float, typer.Option(help="Start distance to the checkerboard.")] = 0.4,
+    end_distance_m: Annotated[float, typer.Option(help="Stop at this distance.")] = 0.1,
+    speed_m_s: SpeedOpt = None,
+    stride_hz: StrideOpt = 5.0,
+    terrain: TerrainOpt = TerrainChoice.tile,
+    supersample: SuperOpt = 4,
+    gyro_bias: BiasOpt = None,
+    time_offset_s: OffsetOpt = 0.0,
+    ideal_gyro: IdealOpt = False,
+    seed: SeedOpt = 0,
+) -> None:
+    """Approach the checkerboard wall of the thesis arena (Tables 4.1, 4.2)."""
+    from .sim import looming
+
+    _write_simulated(
+        "looming",
+        out,
+        lambda: looming(
+            platform=platform.value,
+            angle_deg=angle_deg,
+            start_distance_m=start_distance_m,
+            end_distance_m=end_distance_m,
+            speed_m_s=speed_m_s,
+            stride_hz=stride_hz,
+            terrain=terrain.value,
+            supersample=supersample,
+            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            seed=seed,
+        ),
+    )
+
+
+@simulate_app.command("translation")
+@_handled
+def simulate_translation(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    platform: PlatformOpt = PlatformChoice.legged,
+    heading_deg: Annotated[float, typer.Option(help="Direction of travel (90: away from the board).")] = 90.0,
+    duration_s: Annotated[float, typer.Option(help="Length of the run in s.")] = 3.0,
+    speed_m_s: SpeedOpt = None,
+    stride_hz: StrideOpt = 5.0,
+    terrain: TerrainOpt = TerrainChoice.tile,
+    supersample: SuperOpt = 4,
+    gyro_bias: BiasOpt = None,
+    time_offset_s: OffsetOpt = 0.0,
+    ideal_gyro: IdealOpt = False,
+    seed: SeedOpt = 0,
+) -> None:
+    """Move across the arena toward the distant laboratory background (section 4.4)."""
+    from .sim import translation
+
+    _write_simulated(
+        "translation",
+        out,
+        lambda: translation(
+            platform=platform.value,
+            heading_deg=heading_deg,
+            duration_s=duration_s,
+            speed_m_s=speed_m_s,
+            stride_hz=stride_hz,
+            terrain=terrain.value,
+            supersample=supersample,
+            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            seed=seed,
+        ),
+    )
+
+
 @app.command()
 @_handled
 def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")]) -> None:
@@ -282,7 +403,7 @@ def derotate_cmd(
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out"),
 ) -> None:
-    """The thesis's bar2d experiment end to end: derotation, calibration, figures."""
+    """The thesis's experiments end to end: bar2d (derotation, calibration) and looming runs."""
     from .demo import run_demo
 
     with _progress() as p:
@@ -294,6 +415,14 @@ def demo(
     for r in res.rows:
         table.add_row(r["quantity"], r["value"])
     console.print(table)
+    from .demo import LOOMING_COLUMNS
+
+    loom = Table(title="looming in the 3D arena, mean +- std (cf. thesis Tables 4.1 and 4.2)")
+    for c in LOOMING_COLUMNS:
+        loom.add_column(c, justify="left" if c == "platform" else "right")
+    for r in res.looming_rows:
+        loom.add_row(*(r[c] for c in LOOMING_COLUMNS))
+    console.print(loom)
     for f in [*res.figures, res.table_path]:
         console.print(f"wrote {f}")
 
@@ -301,12 +430,13 @@ def demo(
 @app.command()
 @_handled
 def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7) -> None:
-    """Time per frame pair at 152 x 30: EMD, derotation, and OpenCV DIS / Farneback."""
-    from .bench import run_bench
+    """Time per frame pair at 152 x 30 (EMD, derotation, OpenCV DIS / Farneback) and render speed."""
+    from .bench import run_bench, run_render_bench
 
     with _progress() as p:
         p.add_task("benchmarking", total=None)
         rows = run_bench(repeats=repeats)
+        render_rows = run_render_bench(repeats=repeats)
     table = Table(title="time per frame pair, 152 x 30 px, one thread (median over repeats)")
     table.add_column("method")
     table.add_column("median (us)", justify="right")
@@ -317,6 +447,14 @@ def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7)
             r.name, f"{r.median_us:.1f}", f"{r.iqr_us:.1f}", "" if r.ratio_to_dis is None else f"{r.ratio_to_dis:.1f}x"
         )
     console.print(table)
+    rt = Table(title="rendering the arena at 152 x 30 px, one pose per kept row, one thread (median)")
+    rt.add_column("scene")
+    rt.add_column("rays per pixel", justify="right")
+    rt.add_column("frames per second", justify="right")
+    rt.add_column("IQR (fps)", justify="right")
+    for q in render_rows:
+        rt.add_row(q.name, str(q.rays_per_pixel), f"{q.fps:.0f}", f"{q.iqr_fps:.0f}")
+    console.print(rt)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""The built-in experiment: the thesis's 2D bar simulation end to end (``halteres demo``)."""
+"""The built-in experiment (``halteres demo``): the thesis's 2D bar simulation end to end, then a
+legged and a dolly looming run in the 3D arena with their before/after table (Tables 4.1, 4.2)."""
 
 from __future__ import annotations
 
@@ -12,21 +13,64 @@ from .analysis import compare_flow_gyro
 from .calibrate import calibrate
 from .derotate import derotate, derotated_flow
 from .flow.emd import emd_flow, integrate
-from .report.figures import flow_gyro_figure
-from .sim import bar2d
+from .report.figures import flow_gyro_figure, looming_figure
+from .sim import bar2d, looming
 
 __all__ = ["DemoResult", "run_demo"]
 
 
 @dataclass(frozen=True)
 class DemoResult:
-    rows: list[dict[str, str]]  # the printed table
+    rows: list[dict[str, str]]  # the printed bar2d table
+    looming_rows: list[dict[str, str]]  # the looming table, one row per platform
     figures: list[Path]
     table_path: Path
 
 
 def _fmt(x: float, digits: int = 3) -> str:
     return f"{x:.{digits}f}"
+
+
+def _pm(x: np.ndarray) -> str:
+    return f"{np.mean(x):.2f} ± {np.std(x):.2f}"
+
+
+LOOMING_COLUMNS = ("platform", "alpha (deg)", "w_z (rad/s)", "u_int", "u_int,derot", "u_int,sim", "frames")
+
+
+def _looming_rows(out_dir: Path, step: Callable[[str], None]) -> tuple[list[dict[str, str]], list[Path]]:
+    """A legged and a dolly looming run, as thesis Tables 4.1 and 4.2 report them."""
+    rows = []
+    figs = []
+    for platform in ("legged", "dolly"):
+        step(f"simulate looming ({platform}) and its smooth twin")
+        rec = looming(platform=platform, seed=0)
+        assert rec.truth is not None and rec.truth.smooth is not None
+        step(f"EMD flow, raw, derotated (exact) and smooth twin ({platform})")
+        u, _ = integrate(emd_flow(rec))
+        u_der, _ = integrate(derotated_flow(rec, method="exact", reference="pair"))
+        u_sim, _ = integrate(emd_flow(rec.truth.smooth))
+        g = rec.gyro_rad_s[:, 2]
+        rows.append(
+            {
+                "platform": platform,
+                "alpha (deg)": f"{rec.meta['angle_deg']:.1f}",
+                "w_z (rad/s)": _pm(g),
+                "u_int": _pm(u),
+                "u_int,derot": _pm(u_der),
+                "u_int,sim": _pm(u_sim),
+                "frames": str(rec.n_frames),
+            }
+        )
+        figs.append(
+            looming_figure(
+                rec,
+                {"u_int (raw)": u, "u_int,derot (exact)": u_der, "u_int,sim (smooth twin)": u_sim},
+                out_dir / f"looming_{platform}.png",
+                title=f"looming, {platform}, alpha = {rec.meta['angle_deg']:.0f} deg (cf. thesis Fig. 4.13)",
+            )
+        )
+    return rows, figs
 
 
 def run_demo(out_dir: Path, *, step: Callable[[str], None] = lambda _s: None) -> DemoResult:
@@ -93,7 +137,11 @@ def run_demo(out_dir: Path, *, step: Callable[[str], None] = lambda _s: None) ->
             title="bar2d, exact per-row derotation (cf. thesis Fig. 4.12)",
         )
     )
+    loom_rows, loom_figs = _looming_rows(out_dir, step)
+    figs += loom_figs
     table = out_dir / "summary.md"
     lines = ["| quantity | value |", "|---|---|"] + [f"| {r['quantity'].strip()} | {r['value']} |" for r in rows]
+    lines += ["", "| " + " | ".join(LOOMING_COLUMNS) + " |", "|" + "---|" * len(LOOMING_COLUMNS)]
+    lines += ["| " + " | ".join(r[c] for c in LOOMING_COLUMNS) + " |" for r in loom_rows]
     table.write_text("\n".join(lines) + "\n")
-    return DemoResult(rows=rows, figures=figs, table_path=table)
+    return DemoResult(rows=rows, looming_rows=loom_rows, figures=figs, table_path=table)

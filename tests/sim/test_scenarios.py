@@ -4,7 +4,7 @@ Tolerances
 ----------
 - Yaw-gyro std ranges: thesis Table 4.1 (legged, 0.41..1.01 rad/s) and Table 4.2 (dolly,
   0.01..0.02 rad/s), rounded outward to the issue's 0.4..1.0 and 0.01..0.02.
-- 5 mm between a run's camera and its twin's: lever arm (5 cm) times a few degrees plus 2 mm heave.
+- 5 mm between a run's camera and its twin's: the lever arm (4 cm) times a few degrees plus 2 mm heave.
 """
 
 from __future__ import annotations

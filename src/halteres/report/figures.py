@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from ..analysis import pair_time_s
 from ..recording import Recording
 
-__all__ = ["flow_gyro_figure"]
+__all__ = ["flow_gyro_figure", "looming_figure"]
 
 
 def flow_gyro_figure(
@@ -65,6 +65,54 @@ def flow_gyro_figure(
         if flow is not None:
             ax.plot(tp, flow, color="tab:red", lw=1.2, marker=".", ms=3, label=flabel)
         ax.set_ylabel(f"{name}\nrad/s")
+        ax.legend(loc="upper right", fontsize=8, frameon=False)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def looming_figure(
+    rec: Recording,
+    series: dict[str, NDArray[np.float64]],
+    path: str | os.PathLike[str],
+    *,
+    title: str,
+    row: int = 10,
+) -> Path:
+    """A looming run in the style of thesis Fig. 4.13: row ``row`` of every frame over time on
+    top (the thesis picks row 10, on the checkerboard), the yaw gyro, then each integrated-flow
+    series in ``series`` (label -> (T-1,) values at the frame-pair times)."""
+    _T, H, W = rec.frames.shape
+    r = min(max(int(row), 0), H - 1)
+    tf = rec.frame_time_s
+    tp = pair_time_s(rec)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, gridspec_kw={"height_ratios": [1.3, 1, 1.2]})
+    img = rec.frames[:, r, :].T
+    axes[0].imshow(
+        img,
+        aspect="auto",
+        cmap="gray",
+        origin="upper",
+        vmin=0,
+        vmax=255,
+        extent=(tf[0], tf[-1], W - 0.5, -0.5),
+        interpolation="nearest",
+    )
+    axes[0].set_ylabel(f"row {r}\npixel")
+    axes[0].set_title(title)
+    g = rec.gyro_time_s
+    sel = (g >= tf[0]) & (g <= tf[-1])
+    axes[1].plot(g[sel], rec.gyro_rad_s[sel, 2], color="0.3", lw=0.8, label="gyro w_z")
+    axes[1].set_ylabel("yaw\nrad/s")
+    for label, values in series.items():
+        axes[2].plot(tp, values, lw=1.2, marker=".", ms=3, label=label)
+    axes[2].axhline(0.0, color="0.6", lw=0.6)
+    axes[2].set_ylabel("u_int")
+    for ax in axes[1:]:
         ax.legend(loc="upper right", fontsize=8, frameon=False)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")

@@ -22,8 +22,12 @@ The thesis gives the shape of the legged robot's motion but few numbers; default
   1-11 Hz in Fig. 2.4 and 4-25 Hz in Fig. 2.6).
 - Roll dominates, with harmonics up to the fifth (Figs. 2.5 and 2.7). Harmonic weights of the
   angle ``(1, 0.45, 0.3, 0.2, 0.12)``: *estimate*.
-- Roll amplitude 4 deg at the fundamental, pitch 0.3 and yaw 0.2 of it: *estimate*, set so that
-  a looming run's yaw-gyro std falls in Table 4.1's 0.41..1.01 rad/s at a 5 Hz stride.
+- Roll amplitude 3 deg at the fundamental, pitch 0.35 and yaw 0.27 of it: *estimate*, set so
+  that a looming run's yaw-gyro std falls in Table 4.1's 0.41..1.01 rad/s at a 5 Hz stride.
+- Camera 4 cm ahead of and 0.5 cm above the centre the body rotates about (the board sits at the
+  robot's front, Fig. 4.1c): *estimate*. With it, gyro derotation of a looming run lowers the
+  yaw-flow std by about a third; with no lever arm and a perfect gyro, by about five times (the
+  thesis measured four to five times on the real robot, Table 4.1).
 - Roll resonances at 4 and 7 Hz on tile and carpet, growing roll above 6 Hz on carpet, damped
   roll on gravel (Fig. 2.5 and its text); the same peaks cost forward speed (the dips of Fig. 2.4).
 - Forward speed = stride length x stride frequency, slowed by roll resonance; stride lengths
@@ -62,8 +66,8 @@ Terrain = Literal["tile", "carpet", "gravel"]
 TERRAINS: tuple[Terrain, ...] = ("tile", "carpet", "gravel")
 
 _HARMONICS = np.array([1.0, 0.45, 0.3, 0.2, 0.12])
-_ROLL_DEG = 4.0
-_AXIS_SHARE = np.array([1.0, 0.3, 0.2])  # roll, pitch, yaw
+_ROLL_DEG = 3.0
+_AXIS_SHARE = np.array([1.0, 0.35, 0.27])  # roll, pitch, yaw
 _HEAVE_M = 0.002
 _STRIDE_LENGTH_M = {"tile": 0.045, "carpet": 0.040, "gravel": 0.025}
 _TERRAIN_RATE_RMS = {  # roll, pitch, yaw in rad/s
@@ -252,7 +256,7 @@ class LeggedRobot:
     stride_hz: float = 5.0
     terrain: Terrain = "tile"
     speed_m_s: float | None = None
-    camera_offset_m: tuple[float, float, float] = (0.05, 0.0, 0.015)
+    camera_offset_m: tuple[float, float, float] = (0.04, 0.0, 0.005)
     roll_amplitude_deg: float = _ROLL_DEG
     oscillating: bool = True
     seed: int = 0

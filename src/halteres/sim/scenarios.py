@@ -345,7 +345,7 @@ def looming(
         Checkerboard square size (when ``scene`` is not given).
     camera_offset_m : (x, y, z), optional
         Camera position in body axes, about which the body rotates; by default the platform's
-        (5 cm ahead of and 1.5 cm above the legged robot's centre; 0 on the dolly). Set it to
+        (4 cm ahead of and 0.5 cm above the legged robot's centre; 0 on the dolly). Set it to
         zeros to remove the lever arm's translation from the images.
     gyro, camera, mocap
         Sensor models; by default the thesis board's (:class:`GyroModel`, :class:`CameraModel`)
