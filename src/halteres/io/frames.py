@@ -1,0 +1,293 @@
+"""An image folder, a frame-timestamp file and a gyro table (the commonest home-made log).
+
+Images (JPEG or PNG, converted to grey with ITU-R 601 luma) are matched to timestamp lines either
+by the number in their file name (``index="number"``: ``frame-0042.jpg`` is line 42, counting
+from 0) or by order (``index="order"``). The camera model comes from intrinsics ``K`` or from a
+field of view; a rolling shutter is one linear ``readout_s`` from the top row to the bottom one.
+``crop`` and ``resize`` apply to every image, and the camera model follows them exactly.
+
+Convention: frame timestamps are the capture time of each image's top row. Rows after it are
+``row / image_height * readout_s`` later (``image_height`` before any crop or resize).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
+from ..recording import Camera, Recording
+from ._common import axis_map_matrix, check_strictly_increasing, rate_scale, time_scale
+from ._table import read_table
+
+__all__ = ["FrameSource", "gyro_table", "read_frames"]
+
+FloatArray = NDArray[np.float64]
+Index = Literal["number", "order"]
+_IMAGE_EXT = (".jpg", ".jpeg", ".png")
+_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+
+
+def _image_number(p: Path) -> int:
+    m = _NUMBER.search(p.stem)
+    if m is None:
+        raise FormatError(f"image {p.name!r} has no number in its name (index='number' needs one)")
+    return int(m.group(1))
+
+
+def _list_images(folder: Path | None, images: str | Sequence[str | os.PathLike[str]] | None) -> list[Path]:
+    if images is None:
+        if folder is None:
+            raise ShapeError("give a folder or the images")
+        found = [p for p in folder.rglob("*") if p.suffix.lower() in _IMAGE_EXT and p.is_file()]
+    elif isinstance(images, str):
+        pattern = images if folder is None or os.path.isabs(images) else str(folder / images)
+        found = [Path(p) for p in glob.glob(pattern, recursive=True)]
+    else:
+        found = [Path(p) if folder is None or Path(p).is_absolute() else folder / p for p in images]
+    if not found:
+        where = images if images is not None else f"{folder} (*.jpg, *.jpeg, *.png)"
+        raise EmptyRecordingError(f"no images found: {where}")
+
+    def key(p: Path) -> tuple[int, str]:
+        m = _NUMBER.search(p.stem)
+        return (int(m.group(1)) if m else -1, p.name)
+
+    return sorted(found, key=key)
+
+
+def gyro_table(
+    path: str | os.PathLike[str],
+    *,
+    columns: str = "t,wx,wy,wz",
+    time_unit: str = "s",
+    rate_unit: str = "rad/s",
+    axis_map: str = "x,y,z",
+) -> tuple[FloatArray, FloatArray, list[str]]:
+    """Gyro samples from a table: times (N,) in s, rates (N, 3) in rad/s in camera axes, and
+    the lines dropped as cut off. ``columns`` names ``t``, ``wx``, ``wy``, ``wz`` (``_`` skips)."""
+    names = [c.strip() for c in columns.split(",")]
+    missing = [c for c in ("t", "wx", "wy", "wz") if c not in names]
+    if missing:
+        raise ShapeError(f"gyro columns {columns!r} must name t, wx, wy and wz; missing {', '.join(missing)}")
+    tab = read_table(path, names, name="gyro table")
+    t = tab["t"] * time_scale(time_unit)
+    check_strictly_increasing("gyro time", t)
+    w = np.stack([tab["wx"], tab["wy"], tab["wz"]], axis=-1) * rate_scale(rate_unit)
+    return t, w @ axis_map_matrix(axis_map).T, tab.dropped
+
+
+@dataclass(frozen=True)
+class FrameSource:
+    """Images to decode lazily: what :func:`read_frames` reads, also usable chunk by chunk."""
+
+    paths: tuple[Path, ...]
+    crop: tuple[int, int, int, int] | None
+    resize: float | None
+    full_size: tuple[int, int]  # (width, height) of the images as stored
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the frames after crop and resize."""
+        w, h = self.full_size
+        if self.crop is not None:
+            w, h = self.crop[2], self.crop[3]
+        if self.resize is not None:
+            w, h = max(2, round(w * self.resize)), max(2, round(h * self.resize))
+        return h, w
+
+    def frame(self, k: int) -> NDArray[np.float32]:
+        from PIL import Image, UnidentifiedImageError
+
+        p = self.paths[k]
+        try:
+            with Image.open(p) as im:
+                im.load()
+                if im.size != self.full_size:
+                    raise FormatError(f"image {p.name!r} is {im.size[0]} x {im.size[1]}; the first was "
+                                      f"{self.full_size[0]} x {self.full_size[1]}")
+                g = im.convert("L")
+        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+            raise FormatError(f"image {str(p)!r} does not decode: {exc}") from None
+        if self.crop is not None:
+            x0, y0, cw, ch = self.crop
+            g = g.crop((x0, y0, x0 + cw, y0 + ch))
+        if self.resize is not None:
+            h, w = self.shape
+            g = g.convert("F").resize((w, h), resample=Image.Resampling.BOX)  # float: no rounding
+        return np.asarray(g, dtype=np.float32)
+
+    def chunks(self, size: int = 64) -> Iterator[NDArray[np.float32]]:
+        for a in range(0, len(self.paths), size):
+            yield np.stack([self.frame(k) for k in range(a, min(a + size, len(self.paths)))])
+
+
+def _camera_for(
+    source: FrameSource,
+    K: NDArray[np.float64] | None,
+    fov_deg: tuple[float, float] | None,
+    R_cam_gyro: FloatArray,
+) -> tuple[Camera, FloatArray, str]:
+    W0, H0 = source.full_size
+    if (K is None) == (fov_deg is None):
+        raise ShapeError("give the intrinsics K or the field of view fov_deg (one of them)")
+    note = ""
+    if K is not None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ShapeError(f"K must be a 3 x 3 intrinsics matrix with positive focal lengths; got {K.tolist()}")
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        if abs(K[0, 1]) > 0:
+            note = f"K skew {K[0, 1]:g} px ignored (pinhole without skew)"
+    else:
+        hfov, vfov = (np.deg2rad(float(v)) for v in fov_deg)  # type: ignore[union-attr]
+        if not (0 < hfov < np.pi and 0 < vfov < np.pi):
+            raise ShapeError(f"fov_deg must lie in (0, 180) degrees; got {fov_deg!r}")
+        fx, fy = W0 / 2 / np.tan(hfov / 2), H0 / 2 / np.tan(vfov / 2)
+        cx, cy = (W0 - 1) / 2, (H0 - 1) / 2
+    x0, y0 = (source.crop[0], source.crop[1]) if source.crop is not None else (0, 0)
+    H, W = source.shape
+    cw = source.crop[2] if source.crop is not None else W0
+    ch = source.crop[3] if source.crop is not None else H0
+    sx, sy = W / cw, H / ch
+    # output pixel centres in the stored image's pixel coordinates
+    rows = y0 + (np.arange(H) + 0.5) / sy - 0.5
+    cam = Camera(
+        width=W,
+        height=H,
+        ifov_x_rad=1.0 / (fx * sx),
+        ifov_y_rad=1.0 / fy,
+        sensor_rows=rows,
+        cx=(cx - x0 + 0.5) * sx - 0.5,
+        cy=cy,
+        R_cam_gyro=R_cam_gyro,
+    )
+    return cam, rows, note
+
+
+def read_frames(
+    folder: str | os.PathLike[str] | None = None,
+    *,
+    images: str | Sequence[str | os.PathLike[str]] | None = None,
+    frame_times: str | os.PathLike[str] = "framestamp.txt",
+    gyro: str | os.PathLike[str] = "gyro.txt",
+    gyro_columns: str = "t,wx,wy,wz",
+    time_unit: str = "s",
+    gyro_time_unit: str | None = None,
+    rate_unit: str = "rad/s",
+    axis_map: str = "x,y,z",
+    K: NDArray[np.float64] | Sequence[Sequence[float]] | None = None,
+    fov_deg: tuple[float, float] | None = None,
+    readout_s: float = 0.0,
+    crop: tuple[int, int, int, int] | None = None,
+    resize: float | None = None,
+    index: Index = "number",
+) -> Recording:
+    """Read images, their timestamps and a gyro table into a Recording.
+
+    Parameters
+    ----------
+    folder : path, optional
+        Where the other paths are relative to.
+    images : glob or list of paths, optional
+        By default every .jpg, .jpeg and .png under ``folder``.
+    frame_times : path
+        One timestamp per line (the first column), in ``time_unit``.
+    gyro : path
+        A table of gyro samples with columns ``gyro_columns`` (names ``t``, ``wx``, ``wy``, ``wz``;
+        ``_`` skips a column), times in ``gyro_time_unit`` (default ``time_unit``), rates in
+        ``rate_unit`` ("rad/s" or "deg/s").
+    axis_map : str
+        Which gyro channel is the camera's x (forward), y (left), z (up); e.g. "-y,x,z".
+    K : (3, 3), optional
+        Intrinsics of the stored images (pixels). Or ``fov_deg`` = (horizontal, vertical).
+    readout_s : float
+        Rolling-shutter readout time, top row to bottom row (0: global shutter).
+    crop : (x0, y0, width, height), optional
+        In stored-image pixels, applied before ``resize``.
+    resize : float, optional
+        Scale factor (area averaging), e.g. 0.25.
+    index : "number" or "order"
+        How images are matched to timestamp lines.
+    """
+    check_choice("index", index, ("number", "order"))
+    base = None if folder is None else Path(folder)
+    if base is not None and not base.is_dir():
+        raise FormatError(f"frames folder {str(base)!r} is not a folder")
+
+    def rel(p: str | os.PathLike[str]) -> Path:
+        q = Path(p)
+        return q if base is None or q.is_absolute() else base / q
+
+    paths = _list_images(base, images)
+    ft_tab = read_table(rel(frame_times), ["t"], name="frame timestamps", extra_columns=True)
+    stamps = ft_tab["t"] * time_scale(time_unit)
+    if index == "number":
+        idx = np.array([_image_number(p) for p in paths])
+        bad = np.flatnonzero(idx >= stamps.size)
+        if bad.size:
+            raise ShapeError(
+                f"image {paths[int(bad[0])].name!r} is number {int(idx[bad[0]])} but the frame timestamps "
+                f"have {stamps.size} lines (mismatched counts)"
+            )
+        t_frame = stamps[idx]
+    else:
+        if stamps.size != len(paths):
+            raise ShapeError(f"{len(paths)} images but {stamps.size} frame timestamps (mismatched counts)")
+        t_frame = stamps
+    check_strictly_increasing("frame time", t_frame)
+    g_t, g_w, dropped = gyro_table(
+        rel(gyro),
+        columns=gyro_columns,
+        time_unit=gyro_time_unit or time_unit,
+        rate_unit=rate_unit,
+        axis_map=axis_map,
+    )
+    if g_t[-1] < t_frame[0] or g_t[0] > t_frame[-1]:
+        raise TimestampError(
+            f"the gyro covers {g_t[0]:.6f} .. {g_t[-1]:.6f} s but the frames {t_frame[0]:.6f} .. {t_frame[-1]:.6f} s: "
+            "no overlap (a different clock or time unit?)"
+        )
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(paths[0]) as im0:
+            full = (int(im0.size[0]), int(im0.size[1]))
+    except (UnidentifiedImageError, OSError) as exc:
+        raise FormatError(f"image {str(paths[0])!r} does not decode: {exc}") from None
+    if crop is not None:
+        x0, y0, cw, ch = (int(v) for v in crop)
+        if x0 < 0 or y0 < 0 or cw < 2 or ch < 2 or x0 + cw > full[0] or y0 + ch > full[1]:
+            raise ShapeError(f"crop {crop!r} does not fit in the {full[0]} x {full[1]} images")
+        crop = (x0, y0, cw, ch)
+    if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
+        raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
+    if not (np.isfinite(readout_s) and 0 <= readout_s <= np.min(np.diff(t_frame), initial=np.inf) + 1e-9):
+        raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
+    source = FrameSource(tuple(paths), crop, resize, full)
+    cam, rows, note = _camera_for(source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map))
+    row_t = t_frame[:, None] + np.clip(rows[None, :], 0, None) / full[1] * readout_s
+    frames = np.concatenate(list(source.chunks()))
+    meta: dict[str, str | int | float | bool] = {
+        "source": "image folder",
+        "images": len(paths),
+        "image_size": f"{full[0]}x{full[1]}",
+        "readout_s": float(readout_s),
+        "axis_map": axis_map,
+        "gyro_lines_dropped": len(dropped),
+    }
+    if base is not None:
+        meta["folder"] = str(base)
+    if dropped:
+        meta["gyro_dropped"] = "; ".join(dropped)
+    if note:
+        meta["note"] = note
+    return Recording(frames=frames, row_time_s=row_t, gyro_time_s=g_t, gyro_rad_s=g_w, camera=cam, meta=meta)
