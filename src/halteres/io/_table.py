@@ -107,7 +107,9 @@ def read_table(
             if last and ends_cut and len(fields) < n:
                 dropped.append(f"line {i + 1}: {s[:80]!r} (cut off: {len(fields)} of {n} fields)")
                 continue
-            raise FormatError(f"{label}: line {i + 1} has {len(fields)} fields, expected {n} ({','.join(names)}): {s[:80]!r}")
+            raise FormatError(
+                f"{label}: line {i + 1} has {len(fields)} fields, expected {n} ({','.join(names)}): {s[:80]!r}"
+            )
         try:
             row = [float(f) for f in fields[:n]]
         except ValueError:

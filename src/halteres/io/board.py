@@ -218,7 +218,9 @@ def read_board(
     if d.size and not (d > 0).all():
         i = int(np.argmax(d <= 0))
         j = int(np.flatnonzero(valid)[i + 1])
-        raise FormatError(f"{name}: row_ts goes backwards at sample {j}: {int(row_us[i + 1])} us after {int(row_us[i])}")
+        raise FormatError(
+            f"{name}: row_ts goes backwards at sample {j}: {int(row_us[i + 1])} us after {int(row_us[i])}"
+        )
     frames, row_t, mask, seen, complete, n_incomplete = _frames_from_rows(
         s["row_num"][valid], row_us * 1e-6, s["row"][valid], incomplete
     )
@@ -253,7 +255,7 @@ def read_board(
     return Recording(
         frames=frames,
         row_time_s=row_t,
-        gyro_time_s=gyro_us * 1e-6,
+        gyro_time_s=np.asarray(gyro_us * 1e-6, dtype=float),
         gyro_rad_s=rates,
         camera=cam,
         meta=meta,
@@ -277,7 +279,7 @@ def encode_board(
     ``drop_rows`` (T, H) leaves rows out, as a board that missed them.
     """
     T, H, W = rec.frames.shape
-    if (H, W) != (len(ROW_NUMBERS), ROW_PIXELS) or not np.array_equal(rec.camera.sensor_rows, ROW_NUMBERS):
+    if (len(ROW_NUMBERS), ROW_PIXELS) != (H, W) or not np.array_equal(rec.camera.sensor_rows, ROW_NUMBERS):
         raise ShapeError(f"a board dump holds 152 x 30 frames of rows 0, 4, ..., 116; got {W} x {H}")
     t0 = float(rec.gyro_time_s[0])
     gyro_us = np.rint((rec.gyro_time_s - t0) * 1e6).astype(np.int64)
@@ -310,4 +312,8 @@ def encode_board(
 def write_board(rec: Recording, path: str | os.PathLike[str], **kwargs: object) -> Path:
     """Write :func:`encode_board` output to ``path`` atomically."""
     data = encode_board(rec, **kwargs)  # type: ignore[arg-type]
-    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
+
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(data)
+
+    return atomic_write(path, write)

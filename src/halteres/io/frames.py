@@ -112,8 +112,10 @@ class FrameSource:
             with Image.open(p) as im:
                 im.load()
                 if im.size != self.full_size:
-                    raise FormatError(f"image {p.name!r} is {im.size[0]} x {im.size[1]}; the first was "
-                                      f"{self.full_size[0]} x {self.full_size[1]}")
+                    raise FormatError(
+                        f"image {p.name!r} is {im.size[0]} x {im.size[1]}; the first was "
+                        f"{self.full_size[0]} x {self.full_size[1]}"
+                    )
                 g = im.convert("L")
         except (UnidentifiedImageError, OSError, SyntaxError) as exc:
             raise FormatError(f"image {str(p)!r} does not decode: {exc}") from None
@@ -159,7 +161,7 @@ def _camera_for(
     ch = source.crop[3] if source.crop is not None else H0
     sx, sy = W / cw, H / ch
     # output pixel centres in the stored image's pixel coordinates
-    rows = y0 + (np.arange(H) + 0.5) / sy - 0.5
+    rows = np.asarray(y0 + (np.arange(H) + 0.5) / sy - 0.5, dtype=float)
     cam = Camera(
         width=W,
         height=H,
@@ -273,7 +275,9 @@ def read_frames(
     if not (np.isfinite(readout_s) and 0 <= readout_s <= np.min(np.diff(t_frame), initial=np.inf) + 1e-9):
         raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
     source = FrameSource(tuple(paths), crop, resize, full)
-    cam, rows, note = _camera_for(source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map))
+    cam, rows, note = _camera_for(
+        source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map)
+    )
     row_t = t_frame[:, None] + np.clip(rows[None, :], 0, None) / full[1] * readout_s
     frames = np.concatenate(list(source.chunks()))
     meta: dict[str, str | int | float | bool] = {
