@@ -20,6 +20,7 @@ Convention: vision frames (x right, y down, z forward) are turned into halteres'
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,9 +33,10 @@ from scipy import ndimage
 from ..errors import FormatError, ShapeError
 from ..recording import Camera, Pose, Recording
 from ._common import check_strictly_increasing
+from ._source import Chunk, Source
 from ._table import read_table
 
-__all__ = ["Intrinsics", "read_euroc", "read_tumvi"]
+__all__ = ["Intrinsics", "open_euroc", "open_tumvi", "read_euroc", "read_tumvi"]
 
 FloatArray = NDArray[np.float64]
 _VISION_TO_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -169,12 +171,21 @@ def _read_image_list(path: Path, *, folder: Path) -> tuple[NDArray[np.int64], li
     return np.asarray(stamps, dtype=np.int64), files, dropped
 
 
+def _out_shape(intr: Intrinsics, resize: float | None) -> tuple[int, int]:
+    if resize is None:
+        return intr.height, intr.width
+    return max(2, round(intr.height * resize)), max(2, round(intr.width * resize))
+
+
 def _load_images(
-    files: list[Path], intr: Intrinsics, *, undistort: bool, resize: float | None
-) -> tuple[NDArray[np.float32], NDArray[np.bool_] | None, int, int]:
+    files: list[Path],
+    intr: Intrinsics,
+    maps: tuple[FloatArray, FloatArray] | None,
+    *,
+    resize: float | None,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_] | None]:
     from PIL import Image, UnidentifiedImageError
 
-    maps = intr.source_map() if undistort and intr.distorts else None
     out: list[NDArray[np.float32]] = []
     masks: list[NDArray[np.bool_]] = []
     valid_src: NDArray[np.bool_] | None = None
@@ -182,8 +193,6 @@ def _load_images(
         r, c = maps
         valid_src = (r >= 0) & (r <= intr.height - 1) & (c >= 0) & (c <= intr.width - 1)
     for f in files:
-        if not f.is_file():
-            raise FormatError(f"image {str(f)!r} listed in the timestamps is missing")
         try:
             with Image.open(f) as im:
                 im.load()
@@ -201,15 +210,13 @@ def _load_images(
             g = ndimage.map_coordinates(g, maps, order=1, mode="constant", cval=0.0).astype(np.float32)
             m = valid_src.copy()
         if resize is not None:
-            h = max(2, round(intr.height * resize))
-            w = max(2, round(intr.width * resize))
+            h, w = _out_shape(intr, resize)
             g = np.asarray(Image.fromarray(g).resize((w, h), resample=Image.Resampling.BOX), dtype=np.float32)
             m = np.asarray(Image.fromarray(m.astype(np.float32)).resize((w, h), Image.Resampling.BOX)) > 0.999
         out.append(g)
         masks.append(m)
-    frames = np.stack(out)
     mask = np.stack(masks)
-    return frames, (None if mask.all() else mask), frames.shape[2], frames.shape[1]
+    return np.stack(out), (None if mask.all() else mask)
 
 
 def _camera(intr: Intrinsics, W: int, H: int, R_cam_gyro: FloatArray) -> Camera:
@@ -244,13 +251,17 @@ def _assemble(
     resize: float | None,
     meta: dict[str, Any],
     pose: Pose | None = None,
-) -> Recording:
+) -> Source:
     t_frame = stamps_ns.astype(float) * 1e-9
     check_strictly_increasing("frame time", t_frame)
     g_t, g_w, dropped = _imu(imu_path)
     if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
         raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
-    frames, mask, W, H = _load_images(files, intr, undistort=undistort, resize=resize)
+    missing = next((f for f in files if not f.is_file()), None)
+    if missing is not None:
+        raise FormatError(f"image {str(missing)!r} listed in the timestamps is missing")
+    maps = intr.source_map() if undistort and intr.distorts else None
+    H, W = _out_shape(intr, resize)
     R = _VISION_TO_CAM @ R_cam_imu
     cam = _camera(intr, W, H, R)
     meta = {
@@ -261,15 +272,20 @@ def _assemble(
     }
     if dropped:
         meta["imu_dropped"] = "; ".join(dropped)
-    return Recording(
-        frames=frames,
+
+    def chunks(size: int) -> Iterator[Chunk]:
+        for a in range(0, len(files), size):
+            yield _load_images(files[a : a + size], intr, maps, resize=resize)
+
+    return Source(
         row_time_s=np.repeat(t_frame[:, None], H, axis=1),
         gyro_time_s=g_t,
         gyro_rad_s=g_w @ R.T,
         camera=cam,
+        iter_chunks=chunks,
         pose=pose,
         meta=meta,
-        mask=mask,
+        has_mask=maps is not None,
     )
 
 
@@ -292,15 +308,25 @@ def _groundtruth(mav0: Path) -> Pose | None:
     )
 
 
-def read_euroc(
+def read_euroc(root: str | os.PathLike[str], **kwargs: Any) -> Recording:
+    """:func:`open_euroc`, with every image decoded into memory (same arguments)."""
+    return open_euroc(root, **kwargs).load()
+
+
+def read_tumvi(root: str | os.PathLike[str], **kwargs: Any) -> Recording:
+    """:func:`open_tumvi`, with every image decoded into memory (same arguments)."""
+    return open_tumvi(root, **kwargs).load()
+
+
+def open_euroc(
     root: str | os.PathLike[str],
     *,
     cam: str = "cam0",
     imu: str = "imu0",
     undistort: bool = True,
     resize: float | None = None,
-) -> Recording:
-    """Read an EuRoC (ASL) folder: ``root/mav0/{cam0,imu0}`` (or ``root/{cam0,imu0}``).
+) -> Source:
+    """An EuRoC (ASL) folder, ``root/mav0/{cam0,imu0}`` (or ``root/{cam0,imu0}``), as a Source.
 
     The body-frame ground truth (``state_groundtruth_estimate0``), when present, becomes ``pose``.
     """
@@ -395,14 +421,14 @@ def _is_float(s: str) -> bool:
     return True
 
 
-def read_tumvi(
+def open_tumvi(
     root: str | os.PathLike[str],
     *,
     cam: str = "cam0",
     undistort: bool = True,
     resize: float | None = None,
-) -> Recording:
-    """Read TUM-VI's DSO export: ``root/{cam0/times.txt, cam0/images, imu.txt, camchain.yaml}``."""
+) -> Source:
+    """TUM-VI's DSO export, ``root/{cam0/times.txt, cam0/images, imu.txt, camchain.yaml}``, as a Source."""
     base = Path(root)
     if not base.is_dir():
         raise FormatError(f"TUM-VI folder {str(base)!r} is not a folder")

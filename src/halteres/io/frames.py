@@ -18,7 +18,7 @@ import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,9 +26,10 @@ from numpy.typing import NDArray
 from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
 from ..recording import Camera, Recording
 from ._common import axis_map_matrix, check_strictly_increasing, rate_scale, time_scale
+from ._source import Chunk, Source
 from ._table import read_table
 
-__all__ = ["FrameSource", "gyro_table", "read_frames"]
+__all__ = ["FrameSource", "gyro_table", "open_frames", "read_frames"]
 
 FloatArray = NDArray[np.float64]
 Index = Literal["number", "order"]
@@ -175,7 +176,12 @@ def _camera_for(
     return cam, rows, note
 
 
-def read_frames(
+def read_frames(folder: str | os.PathLike[str] | None = None, **kwargs: Any) -> Recording:
+    """:func:`open_frames`, then every image decoded into memory (same arguments)."""
+    return open_frames(folder, **kwargs).load()
+
+
+def open_frames(
     folder: str | os.PathLike[str] | None = None,
     *,
     images: str | Sequence[str | os.PathLike[str]] | None = None,
@@ -192,8 +198,9 @@ def read_frames(
     crop: tuple[int, int, int, int] | None = None,
     resize: float | None = None,
     index: Index = "number",
-) -> Recording:
-    """Read images, their timestamps and a gyro table into a Recording.
+) -> Source:
+    """Images, their timestamps and a gyro table, as a :class:`~halteres.io._source.Source`
+    (everything checked, frames decoded on demand; ``.load()`` gives the Recording).
 
     Parameters
     ----------
@@ -279,7 +286,6 @@ def read_frames(
         source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map)
     )
     row_t = t_frame[:, None] + np.clip(rows[None, :], 0, None) / full[1] * readout_s
-    frames = np.concatenate(list(source.chunks()))
     meta: dict[str, str | int | float | bool] = {
         "source": "image folder",
         "images": len(paths),
@@ -294,4 +300,9 @@ def read_frames(
         meta["gyro_dropped"] = "; ".join(dropped)
     if note:
         meta["note"] = note
-    return Recording(frames=frames, row_time_s=row_t, gyro_time_s=g_t, gyro_rad_s=g_w, camera=cam, meta=meta)
+
+    def chunks(size: int) -> Iterator[Chunk]:
+        for block in source.chunks(size):
+            yield block, None
+
+    return Source(row_time_s=row_t, gyro_time_s=g_t, gyro_rad_s=g_w, camera=cam, iter_chunks=chunks, meta=meta)

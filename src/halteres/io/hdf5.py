@@ -9,8 +9,9 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
@@ -18,7 +19,10 @@ import numpy as np
 from ..errors import FormatError, HalteresError
 from ..recording import Camera, Pose, Recording, Truth
 
-__all__ = ["SCHEMA", "VERSION", "load", "save"]
+if TYPE_CHECKING:
+    from ._source import Source
+
+__all__ = ["SCHEMA", "VERSION", "iter_pairs", "load", "n_frames", "save", "save_source"]
 
 SCHEMA = "halteres.recording"
 VERSION = 1
@@ -44,9 +48,21 @@ def save(rec: Recording, path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def _chunk_frames(T: int, H: int, W: int) -> int:
+    """Frames per HDF5 chunk: up to 64, and about 4 MB at most, so one frame range is cheap to read."""
+    return max(1, min(T, 64, (1 << 22) // (H * W * 4)))
+
+
 def _write_recording(g: h5py.Group, rec: Recording) -> None:
     T, H, W = rec.frames.shape
-    g.create_dataset("frames", data=rec.frames, chunks=(min(T, 64), H, W), **_COMPRESSION)
+    g.create_dataset("frames", data=rec.frames, chunks=(_chunk_frames(T, H, W), H, W), **_COMPRESSION)
+    if rec.mask is not None:
+        g.create_dataset("mask", data=rec.mask, chunks=(_chunk_frames(T, H, W), H, W), **_COMPRESSION)
+    _write_header(g, rec)
+
+
+def _write_header(g: h5py.Group, rec: Recording | Source) -> None:
+    """Everything but the frames and mask."""
     g.create_dataset("row_time_s", data=rec.row_time_s)
     gyro = g.create_group("gyro")
     gyro.create_dataset("time_s", data=rec.gyro_time_s)
@@ -58,16 +74,15 @@ def _write_recording(g: h5py.Group, rec: Recording) -> None:
     cam.create_dataset("sensor_rows", data=c.sensor_rows)
     cam.create_dataset("R_cam_gyro", data=c.R_cam_gyro)
     g.attrs["meta"] = json.dumps(rec.meta, sort_keys=True)
-    if rec.mask is not None:
-        g.create_dataset("mask", data=rec.mask, chunks=(min(T, 64), H, W), **_COMPRESSION)
     if rec.pose is not None:
         p = g.create_group("pose")
         p.create_dataset("time_s", data=rec.pose.time_s)
         p.create_dataset("position_m", data=rec.pose.position_m)
         p.create_dataset("orientation_wxyz", data=rec.pose.orientation_wxyz)
-    if rec.truth is not None:
+    truth = getattr(rec, "truth", None)
+    if truth is not None:
         tr = g.create_group("truth")
-        t = rec.truth
+        t = truth
         for name in ("gyro_rad_s", "bias_rad_s"):
             if getattr(t, name) is not None:
                 tr.create_dataset(name, data=getattr(t, name))
@@ -81,6 +96,113 @@ def _write_recording(g: h5py.Group, rec: Recording) -> None:
             _write_recording(tr.create_group("smooth"), t.smooth)
 
 
+def save_source(
+    source: Source,
+    path: str | os.PathLike[str],
+    *,
+    chunk: int = 16,
+    progress: Any = None,
+) -> Path:
+    """Write a :class:`~halteres.io._source.Source` to ``path``, decoding ``chunk`` frames at a time.
+
+    The header is validated first (as a one-frame Recording); frames are checked chunk by chunk
+    (finite values). The write is atomic like :func:`save`. ``progress(done, total)`` is called
+    after each chunk.
+    """
+    from .._validate import check_finite
+
+    T = source.n_frames
+    H, W = source.shape
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.attrs["version"] = VERSION
+            cf = _chunk_frames(T, H, W)
+            frames = f.create_dataset("frames", shape=(T, H, W), dtype=np.float32, chunks=(cf, H, W), **_COMPRESSION)
+            mask = None
+            if source.has_mask:
+                mask = f.create_dataset("mask", shape=(T, H, W), dtype=bool, chunks=(cf, H, W), **_COMPRESSION)
+            done = 0
+            for block, m in source.chunks(chunk):
+                check_finite(f"frames[{done}:{done + block.shape[0]}]", block)
+                if done == 0:  # validate the header against the first frame
+                    Recording(
+                        frames=block[:1],
+                        row_time_s=source.row_time_s[:1],
+                        gyro_time_s=source.gyro_time_s,
+                        gyro_rad_s=source.gyro_rad_s,
+                        camera=source.camera,
+                        pose=source.pose,
+                        meta=source.meta,
+                    )
+                frames[done : done + block.shape[0]] = block
+                if mask is not None:
+                    mask[done : done + block.shape[0]] = True if m is None else m
+                done += block.shape[0]
+                if progress is not None:
+                    progress(done, T)
+            _write_header(f, source)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def n_frames(path: str | os.PathLike[str]) -> int:
+    """Number of frames in a recording file, without reading them."""
+    _check_file(Path(path)).close()
+    with h5py.File(path, "r") as f:
+        return int(f["frames"].shape[0])
+
+
+def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Recording]:
+    """The recording in pieces of up to ``chunk + 1`` frames that overlap by one frame.
+
+    Every consecutive frame pair lies in exactly one piece, so per-pair results (EMD flow,
+    derotation with the ``pair`` reference) concatenate to those of the whole recording. Each
+    piece carries the whole gyro and no truth.
+    """
+    f = _check_file(Path(path))
+    with f:
+        g = f
+        head = _read_recording(g, frames=slice(0, 1), with_truth=False)
+        T = int(g["frames"].shape[0])
+        step = max(1, int(chunk))
+        for a in range(0, max(T - 1, 1), step):
+            b = min(T, a + step + 1)
+            yield head.replace(
+                frames=g["frames"][a:b],
+                row_time_s=g["row_time_s"][a:b],
+                mask=g["mask"][a:b] if "mask" in g else None,
+            )
+
+
+def _check_file(path: Path) -> h5py.File:
+    if not path.is_file():
+        raise FormatError(f"path {str(path)!r} is not a file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
+    schema = f.attrs.get("schema")
+    if isinstance(schema, bytes):
+        schema = schema.decode()
+    if schema != SCHEMA:
+        f.close()
+        raise FormatError(f"file {str(path)!r} has schema {schema!r}, expected {SCHEMA!r}")
+    version = f.attrs.get("version")
+    if isinstance(version, np.generic):
+        version = version.item()
+    if not isinstance(version, int) or version > VERSION or version < 1:
+        f.close()
+        raise FormatError(f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}")
+    return f
+
+
 def load(path: str | os.PathLike[str]) -> Recording:
     """Read a recording written by :func:`save`.
 
@@ -90,30 +212,14 @@ def load(path: str | os.PathLike[str]) -> Recording:
         The file is missing, truncated, not HDF5, not a halteres recording, or of a newer version.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FormatError(f"path {str(path)!r} is not a file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
-    with f:
-        schema = f.attrs.get("schema")
-        if isinstance(schema, bytes):
-            schema = schema.decode()
-        if schema != SCHEMA:
-            raise FormatError(f"file {str(path)!r} has schema {schema!r}, expected {SCHEMA!r}")
-        version = f.attrs.get("version")
-        if isinstance(version, np.generic):
-            version = version.item()
-        if not isinstance(version, int) or version > VERSION or version < 1:
-            raise FormatError(f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}")
+    with _check_file(path) as f:
         try:
             return _read_recording(f)
         except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
             raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
 
 
-def _read_recording(g: h5py.Group) -> Recording:
+def _read_recording(g: h5py.Group, *, frames: slice | None = None, with_truth: bool = True) -> Recording:
     cam = g["camera"]
     camera = Camera(
         width=int(cam.attrs["width"]),
@@ -130,7 +236,7 @@ def _read_recording(g: h5py.Group) -> Recording:
         p = g["pose"]
         pose = Pose(p["time_s"][()], p["position_m"][()], p["orientation_wxyz"][()])
     truth = None
-    if "truth" in g:
+    if with_truth and "truth" in g:
         tr = g["truth"]
         kw: dict[str, Any] = {}
         for name in ("gyro_rad_s", "bias_rad_s"):
@@ -144,14 +250,15 @@ def _read_recording(g: h5py.Group) -> Recording:
             kw["smooth"] = _read_recording(tr["smooth"])
         truth = Truth(**kw)
     meta_raw = g.attrs.get("meta", "{}")
+    sel = slice(None) if frames is None else frames
     return Recording(
-        frames=g["frames"][()],
-        row_time_s=g["row_time_s"][()],
+        frames=g["frames"][sel],
+        row_time_s=g["row_time_s"][sel],
         gyro_time_s=g["gyro"]["time_s"][()],
         gyro_rad_s=g["gyro"]["rate_rad_s"][()],
         camera=camera,
         pose=pose,
         truth=truth,
         meta=json.loads(meta_raw),
-        mask=g["mask"][()] if "mask" in g else None,
+        mask=g["mask"][sel] if "mask" in g else None,
     )

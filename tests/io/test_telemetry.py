@@ -1,0 +1,101 @@
+"""Camera telemetry: Gyroflow .gcsv round trip, a lossless video written here, and karma.mp4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import halteres as ht
+from halteres.errors import FormatError, NonFiniteError, ShapeError, TimestampError
+from tests.conftest import SHARED_DATA
+
+av = pytest.importorskip("av")
+pytest.importorskip("telemetry_parser")
+from halteres.io.telemetry import open_telemetry, read_gcsv, write_gcsv  # noqa: E402
+
+KARMA = SHARED_DATA / "gopro_karma" / "karma.mp4"
+
+
+def test_gcsv_round_trip_and_orientation(tmp_path):
+    t = np.arange(0.0, 2.0, 0.0025)
+    w = np.column_stack([np.sin(3 * t), 0.5 * np.cos(t), -0.2 * t])
+    path = write_gcsv(tmp_path / "g.gcsv", t, w, readout_ms=15.2)
+    t2, w2, head = read_gcsv(path)
+    np.testing.assert_allclose(t2, t, atol=0.5e-6)
+    np.testing.assert_allclose(w2, w, atol=0.5e-6)
+    assert head["frame_readout_time"] == "15.2"
+    text = path.read_text().replace("orientation,XYZ", "orientation,yXz")
+    (tmp_path / "o.gcsv").write_text(text)
+    _, w3, _ = read_gcsv(tmp_path / "o.gcsv")
+    np.testing.assert_allclose(w3, np.column_stack([-w[:, 1], w[:, 0], -w[:, 2]]), atol=1e-6)
+
+
+def test_gcsv_malformed(tmp_path):
+    t = np.arange(0.0, 0.1, 0.01)
+    good = write_gcsv(tmp_path / "g.gcsv", t, np.zeros((t.size, 3))).read_text().splitlines()
+    cases = {
+        "magic": (["GYROFLOW LOG", *good[1:]], FormatError, "not a Gyroflow .gcsv"),
+        "scale": ([ln for ln in good if not ln.startswith("gscale")], FormatError, "'gscale' is missing"),
+        "column": (
+            [ln.replace("t,gx,gy,gz", "t,gx,gy") if ln.startswith("t,") else ln for ln in good],
+            FormatError,
+            "column 'gz' is missing",
+        ),
+        "nan": ([*good[:-2], "90000,nan,0,0", good[-1]], NonFiniteError, "holds nan"),
+        "back": ([*good[:-1], "5000,0,0,0"], TimestampError, "gcsv t goes backwards"),
+    }
+    for name, (lines, err, msg) in cases.items():
+        (tmp_path / f"{name}.gcsv").write_text("\n".join(lines) + "\n")
+        with pytest.raises(err, match=msg):
+            read_gcsv(tmp_path / f"{name}.gcsv")
+
+
+def write_video(path: Path, frames: np.ndarray, fps: int = 25) -> Path:
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("ffv1", rate=fps)
+        s.width, s.height, s.pix_fmt = frames.shape[2], frames.shape[1], "gray"
+        for f in frames:
+            for pkt in s.encode(av.VideoFrame.from_ndarray(f, format="gray")):
+                c.mux(pkt)
+        for pkt in s.encode():
+            c.mux(pkt)
+    return path
+
+
+def test_video_with_gcsv(tmp_path):
+    frames = np.random.default_rng(0).integers(0, 256, size=(12, 40, 64), dtype=np.uint8)
+    video = write_video(tmp_path / "v.mkv", frames)
+    t = np.arange(-0.1, 0.6, 0.002)
+    w = np.column_stack([0 * t, 0.1 + 0 * t, np.sin(t)])
+    gyro = write_gcsv(tmp_path / "v.gcsv", t, w)
+    src = open_telemetry(video, gyro=gyro, fov_deg=(90.0, 60.0), readout_s=0.02, axis_map="y,-x,z")
+    assert src.n_frames == 12 and src.shape == (40, 64)
+    rec = src.load()
+    np.testing.assert_array_equal(rec.frames, frames.astype(np.float32))  # ffv1 is lossless
+    np.testing.assert_allclose(rec.row_time_s[:, 0], np.arange(12) / 25, atol=1e-6)
+    np.testing.assert_allclose(rec.row_time_s[0, -1], 0.02 * 39 / 40)
+    np.testing.assert_allclose(rec.gyro_rad_s[:, 0], 0.1, atol=1e-6)  # camera x = gcsv y
+    chunks = [f.shape[0] for f, _ in src.chunks(5)]
+    assert chunks == [5, 5, 2]
+    with pytest.raises(ShapeError, match="no nominal field of view"):
+        open_telemetry(video, gyro=gyro)
+    (tmp_path / "bad.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"\x00" * 200)
+    with pytest.raises(FormatError, match="not a readable video"):
+        open_telemetry(tmp_path / "bad.mp4", gyro=gyro, fov_deg=(90.0, 60.0))
+    with pytest.raises(FormatError, match="telemetry-parser finds no camera telemetry"):
+        open_telemetry(video, fov_deg=(90.0, 60.0))
+
+
+@pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
+def test_karma_flow_follows_the_pan():
+    src = open_telemetry(KARMA, resize=0.25)
+    assert src.meta["camera_model"] == "GoPro HERO5 Black"
+    assert src.n_frames == 362 and src.gyro_time_s.size > 4700
+    rec = src.load()
+    u, v = ht.integrate(ht.emd_flow(rec))
+    cmp = ht.compare_flow_gyro(rec, u, v)
+    assert cmp.rho_u > 0.5  # the slow pan: yaw flow follows the yaw gyro, with the documented sign
+    u_der, _ = ht.integrate(ht.derotated_flow(rec, method="exact"))
+    assert np.isfinite(u_der).all() and u_der.std() < u.std()
