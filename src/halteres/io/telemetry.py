@@ -143,6 +143,8 @@ def _video_times(path: Path) -> tuple[FloatArray, int, int]:
             start = s.start_time or 0
             pts = sorted(p.pts for p in c.demux(s) if p.pts is not None and p.size > 0)
             W, H = int(s.width), int(s.height)
+            if s.time_base is None:
+                raise FormatError(f"{str(path)!r}: the video stream has no time base")
             tb = float(s.time_base)
     except (av.FFmpegError, OSError) as exc:
         raise FormatError(f"{str(path)!r} is not a readable video: {exc}") from None
