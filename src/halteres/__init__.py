@@ -7,25 +7,28 @@
 
 from . import errors, sim
 from .analysis import compare_flow_gyro
-from .calibrate import Calibration, calibrate
+from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_flow_sensor
 from .derotate import derotate, derotated_flow
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
 from .io import load, save
 from .motion import integrate_gyro, trajectory
 from .optim import policy_gradient
-from .recording import Camera, Pose, Recording, Truth
+from .recording import Camera, FlowSensorLog, Pose, Recording, Truth
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Calibration",
     "Camera",
+    "FlowSensorCalibration",
+    "FlowSensorLog",
     "Pose",
     "Recording",
     "Truth",
     "__version__",
     "calibrate",
+    "calibrate_flow_sensor",
     "compare_flow_gyro",
     "derotate",
     "derotated_flow",

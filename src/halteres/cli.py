@@ -3,22 +3,23 @@
 from __future__ import annotations
 
 import csv
-import functools
 import os
 import sys
 import tempfile
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.console import Console
-from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.progress import Progress
 from rich.table import Table
 
+from ._cli_common import console, err_console, handled, progress
+from ._cli_import import import_app
 from .errors import HalteresError
+from .io._common import publish
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -28,8 +29,7 @@ app = typer.Typer(
 )
 simulate_app = typer.Typer(no_args_is_help=True, help="Write a simulated recording.")
 app.add_typer(simulate_app, name="simulate")
-console = Console()
-err_console = Console(stderr=True)
+app.add_typer(import_app, name="import")
 
 
 class DerotateChoice(str, Enum):
@@ -54,32 +54,11 @@ class MethodChoice(str, Enum):
     thesis = "thesis"
 
 
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def _handled(fn: F) -> F:
-    """Bad input: one clear line on stderr and exit code 2, no traceback."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except (HalteresError, OSError) as exc:
-            err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
-
-    return wrapper  # type: ignore[return-value]
+_handled = handled
 
 
 def _progress() -> Progress:
-    return Progress(
-        SpinnerColumn(),
-        TextColumn("{task.description}"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-        disable=not err_console.is_terminal,
-    )
+    return progress()
 
 
 @simulate_app.command("bar2d")
@@ -230,42 +209,77 @@ def simulate_translation(
     )
 
 
+def _gaps(t: np.ndarray) -> tuple[int, float, float]:
+    """(intervals over 1.5x the median, the median, the largest interval)."""
+    d = np.diff(t)
+    med = float(np.median(d))
+    return int((d > 1.5 * med).sum()), med, float(d.max())
+
+
 @app.command()
 @_handled
-def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")]) -> None:
-    """Durations, rates, sizes, clock span and gaps of a recording."""
-    from .io import load
+def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording or flow-sensor log.")]) -> None:
+    """Durations, rates, sizes, clock span and gaps of a recording (frames are not read)."""
+    from .io.hdf5 import FLOWLOG_SCHEMA, file_schema, load_flowlog, load_header
 
-    rec = load(path)
-    T, H, W = rec.frames.shape
-    ft = rec.frame_time_s
-    gt = rec.gyro_time_s
     table = Table(title=str(path), show_header=False)
+    if file_schema(path) == FLOWLOG_SCHEMA:
+        log = load_flowlog(path)
+        _gyro_rows(table, log.gyro_time_s, log.gyro_rad_s)
+        table.add_row("source", str(log.meta.get("source", "?")))
+        ft = log.flow_time_s
+        if ft.size > 1:
+            n, med, big = _gaps(ft)
+            table.add_row(
+                "flow", f"{ft.size} samples, {(ft.size - 1) / (ft[-1] - ft[0]):.1f} Hz ({log.meta.get('flow_topic')})"
+            )
+            table.add_row("flow gaps", f"{n} (over 1.5x the median {med * 1e3:.2f} ms; largest {big * 1e3:.2f} ms)")
+        else:
+            table.add_row("flow", f"{ft.size} samples ({log.meta.get('flow_topic', 'none')})")
+        table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk")
+        console.print(table)
+        return
+    h = load_header(path)
+    T, (H, W) = h.n_frames, h.shape
+    ft = h.row_time_s.mean(axis=1)
     fps = (T - 1) / (ft[-1] - ft[0]) if T > 1 else float("nan")
-    gyro_hz = (gt.size - 1) / (gt[-1] - gt[0])
-    table.add_row("source", str(rec.meta.get("source", "?")))
+    table.add_row("source", str(h.meta.get("source", "?")))
     table.add_row("frames", f"{T} x {H} rows x {W} px, {fps:.3f} fps")
-    table.add_row(
-        "camera clock", f"{rec.row_time_s.min():.6f} .. {rec.row_time_s.max():.6f} s ({rec.duration_s:.3f} s)"
-    )
-    table.add_row("row readout", f"{np.mean(rec.row_time_s[:, -1] - rec.row_time_s[:, 0]) * 1e3:.3f} ms per frame")
-    table.add_row("gyro", f"{gt.size} samples, {gyro_hz:.1f} Hz, {gt[0]:.6f} .. {gt[-1]:.6f} s")
+    span = h.row_time_s.max() - h.row_time_s.min()
+    table.add_row("camera clock", f"{h.row_time_s.min():.6f} .. {h.row_time_s.max():.6f} s ({span:.3f} s)")
+    table.add_row("row readout", f"{np.mean(h.row_time_s[:, -1] - h.row_time_s[:, 0]) * 1e3:.3f} ms per frame")
     if T > 2:
-        d = np.diff(ft)
-        gaps = int((d > 1.5 * np.median(d)).sum())
-        table.add_row("frame gaps", f"{gaps} (intervals over 1.5x the median {np.median(d) * 1e3:.2f} ms)")
-    dg = np.diff(gt)
+        n, med, big = _gaps(ft)
+        table.add_row("frame gaps", f"{n} (over 1.5x the median {med * 1e3:.2f} ms; largest {big * 1e3:.2f} ms)")
+    _gyro_rows(table, h.gyro_time_s, h.gyro_rad_s)
+    lead = ft[0] - h.gyro_time_s[0]
+    tail = h.gyro_time_s[-1] - h.row_time_s.max()
     table.add_row(
-        "gyro gaps", f"{int((dg > 1.5 * np.median(dg)).sum())} (over 1.5x the median {np.median(dg) * 1e3:.3f} ms)"
+        "gyro covers frames",
+        f"from {lead:+.3f} s before to {tail:+.3f} s after"
+        if lead >= 0 and tail >= 0
+        else f"no: starts {lead:+.3f} s before, ends {tail:+.3f} s after the frames",
     )
-    table.add_row(
-        "gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((rec.gyro_rad_s**2).mean(axis=0))) + " rad/s"
-    )
-    table.add_row("ifov (x, y)", f"{rec.camera.ifov_x_rad:.6f}, {rec.camera.ifov_y_rad:.6f} rad")
-    table.add_row("mask", "none" if rec.mask is None else f"{rec.mask.mean() * 100:.1f}% valid")
-    table.add_row("truth", "yes" if rec.truth is not None else "no")
-    table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk, {rec.frames.nbytes / 1e6:.2f} MB of frames")
+    table.add_row("ifov (x, y)", f"{h.camera.ifov_x_rad:.6f}, {h.camera.ifov_y_rad:.6f} rad")
+    if h.pose is not None:
+        pt = h.pose.time_s
+        table.add_row("pose", f"{pt.size} samples, {(pt.size - 1) / (pt[-1] - pt[0]):.1f} Hz")
+    table.add_row("mask", "yes" if h.has_mask else "none")
+    table.add_row("truth", "yes" if h.has_truth else "no")
+    for key in ("board_summary", "note"):
+        if key in h.meta:
+            table.add_row(key.replace("_", " "), str(h.meta[key]))
+    table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk, {T * H * W * 4 / 1e6:.2f} MB of frames")
     console.print(table)
+
+
+def _gyro_rows(table: Table, gt: np.ndarray, g: np.ndarray) -> None:
+    n, med, big = _gaps(gt)
+    table.add_row(
+        "gyro", f"{gt.size} samples, {(gt.size - 1) / (gt[-1] - gt[0]):.1f} Hz, {gt[0]:.6f} .. {gt[-1]:.6f} s"
+    )
+    table.add_row("gyro gaps", f"{n} (over 1.5x the median {med * 1e3:.3f} ms; largest {big * 1e3:.3f} ms)")
+    table.add_row("gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((g**2).mean(axis=0))) + " rad/s")
 
 
 @app.command()
@@ -279,25 +293,46 @@ def flow(
     ] = ReferenceChoice.pair,
     levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
 ) -> None:
-    """Integrated EMD flow of every frame pair, written as CSV."""
-    from .analysis import pair_time_s
+    """Integrated EMD flow of every frame pair, written as CSV.
+
+    With no derotation or the ``pair`` reference, the recording is read and processed a few
+    frames at a time, so a file larger than memory works; other references load it whole.
+    """
     from .derotate import derotated_flow
     from .flow.emd import emd_flow, integrate, integrate_halves
     from .io import load
+    from .io.hdf5 import iter_pairs, load_header
 
-    rec = load(path)
-    rec.require_frames(2, "flow")
-    with _progress() as p:
-        p.add_task(f"EMD flow (derotate={derotate.value})", total=None)
-        if derotate is DerotateChoice.none:
-            f = emd_flow(rec, levels=levels)
-        else:
-            f = derotated_flow(rec, method=derotate.value, reference=reference.value, levels=levels)
-    u, v = integrate(f)
-    (ul, _), (ur, _) = integrate_halves(f)
-    t = pair_time_s(rec)
-    wz = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 2])
-    wy = np.interp(t, rec.gyro_time_s, rec.gyro_rad_s[:, 1])
+    h = load_header(path)
+    if h.n_frames < 2:
+        raise HalteresError(f"flow needs at least 2 frames; the recording has {h.n_frames}")
+    H, W = h.shape
+    per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
+    chunk = max(2, (256 << 20) // per_frame)
+    pieces = (
+        iter_pairs(path, chunk=chunk)
+        if derotate is DerotateChoice.none or reference is ReferenceChoice.pair
+        else [load(path)]
+    )
+    cols: list[list[np.ndarray]] = [[], [], [], []]
+    with progress(bar=True) as p:
+        task = p.add_task(f"EMD flow (derotate={derotate.value})", total=h.n_frames - 1)
+        for rec in pieces:
+            if derotate is DerotateChoice.none:
+                f = emd_flow(rec, levels=levels)
+            else:
+                f = derotated_flow(rec, method=derotate.value, reference=reference.value, levels=levels)
+            u, v = integrate(f)
+            (ul, _), (ur, _) = integrate_halves(f)
+            for c, x in zip(cols, (u, v, ul, ur), strict=True):
+                c.append(x)
+            p.advance(task, len(u))
+            del f
+    u, v, ul, ur = (np.concatenate(c) for c in cols)
+    ft = h.row_time_s.mean(axis=1)
+    t = 0.5 * (ft[:-1] + ft[1:])
+    wz = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 2])
+    wy = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 1])
     _atomic_csv(
         out,
         ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
@@ -313,7 +348,7 @@ def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
             w = csv.writer(fh)
             w.writerow(header)
             w.writerows([[f"{x:.9g}" for x in row] for row in data])
-        os.replace(tmp, out)
+        publish(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -328,10 +363,18 @@ def calibrate(
         tuple[float, float] | None, typer.Option(help="Still interval START STOP (s) for the gyro bias.")
     ] = None,
 ) -> None:
-    """Fit the flow-to-gyro scale per axis (and the bias, given a still interval)."""
+    """Fit the flow-to-gyro scale per axis (and the bias, given a still interval).
+
+    On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
+    ArduPilot's in-flight calibrator does.
+    """
     from .calibrate import calibrate as run
     from .io import load
+    from .io.hdf5 import FLOWLOG_SCHEMA, file_schema
 
+    if file_schema(path) == FLOWLOG_SCHEMA:
+        _calibrate_flow_sensor(path)
+        return
     rec = load(path)
     cal = run(rec, method=method.value, still_s=still)
     table = Table(title=f"calibration of {path} ({cal.method})")
@@ -371,6 +414,33 @@ def calibrate(
         f"{cal.fits['v'].rmse_unscaled:.4f} -> {cal.fits['v'].rmse_scaled:.4f} rad/s",
         "",
         "unscaled -> scaled",
+    )
+    console.print(table)
+
+
+def _calibrate_flow_sensor(path: Path) -> None:
+    from .calibrate import calibrate_flow_sensor
+    from .io.hdf5 import load_flowlog
+
+    cal = calibrate_flow_sensor(load_flowlog(path))
+    table = Table(title=f"flow-sensor calibration of {path} (body rate from the {cal.rate_source})")
+    for c in ("axis", "scale (flow / body rate)", "stderr", "samples", "residual rms (rad/s)", "ArduPilot scaler"):
+        table.add_column(c)
+    table.add_row(
+        "x",
+        f"{cal.scale_x:.4f}",
+        f"{cal.stderr_x:.2g}",
+        str(cal.samples_x),
+        f"{cal.rmse_x:.4f}",
+        f"FLOW_FXSCALER {cal.fxscaler:+.0f}",
+    )
+    table.add_row(
+        "y",
+        f"{cal.scale_y:.4f}",
+        f"{cal.stderr_y:.2g}",
+        str(cal.samples_y),
+        f"{cal.rmse_y:.4f}",
+        f"FLOW_FYSCALER {cal.fyscaler:+.0f}",
     )
     console.print(table)
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from ._validate import as_array, check_finite, check_increasing, check_shape
 from .errors import EmptyRecordingError, ShapeError
 
-__all__ = ["Camera", "Pose", "Recording", "Truth"]
+__all__ = ["Camera", "FlowSensorLog", "Pose", "Recording", "Truth"]
 
 FloatArray = NDArray[np.float64]
 
@@ -308,3 +308,66 @@ class Recording:
     def require_frames(self, n: int, what: str) -> None:
         if self.n_frames < n:
             raise EmptyRecordingError(f"{what} needs at least {n} frames; the recording has {self.n_frames}")
+
+
+@dataclass(frozen=True, eq=False)
+class FlowSensorLog:
+    """An optical-flow sensor's log (PX4Flow-style): integrated flow and gyro per interval, plus
+    the vehicle's gyro. All vectors in body axes x forward, y left, z up.
+
+    Convention: a right-handed rotation about a body axis produces positive flow about that
+    axis (PX4's ``sensor_optical_flow`` rule), so for a pure rotation ``flow_rad == delta_angle_rad``
+    on a perfectly scaled sensor.
+
+    Attributes
+    ----------
+    gyro_time_s : ndarray, shape (N,)
+    gyro_rad_s : ndarray, shape (N, 3)
+        The vehicle's gyro.
+    flow_time_s : ndarray, shape (M,)
+        End of each integration interval.
+    integration_s : ndarray, shape (M,)
+        Length of each interval.
+    flow_rad : ndarray, shape (M, 2)
+        Flow integrated over the interval about body x and y.
+    delta_angle_rad : ndarray, shape (M, 3)
+        The sensor's own gyro integrated over the interval (NaN where the sensor has none).
+    quality : ndarray, shape (M,)
+        0 (bad) .. 255 (best).
+    meta : dict
+    """
+
+    gyro_time_s: FloatArray
+    gyro_rad_s: FloatArray
+    flow_time_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    integration_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    flow_rad: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    delta_angle_rad: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    quality: FloatArray = field(default_factory=lambda: np.zeros(0))
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        gt = as_array("gyro_time_s", self.gyro_time_s, ndim=1)
+        g = as_array("gyro_rad_s", self.gyro_rad_s, ndim=2)
+        check_shape("gyro_rad_s", g, (gt.size, 3))
+        check_finite("gyro_time_s", gt)
+        check_finite("gyro_rad_s", g)
+        check_increasing("gyro_time_s", gt)
+        ft = as_array("flow_time_s", self.flow_time_s, ndim=1)
+        M = ft.size
+        arrays = {
+            "integration_s": (as_array("integration_s", self.integration_s, ndim=1), (M,)),
+            "flow_rad": (as_array("flow_rad", self.flow_rad, ndim=2), (M, 2)),
+            "delta_angle_rad": (as_array("delta_angle_rad", self.delta_angle_rad, ndim=2), (M, 3)),
+            "quality": (as_array("quality", self.quality, ndim=1), (M,)),
+        }
+        check_finite("flow_time_s", ft)
+        check_increasing("flow_time_s", ft)
+        for name, (arr, shape) in arrays.items():
+            check_shape(name, arr, shape)
+            if name != "delta_angle_rad":
+                check_finite(name, arr)
+            _set(self, name, arr)
+        _set(self, "gyro_time_s", gt)
+        _set(self, "gyro_rad_s", g)
+        _set(self, "flow_time_s", ft)

@@ -20,7 +20,7 @@ PHONE_K = [[573.85, -0.70, 406.01], [0, 575.04, 309.01], [0, 0, 1]]  # the autho
 def make_folder(tmp: Path, *, T: int = 6, H: int = 40, W: int = 60, seed: int = 0) -> tuple[Path, np.ndarray]:
     rng = np.random.default_rng(seed)
     frames = rng.integers(0, 256, size=(T, H, W), dtype=np.uint8)
-    (tmp / "img").mkdir()
+    (tmp / "img").mkdir(parents=True)
     for k in range(T):
         Image.fromarray(frames[k]).save(tmp / "img" / f"frame_{k + 10:04d}.png")
     # timestamps in ms, one line per frame number (10 unused lines first)

@@ -284,6 +284,8 @@ def encode_board(
     t0 = float(rec.gyro_time_s[0])
     gyro_us = np.rint((rec.gyro_time_s - t0) * 1e6).astype(np.int64)
     row_us = np.rint((rec.row_time_s - t0) * 1e6).astype(np.int64).reshape(-1)
+    if not (np.diff(row_us) > 0).all():
+        raise ShapeError("the board streams rows one at a time: row_time_s must increase row by row (in us)")
     keep = np.ones(T * H, dtype=bool) if drop_rows is None else ~np.asarray(drop_rows, dtype=bool).reshape(-1)
     rows_idx = np.flatnonzero(keep)
     # the sample that logs each row: the first free one at or after its capture

@@ -10,22 +10,49 @@ import json
 import os
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
-from ..recording import Camera, Pose, Recording, Truth
+from ..recording import Camera, FlowSensorLog, Pose, Recording, Truth
+from ._common import publish
 
 if TYPE_CHECKING:
     from ._source import Source
 
-__all__ = ["SCHEMA", "VERSION", "iter_pairs", "load", "n_frames", "save", "save_source"]
+__all__ = [
+    "FLOWLOG_SCHEMA",
+    "SCHEMA",
+    "VERSION",
+    "Header",
+    "file_schema",
+    "iter_pairs",
+    "load",
+    "load_flowlog",
+    "load_header",
+    "n_frames",
+    "save",
+    "save_flowlog",
+    "save_source",
+]
 
 SCHEMA = "halteres.recording"
+FLOWLOG_SCHEMA = "halteres.flowlog"
 VERSION = 1
+_FLOWLOG_FIELDS = (
+    "gyro_time_s",
+    "gyro_rad_s",
+    "flow_time_s",
+    "integration_s",
+    "flow_rad",
+    "delta_angle_rad",
+    "quality",
+)
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 
@@ -41,7 +68,7 @@ def save(rec: Recording, path: str | os.PathLike[str]) -> Path:
             f.attrs["schema"] = SCHEMA
             f.attrs["version"] = VERSION
             _write_recording(f, rec)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -145,7 +172,7 @@ def save_source(
                 if progress is not None:
                     progress(done, T)
             _write_header(f, source)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -154,9 +181,87 @@ def save_source(
 
 def n_frames(path: str | os.PathLike[str]) -> int:
     """Number of frames in a recording file, without reading them."""
-    _check_file(Path(path)).close()
-    with h5py.File(path, "r") as f:
+    with _check_file(Path(path)) as f:
         return int(f["frames"].shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Header:
+    """A recording file's contents without its frames: what ``halteres info`` shows."""
+
+    n_frames: int
+    shape: tuple[int, int]
+    row_time_s: NDArray[np.float64]
+    gyro_time_s: NDArray[np.float64]
+    gyro_rad_s: NDArray[np.float64]
+    camera: Camera
+    meta: dict[str, Any]
+    pose: Pose | None
+    has_truth: bool
+    has_mask: bool
+
+
+def load_header(path: str | os.PathLike[str]) -> Header:
+    """Everything but the frames (and the truth's contents), without reading the frames."""
+    with _check_file(Path(path)) as f:
+        try:
+            head = _read_recording(f, frames=slice(0, 1), with_truth=False)
+            return Header(
+                n_frames=int(f["frames"].shape[0]),
+                shape=(int(f["frames"].shape[1]), int(f["frames"].shape[2])),
+                row_time_s=f["row_time_s"][()],
+                gyro_time_s=head.gyro_time_s,
+                gyro_rad_s=head.gyro_rad_s,
+                camera=head.camera,
+                meta=head.meta,
+                pose=head.pose,
+                has_truth="truth" in f,
+                has_mask="mask" in f,
+            )
+        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
+            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
+
+
+def file_schema(path: str | os.PathLike[str]) -> str:
+    """The ``schema`` attribute of a halteres HDF5 file (recording or flow log)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FormatError(f"path {str(p)!r} is not a file")
+    try:
+        with h5py.File(p, "r") as f:
+            schema = f.attrs.get("schema")
+    except OSError as exc:
+        raise FormatError(f"path {str(p)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
+    return schema.decode() if isinstance(schema, bytes) else str(schema)
+
+
+def save_flowlog(log: FlowSensorLog, path: str | os.PathLike[str]) -> Path:
+    """Write a :class:`FlowSensorLog` (schema ``halteres.flowlog`` version 1), atomically."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = FLOWLOG_SCHEMA
+            f.attrs["version"] = VERSION
+            for name in _FLOWLOG_FIELDS:
+                f.create_dataset(name, data=getattr(log, name))
+            f.attrs["meta"] = json.dumps(log.meta, sort_keys=True)
+        publish(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_flowlog(path: str | os.PathLike[str]) -> FlowSensorLog:
+    """Read a file written by :func:`save_flowlog`."""
+    with _check_file(Path(path), schema=FLOWLOG_SCHEMA) as f:
+        try:
+            kw = {name: f[name][()] for name in _FLOWLOG_FIELDS}
+            return FlowSensorLog(**kw, meta=json.loads(f.attrs.get("meta", "{}")))
+        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
+            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
 
 
 def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Recording]:
@@ -181,19 +286,20 @@ def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Rec
             )
 
 
-def _check_file(path: Path) -> h5py.File:
+def _check_file(path: Path, *, schema: str = SCHEMA) -> h5py.File:
     if not path.is_file():
         raise FormatError(f"path {str(path)!r} is not a file")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
         raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
-    schema = f.attrs.get("schema")
-    if isinstance(schema, bytes):
-        schema = schema.decode()
-    if schema != SCHEMA:
+    want = schema
+    got = f.attrs.get("schema")
+    if isinstance(got, bytes):
+        got = got.decode()
+    if got != want:
         f.close()
-        raise FormatError(f"file {str(path)!r} has schema {schema!r}, expected {SCHEMA!r}")
+        raise FormatError(f"file {str(path)!r} has schema {got!r}, expected {want!r}")
     version = f.attrs.get("version")
     if isinstance(version, np.generic):
         version = version.item()

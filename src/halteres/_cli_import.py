@@ -1,0 +1,251 @@
+"""``halteres import board|frames|euroc|tumvi|rosbag|telemetry|ulog SRC -o OUT``: one command per source."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from ._cli_common import console, handled, progress
+from .errors import ShapeError
+
+import_app = typer.Typer(no_args_is_help=True, help="Turn a log into a halteres recording (HDF5).")
+
+OutOpt = Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")]
+AxisOpt = Annotated[str | None, typer.Option(help="Gyro channel of camera x,y,z, e.g. '-y,x,z'.")]
+KOpt = Annotated[str | None, typer.Option("--K", help="Intrinsics 'fx,fy,cx,cy' in pixels.")]
+FovOpt = Annotated[tuple[float, float] | None, typer.Option("--fov", help="Field of view H V in degrees.")]
+ReadoutOpt = Annotated[float, typer.Option(help="Rolling-shutter readout time, top to bottom row, in s.")]
+ResizeOpt = Annotated[float | None, typer.Option(help="Scale the frames by this factor (area averaging).")]
+ChunkOpt = Annotated[int, typer.Option(help="Frames decoded at a time (memory).")]
+
+
+class IncompleteChoice(str, Enum):
+    drop = "drop"
+    fill = "fill"
+
+
+class TimeUnit(str, Enum):
+    s = "s"
+    ms = "ms"
+    us = "us"
+    ns = "ns"
+
+
+class RateUnit(str, Enum):
+    rad_s = "rad/s"
+    deg_s = "deg/s"
+
+
+class IndexChoice(str, Enum):
+    number = "number"
+    order = "order"
+
+
+def _K(text: str | None) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ShapeError(f"--K must be 'fx,fy,cx,cy'; got {text!r}") from None
+    if len(v) != 4:
+        raise ShapeError(f"--K must be 'fx,fy,cx,cy' (4 numbers); got {text!r}")
+    return np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+
+
+def _write_source(source: Any, out: Path, chunk: int, what: str) -> None:
+    from .io.hdf5 import save_source
+
+    with progress(bar=True) as p:
+        task = p.add_task(f"importing {what}", total=source.n_frames)
+        save_source(source, out, chunk=chunk, progress=lambda done, total: p.update(task, completed=done))
+    _report(out, source.n_frames, source.shape, source.meta)
+
+
+def _report(out: Path, n: int, shape: tuple[int, int], meta: dict[str, Any]) -> None:
+    console.print(f"wrote {out}: {n} frames of {shape[1]} x {shape[0]}")
+    for key in ("board_summary", "gyro_dropped", "imu_dropped", "image_dropped", "note"):
+        if key in meta:
+            console.print(f"  {key.replace('_', ' ')}: {meta[key]}", markup=False, highlight=False)
+
+
+@import_app.command("board")
+@handled
+def import_board(
+    src: Annotated[Path, typer.Argument(help="Raw ImageProc sample dump (176-byte samples).")],
+    out: OutOpt,
+    gyro_offsets: Annotated[
+        tuple[float, float, float] | None, typer.Option(help="Gyro calibration X Y Z in LSB (the board's).")
+    ] = None,
+    axis_map: AxisOpt = None,
+    incomplete: Annotated[IncompleteChoice, typer.Option(help="Incomplete frames: drop, or fill and mask.")] = (
+        IncompleteChoice.drop
+    ),
+) -> None:
+    """The thesis board's on-board log."""
+    from .io import save
+    from .io.board import read_board
+
+    with progress() as p:
+        p.add_task("reading the dump", total=None)
+        rec = read_board(src, gyro_offsets_lsb=gyro_offsets, axis_map=axis_map or "x,y,z", incomplete=incomplete.value)
+        save(rec, out)
+    _report(out, rec.n_frames, rec.frames.shape[1:], rec.meta)
+
+
+@import_app.command("frames")
+@handled
+def import_frames(
+    src: Annotated[Path, typer.Argument(help="Folder with the images, timestamps and gyro table.")],
+    out: OutOpt,
+    images: Annotated[str | None, typer.Option(help="Glob of the images, relative to SRC.")] = None,
+    frame_times: Annotated[str, typer.Option(help="Frame timestamp file.")] = "framestamp.txt",
+    gyro: Annotated[str, typer.Option(help="Gyro table (CSV or whitespace).")] = "gyro.txt",
+    gyro_columns: Annotated[str, typer.Option(help="Column names in order: t, wx, wy, wz, _ to skip.")] = (
+        "t,wx,wy,wz"
+    ),
+    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the frame timestamps.")] = TimeUnit.s,
+    gyro_time_unit: Annotated[TimeUnit | None, typer.Option(help="Unit of the gyro times (default: same).")] = None,
+    rate_unit: Annotated[RateUnit, typer.Option(help="Unit of the gyro rates.")] = RateUnit.rad_s,
+    axis_map: AxisOpt = None,
+    K: KOpt = None,
+    fov: FovOpt = None,
+    readout_s: ReadoutOpt = 0.0,
+    crop: Annotated[tuple[int, int, int, int] | None, typer.Option(help="Crop X0 Y0 W H (stored pixels).")] = None,
+    resize: ResizeOpt = None,
+    index: Annotated[IndexChoice, typer.Option(help="Match images to lines by file number or by order.")] = (
+        IndexChoice.number
+    ),
+    chunk: ChunkOpt = 32,
+) -> None:
+    """An image folder with a frame-timestamp file and a gyro table."""
+    from .io.frames import open_frames
+
+    source = open_frames(
+        src,
+        images=images,
+        frame_times=frame_times,
+        gyro=gyro,
+        gyro_columns=gyro_columns,
+        time_unit=time_unit.value,
+        gyro_time_unit=None if gyro_time_unit is None else gyro_time_unit.value,
+        rate_unit=rate_unit.value,
+        axis_map=axis_map or "x,y,z",
+        K=_K(K),
+        fov_deg=fov,
+        readout_s=readout_s,
+        crop=crop,
+        resize=resize,
+        index=index.value,
+    )
+    _write_source(source, out, chunk, "images")
+
+
+@import_app.command("euroc")
+@handled
+def import_euroc(
+    src: Annotated[Path, typer.Argument(help="EuRoC folder (with mav0/).")],
+    out: OutOpt,
+    cam: Annotated[str, typer.Option(help="Camera folder.")] = "cam0",
+    imu: Annotated[str, typer.Option(help="IMU folder.")] = "imu0",
+    undistort: Annotated[bool, typer.Option(help="Undistort to a pinhole camera.")] = True,
+    resize: ResizeOpt = None,
+    chunk: ChunkOpt = 32,
+) -> None:
+    """An EuRoC (ASL) dataset folder."""
+    from .io.euroc import open_euroc
+
+    _write_source(open_euroc(src, cam=cam, imu=imu, undistort=undistort, resize=resize), out, chunk, "EuRoC")
+
+
+@import_app.command("tumvi")
+@handled
+def import_tumvi(
+    src: Annotated[Path, typer.Argument(help="TUM-VI DSO-layout folder (camchain.yaml, imu.txt, cam0/).")],
+    out: OutOpt,
+    cam: Annotated[str, typer.Option(help="Camera folder.")] = "cam0",
+    undistort: Annotated[bool, typer.Option(help="Undistort to a pinhole camera.")] = True,
+    resize: ResizeOpt = None,
+    chunk: ChunkOpt = 32,
+) -> None:
+    """A TUM-VI dataset in its DSO layout."""
+    from .io.euroc import open_tumvi
+
+    _write_source(open_tumvi(src, cam=cam, undistort=undistort, resize=resize), out, chunk, "TUM-VI")
+
+
+@import_app.command("rosbag")
+@handled
+def import_rosbag(
+    src: Annotated[Path, typer.Argument(help="ROS 1 .bag file or ROS 2 bag folder.")],
+    out: OutOpt,
+    image_topic: Annotated[str | None, typer.Option(help="Image topic (found if only one).")] = None,
+    imu_topic: Annotated[str | None, typer.Option(help="IMU topic (found if only one).")] = None,
+    K: KOpt = None,
+    fov: FovOpt = None,
+    readout_s: ReadoutOpt = 0.0,
+    axis_map: AxisOpt = None,
+) -> None:
+    """A ROS 1 or ROS 2 bag with sensor_msgs/Image (or CompressedImage) and sensor_msgs/Imu."""
+    from .io import save
+    from .io.rosbag import read_rosbag
+
+    with progress() as p:
+        p.add_task("reading the bag", total=None)
+        rec = read_rosbag(
+            src,
+            image_topic=image_topic,
+            imu_topic=imu_topic,
+            K=_K(K),
+            fov_deg=fov,
+            readout_s=readout_s,
+            axis_map=axis_map or "x,y,z",
+        )
+        save(rec, out)
+    _report(out, rec.n_frames, rec.frames.shape[1:], rec.meta)
+
+
+@import_app.command("telemetry")
+@handled
+def import_telemetry(
+    src: Annotated[Path, typer.Argument(help="Video with embedded gyro (GoPro, DJI, Sony, Insta360, ...).")],
+    out: OutOpt,
+    gyro: Annotated[Path | None, typer.Option(help="A Gyroflow .gcsv instead of the embedded gyro.")] = None,
+    K: KOpt = None,
+    fov: FovOpt = None,
+    readout_s: ReadoutOpt = 0.0,
+    axis_map: AxisOpt = None,
+    resize: ResizeOpt = None,
+    chunk: ChunkOpt = 16,
+) -> None:
+    """A camera that logs its own gyro, read with telemetry-parser; frames decoded with PyAV."""
+    from .io.telemetry import open_telemetry
+
+    source = open_telemetry(src, gyro=gyro, fov_deg=fov, K=_K(K), readout_s=readout_s, axis_map=axis_map, resize=resize)
+    _write_source(source, out, chunk, "video")
+
+
+@import_app.command("ulog")
+@handled
+def import_ulog(
+    src: Annotated[Path, typer.Argument(help="PX4 ULog file.")],
+    out: OutOpt,
+    gyro_topic: Annotated[str | None, typer.Option(help="sensor_combined or sensor_gyro.")] = None,
+    flow_topic: Annotated[str | None, typer.Option(help="sensor_optical_flow or optical_flow.")] = None,
+) -> None:
+    """A PX4 log: the gyro and any optical-flow sensor, as a flow-sensor log (no frames)."""
+    from .io.hdf5 import save_flowlog
+    from .io.ulog import read_ulog
+
+    log = read_ulog(src, gyro_topic=gyro_topic, flow_topic=flow_topic)
+    save_flowlog(log, out)
+    console.print(
+        f"wrote {out}: flow-sensor log, {log.gyro_time_s.size} gyro samples "
+        f"({log.meta['gyro_topic']}), {log.flow_time_s.size} flow samples ({log.meta['flow_topic']})"
+    )
+    if log.meta.get("ulog_truncated"):
+        console.print("  note: the log was cut off mid-message; the partial message was dropped")

@@ -1,0 +1,83 @@
+"""Property-based: random and mutated bytes into the board reader and the table parsers.
+
+Whatever the bytes, either a result comes back or one of halteres's own errors (a ValueError
+subclass naming what is wrong); no IndexError, struct.error, UnicodeDecodeError or the like.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import halteres as ht
+from halteres.errors import HalteresError
+from halteres.io.board import SAMPLE_BYTES, encode_board, read_board
+from halteres.io.telemetry import read_gcsv
+from halteres.io._table import read_table
+
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@cache
+def valid_dump() -> bytes:
+    rec = ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.13, seed=0)
+    return encode_board(rec)
+
+
+def mutate(data: bytes, edits: list[tuple[int, int]], cut: int | None) -> bytes:
+    b = bytearray(data)
+    for pos, val in edits:
+        b[pos % len(b)] = val
+    return bytes(b if cut is None else b[: cut % (len(b) + 1)])
+
+
+def only_our_errors(fn, *args, **kwargs) -> None:
+    try:
+        fn(*args, **kwargs)
+    except HalteresError:
+        pass
+
+
+@FUZZ
+@given(st.binary(max_size=4 * SAMPLE_BYTES))
+def test_board_random_bytes(data):
+    only_our_errors(read_board, data)
+
+
+@FUZZ
+@given(
+    st.lists(st.tuples(st.integers(0, 10**7), st.integers(0, 255)), max_size=40),
+    st.one_of(st.none(), st.integers(0, 10**7)),
+    st.sampled_from(["drop", "fill"]),
+)
+def test_board_mutated_dump(edits, cut, incomplete):
+    only_our_errors(read_board, mutate(valid_dump(), edits, cut), incomplete=incomplete)
+
+
+TABLE = "t,wx,wy,wz\n" + "\n".join(f"{0.001 * k:.3f},{np.sin(k):.5f},0.1,-0.2" for k in range(40)) + "\n"
+
+
+@FUZZ
+@given(st.binary(max_size=600))
+def test_table_random_bytes(data):
+    only_our_errors(read_table, data, "t,wx,wy,wz")
+
+
+@FUZZ
+@given(
+    st.lists(st.tuples(st.integers(0, 10**6), st.sampled_from(list(b"0123456789.,-+eE naNinf#\n\t\xff"))), max_size=20),
+    st.one_of(st.none(), st.integers(0, 10**6)),
+)
+def test_table_mutated(edits, cut):
+    only_our_errors(read_table, mutate(TABLE.encode(), edits, cut), "t,wx,wy,wz")
+
+
+@FUZZ
+@given(st.text(max_size=400))
+def test_gcsv_random_text(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("g") / "x.gcsv"
+    path.write_text("GYROFLOW IMU LOG\n" + text)
+    only_our_errors(read_gcsv, path)
