@@ -6,6 +6,7 @@ subclass naming what is wrong); no IndexError, struct.error, UnicodeDecodeError 
 
 from __future__ import annotations
 
+import contextlib
 from functools import cache
 
 import numpy as np
@@ -14,9 +15,9 @@ from hypothesis import strategies as st
 
 import halteres as ht
 from halteres.errors import HalteresError
+from halteres.io._table import read_table
 from halteres.io.board import SAMPLE_BYTES, encode_board, read_board
 from halteres.io.telemetry import read_gcsv
-from halteres.io._table import read_table
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -35,10 +36,8 @@ def mutate(data: bytes, edits: list[tuple[int, int]], cut: int | None) -> bytes:
 
 
 def only_our_errors(fn, *args, **kwargs) -> None:
-    try:
+    with contextlib.suppress(HalteresError):  # anything else fails the test
         fn(*args, **kwargs)
-    except HalteresError:
-        pass
 
 
 @FUZZ

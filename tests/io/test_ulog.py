@@ -10,8 +10,8 @@ from halteres.errors import EmptyRecordingError, FormatError, NonFiniteError, Ti
 from tests.conftest import SHARED_DATA
 
 pytest.importorskip("pyulog")
-from halteres.io.ulog import read_ulog  # noqa: E402
-from tests.io.ulog_writer import write_ulog  # noqa: E402
+from halteres.io.ulog import read_ulog
+from tests.io.ulog_writer import write_ulog
 
 SAMPLE = SHARED_DATA / "px4_ulog" / "sample.ulg"
 
@@ -76,7 +76,7 @@ def test_sensor_optical_flow_calibration(tmp_path):
 
 
 def test_legacy_optical_flow_topic_uses_vehicle_gyro_when_asked(tmp_path):
-    t_g, w, t_f, dt, ang, flow = flight(seed=1)
+    t_g, w, t_f, dt, _ang, flow = flight(seed=1)
     path = write_ulog(
         tmp_path / "old.ulg",
         {
@@ -120,7 +120,7 @@ def test_malformed_ulogs(tmp_path):
     t_back = t_g.copy()
     t_back[20] = t_back[18]
     write_ulog(tmp_path / "back.ulg", {"sensor_combined": combined(t_back, w)})
-    with pytest.raises(TimestampError, match="sensor_combined.timestamp goes backwards"):
+    with pytest.raises(TimestampError, match=r"sensor_combined\.timestamp goes backwards"):
         read_ulog(tmp_path / "back.ulg")
     write_ulog(tmp_path / "other.ulg", {"vehicle_status": [("uint64_t", "timestamp", np.arange(5, dtype=np.uint64))]})
     with pytest.raises(FormatError, match="no gyro topic"):
