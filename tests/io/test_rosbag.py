@@ -37,6 +37,7 @@ def write_bag(
     img_t=None,
     rgb=None,
     extra_image_topic: bool = False,
+    short_data: bool = False,
 ) -> Path:
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     T = ts.types
@@ -95,15 +96,19 @@ def write_bag(
                     header=header(t), format="png", data=np.frombuffer(buf.getvalue(), np.uint8)
                 )
             else:
-                data = {"rgb8": im, "bgr8": im[:, :, ::-1], "mono8": im[:, :, :1]}[encoding]
+                if encoding == "mono16":  # 16-bit little-endian, the 8-bit value times 257
+                    data = (im[:, :, :1].astype("<u2") * 257).view(np.uint8)
+                else:
+                    data = {"rgb8": im, "bgr8": im[:, :, ::-1], "mono8": im[:, :, :1]}[encoding]
+                payload = np.ascontiguousarray(data).reshape(-1)
                 m = T["sensor_msgs/msg/Image"](
                     header=header(t),
                     height=im.shape[0],
                     width=im.shape[1],
                     encoding=encoding,
                     is_bigendian=0,
-                    step=im.shape[1] * data.shape[2],
-                    data=np.ascontiguousarray(data).reshape(-1),
+                    step=data.shape[1] * data.shape[2],
+                    data=payload[:-10] if short_data else payload,
                 )
             w.write(c_img, int((10.0 + 0.04 * k) * 1e9), ser(m, img_type))  # received in order
     return path
@@ -127,11 +132,11 @@ def test_round_trip(tmp_path, ros1):
     assert rec.meta["image_topic"] == "/cam/image_raw"
 
 
-@pytest.mark.parametrize("encoding", ["bgr8", "mono8"])
+@pytest.mark.parametrize("encoding", ["bgr8", "mono8", "mono16"])
 def test_encodings_and_compressed(tmp_path, encoding):
     rgb = frames()
     rec = read_rosbag(write_bag(tmp_path / encoding, ros1=False, encoding=encoding, rgb=rgb))
-    want = grey(rgb) if encoding == "bgr8" else rgb[:, :, :, 0].astype(np.float32)
+    want = grey(rgb) if encoding == "bgr8" else rgb[:, :, :, 0].astype(np.float32)  # mono16 / 257
     np.testing.assert_allclose(rec.frames, want, atol=1e-3)
     rec = read_rosbag(write_bag(tmp_path / f"c{encoding}.bag", ros1=True, compressed=True, rgb=rgb))
     np.testing.assert_allclose(rec.frames, np.asarray([np.asarray(Image.fromarray(f).convert("L")) for f in rgb]))
@@ -155,6 +160,8 @@ def test_malformed_bags(tmp_path):
         read_rosbag(write_bag(tmp_path / "e.bag", ros1=True, imu_t=imu_t, imu_w=w))
     with pytest.raises(EmptyRecordingError, match="holds 1 IMU"):
         read_rosbag(write_bag(tmp_path / "f", ros1=False, imu_t=imu_t[:1], imu_w=w[:1]))
+    with pytest.raises(FormatError, match=r"message 0: image of 60 x 40 \(rgb8, step 180\) needs 7200 bytes; got 7190"):
+        read_rosbag(write_bag(tmp_path / "g", ros1=False, short_data=True))
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
     with pytest.raises(FormatError, match="cannot be read"):
         read_rosbag(tmp_path / "junk.bag")

@@ -56,3 +56,12 @@ def test_bar2d_bad_arguments():
         ht.sim.bar2d(duration_s=-1)
     with pytest.raises(ShapeError, match="supersample"):
         ht.sim.bar2d(supersample=0)
+
+
+def test_bar2d_takes_a_gyro_model():
+    gyro = ht.sim.GyroModel(time_offset_s=0.004)
+    rec = ht.sim.bar2d(duration_s=0.5, gyro=gyro)
+    assert rec.truth.time_offset_s == 0.004
+    np.testing.assert_array_equal(rec.truth.bias_rad_s, gyro.bias_rad_s)
+    assert rec.gyro_time_s[0] == pytest.approx(0.004)
+    np.testing.assert_allclose(rec.gyro_rad_s[:, :2].mean(axis=0), gyro.bias_rad_s[:2], atol=0.005)  # no roll, pitch

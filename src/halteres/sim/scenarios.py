@@ -85,6 +85,7 @@ def bar2d(
     supersample: int = 4,
     pixel_noise: float = 0.0,
     gyro_noise_rad_s: float = 0.0,
+    gyro: GyroModel | None = None,
     seed: int = 0,
 ) -> Recording:
     """The thesis's 2D simulation (section 4.4, Figs. 4.11 and 4.12).
@@ -105,6 +106,9 @@ def bar2d(
         Rays per pixel along each axis (anti-aliasing).
     pixel_noise, gyro_noise_rad_s : float, keyword-only
         Standard deviations of additive Gaussian noise (0: none, the thesis's case).
+    gyro : GyroModel, optional
+        A sensor model for the gyro instead (``gyro_rate_hz`` and ``gyro_noise_rad_s`` are then
+        unused); by default a perfect gyro, as in the thesis.
     seed : int, keyword-only
 
     Returns
@@ -131,9 +135,19 @@ def bar2d(
     gyro_rate_hz = _positive("gyro_rate_hz", gyro_rate_hz)
     t_end = row_t.max() + 2.0 / gyro_rate_hz
     gyro_t = np.arange(0.0, t_end, 1.0 / gyro_rate_hz)
-    true_rate = np.zeros((gyro_t.size, 3))
-    true_rate[:, 2] = amp * w * np.cos(w * gyro_t)
-    measured = true_rate + gyro_noise_rad_s * rng.standard_normal(true_rate.shape)
+
+    def rate(t: FloatArray) -> FloatArray:
+        out = np.zeros((t.size, 3))
+        out[:, 2] = amp * w * np.cos(w * t)
+        return out
+
+    if gyro is None:
+        true_rate = rate(gyro_t)
+        measured = true_rate + gyro_noise_rad_s * rng.standard_normal(true_rate.shape)
+    else:
+        gyro_t = gyro.timestamps(0.0, float(t_end))
+        true_rate = rate(gyro_t)
+        measured = gyro.measure(gyro_t, rate, rng)
     yaw = amp * np.sin(w * row_t)
 
     def make(yaw_rows: FloatArray, rates: FloatArray, noise: float) -> Recording:
@@ -158,9 +172,9 @@ def bar2d(
     rec = make(yaw, measured, float(pixel_noise))
     truth = Truth(
         gyro_rad_s=true_rate,
-        bias_rad_s=np.zeros(3),
-        time_offset_s=0.0,
-        scale=1.0,
+        bias_rad_s=np.zeros(3) if gyro is None else np.asarray(gyro.bias_rad_s, dtype=float),
+        time_offset_s=0.0 if gyro is None else gyro.time_offset_s,
+        scale=1.0 if gyro is None else 1.0 + gyro.scale_error,
         smooth=smooth,
         extra={"yaw_rad": yaw},
     )
