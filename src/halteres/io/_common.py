@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, MethodError, ShapeError, TimestampError
+from ..recording import Camera
 
 FloatArray = NDArray[np.float64]
 TimeUnit = Literal["s", "ms", "us", "ns"]
@@ -108,3 +109,52 @@ def require_file(path: str | os.PathLike[str], what: str) -> Path:
     if not p.is_file():
         raise FormatError(f"{what}: {str(p)!r} is not a file")
     return p
+
+
+def pinhole(
+    K: NDArray[np.float64] | None, fov_deg: tuple[float, float] | None, width: int, height: int
+) -> tuple[float, float, float, float, str]:
+    """``(fx, fy, cx, cy, note)`` in pixels of a ``width`` x ``height`` image, from the intrinsics
+    ``K`` or a field of view (horizontal, vertical) in degrees: exactly one of them."""
+    if (K is None) == (fov_deg is None):
+        raise ShapeError("give the intrinsics K or the field of view fov_deg (one of them)")
+    if K is not None:
+        Km = np.asarray(K, dtype=float)
+        if Km.shape != (3, 3) or not np.isfinite(Km).all() or Km[0, 0] <= 0 or Km[1, 1] <= 0:
+            raise ShapeError(f"K must be a 3 x 3 intrinsics matrix with positive focal lengths; got {Km.tolist()}")
+        note = f"K skew {Km[0, 1]:g} px ignored (pinhole without skew)" if Km[0, 1] != 0 else ""
+        return float(Km[0, 0]), float(Km[1, 1]), float(Km[0, 2]), float(Km[1, 2]), note
+    hfov, vfov = (np.deg2rad(float(v)) for v in fov_deg)  # type: ignore[union-attr]
+    if not (0 < hfov < np.pi and 0 < vfov < np.pi):
+        raise ShapeError(f"fov_deg must lie in (0, 180) degrees; got {fov_deg!r}")
+    return width / 2 / np.tan(hfov / 2), height / 2 / np.tan(vfov / 2), (width - 1) / 2, (height - 1) / 2, ""
+
+
+def image_camera(
+    intrinsics: tuple[float, float, float, float],
+    stored: tuple[int, int],
+    out: tuple[int, int],
+    R_cam_gyro: FloatArray,
+    *,
+    crop: tuple[int, int, int, int] | None = None,
+) -> Camera:
+    """The Camera of frames cropped (``x0, y0, w, h``) from a ``stored`` (width, height) image and
+    resized to ``out`` (height, width); ``intrinsics`` (fx, fy, cx, cy) are of the stored image.
+
+    Each output row is a "sensor row" at its centre's position in the stored image, so the vertical
+    geometry stays exact; ``ifov_y_rad`` is then the angle of one stored row.
+    """
+    fx, fy, cx, cy = intrinsics
+    x0, y0, cw, ch = crop if crop is not None else (0, 0, stored[0], stored[1])
+    H, W = out
+    sx, sy = W / cw, H / ch
+    return Camera(
+        width=W,
+        height=H,
+        ifov_x_rad=1.0 / (fx * sx),
+        ifov_y_rad=1.0 / fy,
+        sensor_rows=np.asarray(y0 + (np.arange(H) + 0.5) / sy - 0.5, dtype=float),
+        cx=(cx - x0 + 0.5) * sx - 0.5,
+        cy=cy,
+        R_cam_gyro=R_cam_gyro,
+    )

@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from ..errors import FormatError, ShapeError
-from ..recording import Camera, Pose, Recording
-from ._common import check_strictly_increasing
+from ..recording import Pose, Recording
+from ._common import check_strictly_increasing, image_camera
 from ._source import Chunk, Source
 from ._table import read_table
 
@@ -141,8 +141,9 @@ def _intrinsics(data: dict[str, Any], path: Path, *, coeffs_key: str) -> Intrins
     return Intrinsics(float(fu), float(fv), float(cu), float(cv), w, h, _MODELS[dist], coeffs)
 
 
-def _read_image_list(path: Path, *, folder: Path) -> tuple[NDArray[np.int64], list[Path], list[str]]:
-    """``timestamp_ns,filename`` lines (EuRoC's data.csv); a cut-off last line is dropped."""
+def _data_lines(path: Path) -> list[tuple[int, str, bool]]:
+    """(index, stripped text, whether it is a last line cut off before its newline) of the
+    non-blank, non-comment lines of ``path``."""
     if not path.is_file():
         raise FormatError(f"{str(path)!r} is missing")
     text = path.read_text()
@@ -150,17 +151,24 @@ def _read_image_list(path: Path, *, folder: Path) -> tuple[NDArray[np.int64], li
     cut = not text.endswith("\n")
     if lines and lines[-1] == "":
         lines.pop()
+    out = []
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s and not s.startswith("#"):
+            out.append((i, s, cut and i == len(lines) - 1))
+    return out
+
+
+def _read_image_list(path: Path, *, folder: Path) -> tuple[NDArray[np.int64], list[Path], list[str]]:
+    """``timestamp_ns,filename`` lines (EuRoC's data.csv); a cut-off last line is dropped."""
     stamps: list[int] = []
     files: list[Path] = []
     dropped: list[str] = []
-    for i, line in enumerate(lines):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for i, s, cut in _data_lines(path):
         parts = [p.strip() for p in s.split(",")]
         ok = len(parts) == 2 and parts[0].isdigit() and parts[1].lower().endswith((".png", ".jpg", ".jpeg"))
         if not ok:
-            if i == len(lines) - 1 and cut:
+            if cut:
                 dropped.append(f"line {i + 1}: {s[:80]!r} (cut off)")
                 continue
             raise FormatError(f"{str(path)!r}: line {i + 1} is not 'timestamp_ns,filename': {s[:80]!r}")
@@ -219,20 +227,6 @@ def _load_images(
     return np.stack(out), (None if mask.all() else mask)
 
 
-def _camera(intr: Intrinsics, W: int, H: int, R_cam_gyro: FloatArray) -> Camera:
-    s = W / intr.width
-    return Camera(
-        width=W,
-        height=H,
-        ifov_x_rad=1.0 / (intr.fu * s),
-        ifov_y_rad=1.0 / intr.fv,
-        sensor_rows=np.asarray((np.arange(H) + 0.5) / (H / intr.height) - 0.5, dtype=float),
-        cx=(intr.cu + 0.5) * s - 0.5,
-        cy=intr.cv,
-        R_cam_gyro=R_cam_gyro,
-    )
-
-
 def _imu(path: Path) -> tuple[FloatArray, FloatArray, list[str]]:
     tab = read_table(path, ["t", "wx", "wy", "wz"], name=str(path), extra_columns=True)
     t = tab["t"] * 1e-9
@@ -263,7 +257,7 @@ def _assemble(
     maps = intr.source_map() if undistort and intr.distorts else None
     H, W = _out_shape(intr, resize)
     R = _VISION_TO_CAM @ R_cam_imu
-    cam = _camera(intr, W, H, R)
+    cam = image_camera((intr.fu, intr.fv, intr.cu, intr.cv), (intr.width, intr.height), (H, W), R)
     meta = {
         **meta,
         "distortion": intr.model if intr.distorts else "none",
@@ -388,22 +382,12 @@ def _dso_camera(path: Path, chain: Intrinsics | None) -> Intrinsics:
 
 def _ns_column(path: Path) -> tuple[NDArray[np.int64], list[str]]:
     """The first column of ``path`` as exact integer nanoseconds (file names are built from it)."""
-    if not path.is_file():
-        raise FormatError(f"{str(path)!r} is missing")
-    text = path.read_text()
-    lines = text.split("\n")
-    cut = not text.endswith("\n")
-    if lines and lines[-1] == "":
-        lines.pop()
     out: list[int] = []
     dropped: list[str] = []
-    for i, line in enumerate(lines):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for i, s, cut in _data_lines(path):
         first = s.replace(",", " ").split()[0]
         if not first.isdigit():
-            if i == len(lines) - 1 and cut:
+            if cut:
                 dropped.append(f"line {i + 1}: {s[:80]!r} (cut off)")
                 continue
             raise FormatError(f"{str(path)!r}: line {i + 1} does not start with a timestamp in ns: {s[:80]!r}")

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
 from ..recording import Camera, Recording
-from ._common import axis_map_matrix, check_strictly_increasing, rate_scale, time_scale
+from ._common import axis_map_matrix, check_strictly_increasing, image_camera, pinhole, rate_scale, time_scale
 from ._source import Chunk, Source
 from ._table import read_table
 
@@ -138,42 +138,9 @@ def _camera_for(
     K: NDArray[np.float64] | None,
     fov_deg: tuple[float, float] | None,
     R_cam_gyro: FloatArray,
-) -> tuple[Camera, FloatArray, str]:
-    W0, H0 = source.full_size
-    if (K is None) == (fov_deg is None):
-        raise ShapeError("give the intrinsics K or the field of view fov_deg (one of them)")
-    note = ""
-    if K is not None:
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ShapeError(f"K must be a 3 x 3 intrinsics matrix with positive focal lengths; got {K.tolist()}")
-        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-        if abs(K[0, 1]) > 0:
-            note = f"K skew {K[0, 1]:g} px ignored (pinhole without skew)"
-    else:
-        hfov, vfov = (np.deg2rad(float(v)) for v in fov_deg)  # type: ignore[union-attr]
-        if not (0 < hfov < np.pi and 0 < vfov < np.pi):
-            raise ShapeError(f"fov_deg must lie in (0, 180) degrees; got {fov_deg!r}")
-        fx, fy = W0 / 2 / np.tan(hfov / 2), H0 / 2 / np.tan(vfov / 2)
-        cx, cy = (W0 - 1) / 2, (H0 - 1) / 2
-    x0, y0 = (source.crop[0], source.crop[1]) if source.crop is not None else (0, 0)
-    H, W = source.shape
-    cw = source.crop[2] if source.crop is not None else W0
-    ch = source.crop[3] if source.crop is not None else H0
-    sx, sy = W / cw, H / ch
-    # output pixel centres in the stored image's pixel coordinates
-    rows = np.asarray(y0 + (np.arange(H) + 0.5) / sy - 0.5, dtype=float)
-    cam = Camera(
-        width=W,
-        height=H,
-        ifov_x_rad=1.0 / (fx * sx),
-        ifov_y_rad=1.0 / fy,
-        sensor_rows=rows,
-        cx=(cx - x0 + 0.5) * sx - 0.5,
-        cy=cy,
-        R_cam_gyro=R_cam_gyro,
-    )
-    return cam, rows, note
+) -> tuple[Camera, str]:
+    fx, fy, cx, cy, note = pinhole(K, fov_deg, *source.full_size)
+    return image_camera((fx, fy, cx, cy), source.full_size, source.shape, R_cam_gyro, crop=source.crop), note
 
 
 def read_frames(folder: str | os.PathLike[str] | None = None, **kwargs: Any) -> Recording:
@@ -282,10 +249,10 @@ def open_frames(
     if not (np.isfinite(readout_s) and 0 <= readout_s <= np.min(np.diff(t_frame), initial=np.inf) + 1e-9):
         raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
     source = FrameSource(tuple(paths), crop, resize, full)
-    cam, rows, note = _camera_for(
+    cam, note = _camera_for(
         source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map)
     )
-    row_t = t_frame[:, None] + np.clip(rows[None, :], 0, None) / full[1] * readout_s
+    row_t = t_frame[:, None] + np.clip(cam.sensor_rows[None, :], 0, None) / full[1] * readout_s
     meta: dict[str, str | int | float | bool] = {
         "source": "image folder",
         "images": len(paths),

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
 from ..recording import Camera, FlowSensorLog, Pose, Recording, Truth
-from ._common import publish
+from ._common import atomic_write
 
 if TYPE_CHECKING:
     from ._source import Source
@@ -60,19 +59,14 @@ def save(rec: Recording, path: str | os.PathLike[str]) -> Path:
     """Write ``rec`` to ``path`` atomically (nothing appears there unless the write succeeds)."""
     if not isinstance(rec, Recording):
         raise HalteresError(f"rec must be a Recording; got {type(rec).__name__}")
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = SCHEMA
             f.attrs["version"] = VERSION
             _write_recording(f, rec)
-        publish(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)
 
 
 def _chunk_frames(T: int, H: int, W: int) -> int:
@@ -140,10 +134,8 @@ def save_source(
 
     T = source.n_frames
     H, W = source.shape
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = SCHEMA
             f.attrs["version"] = VERSION
@@ -172,11 +164,8 @@ def save_source(
                 if progress is not None:
                     progress(done, T)
             _write_header(f, source)
-        publish(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)
 
 
 def n_frames(path: str | os.PathLike[str]) -> int:
@@ -237,21 +226,16 @@ def file_schema(path: str | os.PathLike[str]) -> str:
 
 def save_flowlog(log: FlowSensorLog, path: str | os.PathLike[str]) -> Path:
     """Write a :class:`FlowSensorLog` (schema ``halteres.flowlog`` version 1), atomically."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = FLOWLOG_SCHEMA
             f.attrs["version"] = VERSION
             for name in _FLOWLOG_FIELDS:
                 f.create_dataset(name, data=getattr(log, name))
             f.attrs["meta"] = json.dumps(log.meta, sort_keys=True)
-        publish(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)
 
 
 def load_flowlog(path: str | os.PathLike[str]) -> FlowSensorLog:

@@ -20,8 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
-from ..recording import Camera, Recording
-from ._common import axis_map_matrix, check_strictly_increasing
+from ..recording import Recording
+from ._common import axis_map_matrix, check_strictly_increasing, image_camera, pinhole
 
 __all__ = ["IMAGE_TYPES", "read_rosbag"]
 
@@ -174,28 +174,12 @@ def read_rosbag(
             raise FormatError(f"{info_topic}: CameraInfo is {info.width} x {info.height} but images are {W} x {H}")
         if np.any(np.asarray(info.d if hasattr(info, "d") else info.D, dtype=float) != 0):
             note = f"CameraInfo distortion ({info.distortion_model}) not applied: pinhole model"
-    if K is not None:
-        Km = np.asarray(K, dtype=float)
-        if Km.shape != (3, 3) or Km[0, 0] <= 0 or Km[1, 1] <= 0:
-            raise ShapeError(f"K must be 3 x 3 with positive focal lengths; got {Km.tolist()}")
-        fx, fy, cx, cy = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2]
-    elif fov_deg is not None:
-        fx = W / 2 / np.tan(np.deg2rad(fov_deg[0]) / 2)
-        fy = H / 2 / np.tan(np.deg2rad(fov_deg[1]) / 2)
-        cx, cy = (W - 1) / 2, (H - 1) / 2
-    else:
+    if K is None and fov_deg is None:
         raise ShapeError(f"the bag has no {info_topic} (CameraInfo): give K or fov_deg")
+    fx, fy, cx, cy, k_note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W, H)
+    note = note or k_note
     R = axis_map_matrix(axis_map)
-    cam = Camera(
-        width=W,
-        height=H,
-        ifov_x_rad=1 / fx,
-        ifov_y_rad=1 / fy,
-        sensor_rows=np.arange(H, dtype=float),
-        cx=cx,
-        cy=cy,
-        R_cam_gyro=R,
-    )
+    cam = image_camera((fx, fy, cx, cy), (W, H), (H, W), R)
     row_t = t_f[:, None] + np.arange(H)[None, :] / H * float(readout_s)
     meta: dict[str, Any] = {
         "source": "rosbag",

@@ -23,8 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import EmptyRecordingError, FormatError, ShapeError
-from ..recording import Camera
-from ._common import atomic_write, axis_map_matrix, check_strictly_increasing, require_file
+from ._common import atomic_write, axis_map_matrix, check_strictly_increasing, image_camera, pinhole, require_file
 from ._source import Chunk, Source
 
 __all__ = ["NOMINAL_FOV_DEG", "open_telemetry", "read_gcsv", "write_gcsv"]
@@ -238,32 +237,15 @@ def open_telemetry(
         raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
     W, H = (W0, H0) if resize is None else (max(2, round(W0 * resize)), max(2, round(H0 * resize)))
     note = ""
-    if K is not None:
-        Km = np.asarray(K, dtype=float)
-        if Km.shape != (3, 3) or Km[0, 0] <= 0 or Km[1, 1] <= 0:
-            raise ShapeError(f"K must be 3 x 3 with positive focal lengths; got {Km.tolist()}")
-        fx, fy, cx, cy = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2]
-    else:
-        if fov_deg is None:
-            if model not in NOMINAL_FOV_DEG:
-                raise ShapeError(f"camera {model or 'unknown'!r} has no nominal field of view here: give fov_deg or K")
-            fov_deg = NOMINAL_FOV_DEG[model]
-            note = f"nominal {fov_deg[0]} x {fov_deg[1]} deg field of view of the {model} (pinhole stand-in)"
-        fx = W0 / 2 / np.tan(np.deg2rad(fov_deg[0]) / 2)
-        fy = H0 / 2 / np.tan(np.deg2rad(fov_deg[1]) / 2)
-        cx, cy = (W0 - 1) / 2, (H0 - 1) / 2
-    s = W / W0
-    rows = np.asarray((np.arange(H) + 0.5) * (H0 / H) - 0.5, dtype=float)
-    cam = Camera(
-        width=W,
-        height=H,
-        ifov_x_rad=1 / (fx * s),
-        ifov_y_rad=1 / fy,
-        sensor_rows=rows,
-        cx=(cx + 0.5) * s - 0.5,
-        cy=cy,
-        R_cam_gyro=R,
-    )
+    if K is None and fov_deg is None:
+        if model not in NOMINAL_FOV_DEG:
+            raise ShapeError(f"camera {model or 'unknown'!r} has no nominal field of view here: give fov_deg or K")
+        fov_deg = NOMINAL_FOV_DEG[model]
+        note = f"nominal {fov_deg[0]} x {fov_deg[1]} deg field of view of the {model} (pinhole stand-in)"
+    fx, fy, cx, cy, k_note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W0, H0)
+    note = note or k_note
+    cam = image_camera((fx, fy, cx, cy), (W0, H0), (H, W), R)
+    rows = cam.sensor_rows
     if not (np.isfinite(readout_s) and 0 <= readout_s <= float(np.min(np.diff(t_frame), initial=np.inf)) + 1e-9):
         raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
     row_t = t_frame[:, None] + np.clip(rows, 0, None)[None, :] / H0 * float(readout_s)

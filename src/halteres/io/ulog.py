@@ -54,6 +54,15 @@ def _dataset(ulog: Any, topic: str) -> dict[str, NDArray[Any]] | None:
     return None
 
 
+def _first(ulog: Any, topics: list[str]) -> tuple[str, dict[str, NDArray[Any]] | None]:
+    """The first of ``topics`` that the log holds (instance 0), with its fields."""
+    for name in topics:
+        d = _dataset(ulog, name)
+        if d is not None:
+            return name, d
+    return "", None
+
+
 def _vec(d: dict[str, NDArray[Any]], names: list[str], topic: str) -> FloatArray:
     missing = [n for n in names if n not in d]
     if missing:
@@ -83,12 +92,7 @@ def read_ulog(
         raise FormatError(f"{str(p)!r}: not a readable ULog: {exc}") from None
     topics = sorted({d.name for d in ulog.data_list})
     gyro_choices = [gyro_topic] if gyro_topic else ["sensor_combined", "sensor_gyro"]
-    gyro_d, g_name = None, ""
-    for name in gyro_choices:
-        gyro_d = _dataset(ulog, name)
-        if gyro_d is not None:
-            g_name = name
-            break
+    g_name, gyro_d = _first(ulog, gyro_choices)
     if gyro_d is None:
         raise FormatError(f"{str(p)!r} has no gyro topic {' or '.join(gyro_choices)} (topics: {', '.join(topics)})")
     fields = ["gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"] if g_name == "sensor_combined" else ["x", "y", "z"]
@@ -102,12 +106,7 @@ def read_ulog(
         raise NonFiniteError(f"{str(p)!r}: {g_name}.{fields[j]} is {float(g[i, j])!r} at sample {i}")
     meta: dict[str, Any] = {"source": "PX4 ULog", "ulog": str(p), "gyro_topic": g_name, "ulog_truncated": cut}
     flow_choices = [flow_topic] if flow_topic else ["sensor_optical_flow", "optical_flow"]
-    flow_d, f_name = None, ""
-    for name in flow_choices:
-        flow_d = _dataset(ulog, name)
-        if flow_d is not None:
-            f_name = name
-            break
+    f_name, flow_d = _first(ulog, flow_choices)
     if flow_d is None:
         if flow_topic is not None:
             raise FormatError(f"{str(p)!r} has no topic {flow_topic!r} (topics: {', '.join(topics)})")
