@@ -113,3 +113,16 @@ def test_looming_round_trips_through_hdf5(tmp_path, legged):
     np.testing.assert_array_equal(back.truth.extra["wall_distance_m"], legged.truth.extra["wall_distance_m"])
     assert back.truth.time_offset_s == legged.truth.time_offset_s
     assert back.meta == legged.meta
+
+
+@pytest.mark.parametrize("platform", ["legged", "dolly"])
+def test_every_thesis_approach_angle_runs_and_the_smooth_sign_flips_at_head_on(platform):
+    signs = {}
+    for a in ht.sim.THESIS_APPROACH_ANGLES_DEG[platform]:
+        rec = ht.sim.looming(platform=platform, angle_deg=a, supersample=1, start_distance_m=0.3, seed=0)
+        u_sim, _ = ht.integrate(ht.emd_flow(rec.truth.smooth))
+        signs[a] = np.sign(np.median(u_sim))
+    # past -90 the looming output changes sign (thesis: "A negative sign signals that the angle of
+    # approach has crossed this perpendicular")
+    assert all(s > 0 for a, s in signs.items() if a < -110)
+    assert all(s < 0 for a, s in signs.items() if a > -70)

@@ -2,11 +2,12 @@
 
 from .motion_models import Dolly, LeggedRobot, MotionState, SingleAxis, legged_speed_m_s
 from .render import render
-from .scenarios import GaitRun, bar2d, gait_sweep, looming, translation
+from .scenarios import THESIS_APPROACH_ANGLES_DEG, GaitRun, bar2d, gait_sweep, looming, translation
 from .scene import Scene, arena
 from .sensors import CameraModel, GyroModel, MocapModel
 
 __all__ = [
+    "THESIS_APPROACH_ANGLES_DEG",
     "CameraModel",
     "Dolly",
     "GaitRun",

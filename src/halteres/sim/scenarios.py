@@ -23,13 +23,18 @@ from .render import render
 from .scene import Scene, arena
 from .sensors import CameraModel, GyroModel, MocapModel
 
-__all__ = ["GaitRun", "bar2d", "gait_sweep", "looming", "translation"]
+__all__ = ["THESIS_APPROACH_ANGLES_DEG", "GaitRun", "bar2d", "gait_sweep", "looming", "translation"]
 
 Platform = Literal["legged", "dolly"]
 PLATFORMS: tuple[Platform, ...] = ("legged", "dolly")
 # body-centre heights above the floor: the VelociRoACH's and a camera dolly's (estimates)
 _BODY_HEIGHT_M = {"legged": 0.025, "dolly": 0.06}
 _CAMERA_START_S = 0.05  # the gyro starts this long before the first row
+# The average approach angles alpha of the thesis's looming runs: Table 4.1 (legged) and 4.2 (dolly).
+THESIS_APPROACH_ANGLES_DEG: dict[str, tuple[float, ...]] = {
+    "legged": (-135.37, -132.99, -141.94, -124.43, -133.14, -131.64, -129.43, -122.98, -106.80, -83.15),
+    "dolly": (-127.51, -127.42, -122.87, -113.58, -113.86, -103.97, -82.98, -82.35, -81.90, -50.59),
+}
 _SWEEP_HZ = tuple(float(f) for f in range(1, 12))  # section 2.2: 1..11 Hz in 1 Hz steps
 
 FloatArray = NDArray[np.float64]
