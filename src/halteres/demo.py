@@ -45,7 +45,8 @@ def _looming_rows(out_dir: Path, step: Callable[[str], None]) -> tuple[list[dict
     for platform in ("legged", "dolly"):
         step(f"simulate looming ({platform}) and its smooth twin")
         rec = looming(platform=platform, seed=0)
-        assert rec.truth is not None and rec.truth.smooth is not None
+        if rec.truth is None or rec.truth.smooth is None:  # the simulator always sets both
+            raise RuntimeError("looming() returned no smooth twin")
         step(f"EMD flow, raw, derotated (exact) and smooth twin ({platform})")
         u, _ = integrate(emd_flow(rec))
         u_der, _ = integrate(derotated_flow(rec, method="exact", reference="pair"))

@@ -195,23 +195,19 @@ class _Caster:
         hi: tuple[float, float, float],
         base: int,
     ) -> None:
-        near: F32 | None = None
-        far: F32 | None = None
-        axis: NDArray[np.int16] | None = None
-        for i in range(3):
+        def slab(i: int) -> tuple[F32, F32]:
             t1 = (np.float32(lo[i]) - o[i]) * inv[i]
             t2 = (np.float32(hi[i]) - o[i]) * inv[i]
-            ti_near = np.minimum(t1, t2)
-            ti_far = np.maximum(t1, t2)
-            if near is None or far is None or axis is None:
-                near, far = ti_near, ti_far
-                axis = np.zeros(np.shape(ti_near), dtype=np.int16)
-            else:
-                later = ti_near > near
-                near = np.where(later, ti_near, near)
-                axis = np.where(later, np.int16(i), axis)
-                far = np.minimum(far, ti_far)
-        assert near is not None and far is not None and axis is not None
+            return np.minimum(t1, t2), np.maximum(t1, t2)
+
+        near, far = slab(0)
+        axis = np.zeros(np.shape(near), dtype=np.int16)
+        for i in (1, 2):
+            ti_near, ti_far = slab(i)
+            later = ti_near > near
+            near = np.where(later, ti_near, near)
+            axis = np.where(later, np.int16(i), axis)
+            far = np.minimum(far, ti_far)
         ok = (near <= far) & (near > 0) & (near < t)
         np.copyto(t, near, where=ok)
         np.copyto(sid, (base + axis).astype(np.int16), where=ok)
