@@ -56,7 +56,7 @@ def write_euroc(root: Path, rec: ht.Recording, *, dist=(0.0, 0.0, 0.0, 0.0), cut
         "distortion_model": "radial-tangential",
         "distortion_coefficients": list(dist),
     }
-    (mav0 / "cam0" / "sensor.yaml").write_text(yaml.safe_dump(cam_yaml))
+    (mav0 / "cam0" / "sensor.yaml").write_text("%YAML:1.0\n" + yaml.safe_dump(cam_yaml))  # as OpenCV writes
     imu_yaml = {"sensor_type": "imu", "T_BS": {"cols": 4, "rows": 4, "data": np.eye(4).reshape(-1).tolist()}}
     (mav0 / "imu0" / "sensor.yaml").write_text(yaml.safe_dump(imu_yaml))
     w_imu = rec.gyro_rad_s @ _R_cam_imu(T_BS_CAM)  # camera axes -> imu axes

@@ -90,8 +90,11 @@ class Intrinsics:
 def _yaml(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise FormatError(f"{str(path)!r} is missing")
+    text = path.read_text()
+    if text.startswith("%YAML:"):  # OpenCV writes "%YAML:1.0", which is not a YAML 1.1 directive
+        text = text.split("\n", 1)[1] if "\n" in text else ""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise FormatError(f"{str(path)!r} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
