@@ -111,7 +111,7 @@ def test_euroc_malformed(tmp_path, sim):
         read_euroc(root)
     imu.write_text("\n".join(good) + "\n")
     cam_yaml = root / "mav0" / "cam0" / "sensor.yaml"
-    data = yaml.safe_load(cam_yaml.read_text())
+    data = yaml.safe_load(cam_yaml.read_text().split("\n", 1)[1])  # after the %YAML:1.0 line
     del data["intrinsics"]
     cam_yaml.write_text(yaml.safe_dump(data))
     with pytest.raises(FormatError, match="has no field 'intrinsics'"):
