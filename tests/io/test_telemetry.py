@@ -86,6 +86,9 @@ def test_video_with_gcsv(tmp_path):
         open_telemetry(tmp_path / "bad.mp4", gyro=gyro, fov_deg=(90.0, 60.0))
     with pytest.raises(FormatError, match="telemetry-parser finds no camera telemetry"):
         open_telemetry(video, fov_deg=(90.0, 60.0))
+    (tmp_path / "log.bbl").write_bytes(b"not a blackbox log")
+    with pytest.raises(FormatError, match=r"log.bbl.* telemetry-parser finds no camera telemetry"):
+        open_telemetry(video, gyro=tmp_path / "log.bbl", fov_deg=(90.0, 60.0))
 
 
 @pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
@@ -93,6 +96,8 @@ def test_karma_flow_follows_the_pan():
     src = open_telemetry(KARMA, resize=0.25)
     assert src.meta["camera_model"] == "GoPro HERO5 Black"
     assert src.n_frames == 362 and src.gyro_time_s.size > 4700
+    sidecar = open_telemetry(KARMA, gyro=KARMA, resize=0.25)  # the gyro from a separate log
+    np.testing.assert_array_equal(sidecar.gyro_rad_s, src.gyro_rad_s)
     rec = src.load()
     u, v = ht.integrate(ht.emd_flow(rec))
     cmp = ht.compare_flow_gyro(rec, u, v)

@@ -210,7 +210,8 @@ def open_telemetry(
     Parameters
     ----------
     gyro : path, optional
-        A Gyroflow ``.gcsv`` to use instead of the video's own telemetry.
+        A separate gyro log instead of the video's own telemetry: a Gyroflow ``.gcsv``, or any
+        log telemetry-parser reads (a Betaflight blackbox, a camera's sidecar file).
     fov_deg, K
         The camera; by default the nominal field of view of a known camera (``NOMINAL_FOV_DEG``).
     readout_s : float
@@ -227,11 +228,15 @@ def open_telemetry(
         g_t, g_w, model = _parser_gyro(p)
         amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
         gyro_src = "telemetry-parser normalized_imu"
-    else:
+    elif Path(gyro).suffix.lower() == ".gcsv":
         g_t, g_w, header = read_gcsv(gyro)
         model = header.get("vendor", "")
         amap = "x,y,z" if axis_map is None else axis_map
         gyro_src = f"gcsv {Path(gyro).name}"
+    else:
+        g_t, g_w, model = _parser_gyro(require_file(gyro, "gyro log"))
+        amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
+        gyro_src = f"telemetry-parser normalized_imu of {Path(gyro).name}"
     R = axis_map_matrix(amap)
     if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
         raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
