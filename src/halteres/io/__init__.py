@@ -1,5 +1,39 @@
-"""Readers and writers, one module per source. The canonical format is HDF5 (:mod:`.hdf5`)."""
+"""Readers and writers, one module per source. The canonical format is HDF5 (:mod:`.hdf5`).
 
-from .hdf5 import SCHEMA, VERSION, load, save
+Every reader turns vendor units and axes into halteres's conventions once, here at the edge:
+:func:`read_board` (the thesis board's dump), :func:`read_frames` / :func:`open_frames` (image
+folder + timestamps + gyro table), :func:`read_euroc` / :func:`read_tumvi`, :func:`read_rosbag`,
+:func:`open_telemetry` (cameras with embedded gyro, Gyroflow ``.gcsv``) and :func:`read_ulog`
+(PX4). The ``open_*`` readers decode frames on demand, for inputs larger than memory.
+"""
 
-__all__ = ["SCHEMA", "VERSION", "load", "save"]
+from .board import read_board, write_board
+from .euroc import open_euroc, open_tumvi, read_euroc, read_tumvi
+from .frames import open_frames, read_frames
+from .hdf5 import SCHEMA, VERSION, load, load_flowlog, save, save_flowlog, save_source
+from .rosbag import read_rosbag
+from .telemetry import open_telemetry, read_gcsv, write_gcsv
+from .ulog import read_ulog
+
+__all__ = [
+    "SCHEMA",
+    "VERSION",
+    "load",
+    "load_flowlog",
+    "open_euroc",
+    "open_frames",
+    "open_telemetry",
+    "open_tumvi",
+    "read_board",
+    "read_euroc",
+    "read_frames",
+    "read_gcsv",
+    "read_rosbag",
+    "read_tumvi",
+    "read_ulog",
+    "save",
+    "save_flowlog",
+    "save_source",
+    "write_board",
+    "write_gcsv",
+]
