@@ -189,24 +189,21 @@ def import_rosbag(
     fov: FovOpt = None,
     readout_s: ReadoutOpt = 0.0,
     axis_map: AxisOpt = None,
+    chunk: ChunkOpt = 32,
 ) -> None:
     """A ROS 1 or ROS 2 bag with sensor_msgs/Image (or CompressedImage) and sensor_msgs/Imu."""
-    from .io import save
-    from .io.rosbag import read_rosbag
+    from .io.rosbag import open_rosbag
 
-    with progress() as p:
-        p.add_task("reading the bag", total=None)
-        rec = read_rosbag(
-            src,
-            image_topic=image_topic,
-            imu_topic=imu_topic,
-            K=_K(K),
-            fov_deg=fov,
-            readout_s=readout_s,
-            axis_map=axis_map or "x,y,z",
-        )
-        save(rec, out)
-    _report(out, rec.n_frames, rec.frames.shape[1:], rec.meta)
+    source = open_rosbag(
+        src,
+        image_topic=image_topic,
+        imu_topic=imu_topic,
+        K=_K(K),
+        fov_deg=fov,
+        readout_s=readout_s,
+        axis_map=axis_map or "x,y,z",
+    )
+    _write_source(source, out, chunk, "bag")
 
 
 @import_app.command("telemetry")

@@ -16,7 +16,7 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
-from halteres.io.rosbag import read_rosbag
+from halteres.io.rosbag import open_rosbag, read_rosbag
 
 K = np.array([[100.0, 0, 29.5], [0, 100.0, 19.5], [0, 0, 1]])
 
@@ -123,6 +123,7 @@ def test_round_trip(tmp_path, ros1):
     rgb = frames()
     bag = write_bag(tmp_path / ("run.bag" if ros1 else "run"), ros1=ros1, rgb=rgb)
     rec = read_rosbag(bag, axis_map="y,-x,z")
+    assert [f.shape[0] for f, _ in open_rosbag(bag).chunks(2)] == [2, 2, 1]  # decoded a chunk at a time
     np.testing.assert_allclose(rec.frames, grey(rgb), atol=1e-3)
     np.testing.assert_allclose(rec.row_time_s[:, 0], 10.0 + 0.04 * np.arange(5), atol=1e-9)
     t = rec.gyro_time_s

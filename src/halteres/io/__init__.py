@@ -11,7 +11,7 @@ from .board import read_board, write_board
 from .euroc import open_euroc, open_tumvi, read_euroc, read_tumvi
 from .frames import open_frames, read_frames
 from .hdf5 import SCHEMA, VERSION, load, load_flowlog, save, save_flowlog, save_source
-from .rosbag import read_rosbag
+from .rosbag import open_rosbag, read_rosbag
 from .telemetry import open_telemetry, read_gcsv, write_gcsv
 from .ulog import read_ulog
 
@@ -22,6 +22,7 @@ __all__ = [
     "load_flowlog",
     "open_euroc",
     "open_frames",
+    "open_rosbag",
     "open_telemetry",
     "open_tumvi",
     "read_board",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,9 @@ from numpy.typing import NDArray
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
 from ..recording import Recording
 from ._common import axis_map_matrix, check_strictly_increasing, image_camera, pinhole
+from ._source import Chunk, Source
 
-__all__ = ["IMAGE_TYPES", "read_rosbag"]
+__all__ = ["IMAGE_TYPES", "open_rosbag", "read_rosbag"]
 
 FloatArray = NDArray[np.float64]
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -89,7 +90,12 @@ def _pick(conns: Sequence[Any], types: Sequence[str], topic: str | None, what: s
     return [c for c in match if c.topic == topics[0]]
 
 
-def read_rosbag(
+def read_rosbag(path: str | os.PathLike[str], **kwargs: Any) -> Recording:
+    """:func:`open_rosbag`, with every image decoded into memory (same arguments)."""
+    return open_rosbag(path, **kwargs).load()
+
+
+def open_rosbag(
     path: str | os.PathLike[str],
     *,
     image_topic: str | None = None,
@@ -98,8 +104,11 @@ def read_rosbag(
     fov_deg: tuple[float, float] | None = None,
     readout_s: float = 0.0,
     axis_map: str = "x,y,z",
-) -> Recording:
-    """Read images and gyro from a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag.
+) -> Source:
+    """Images and gyro of a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag, as a Source.
+
+    A first pass reads the IMU, the camera info and the image stamps; the images are decoded
+    again, a chunk at a time, when the frames are asked for, so a bag larger than memory works.
 
     Parameters
     ----------
@@ -113,26 +122,24 @@ def read_rosbag(
         Which IMU axis is the camera's x (forward), y (left), z (up): e.g. ``"z,-x,-y"`` for an IMU
         aligned with a vision camera frame (x right, y down, z forward).
     """
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.highlevel import AnyReaderError
 
     p = Path(path)
     if not p.exists():
         raise FormatError(f"bag {str(p)!r} does not exist")
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    try:
-        with AnyReader([p], default_typestore=store) as reader:
-            conns = list(reader.connections)
-            img_c = _pick(conns, IMAGE_TYPES, image_topic, "image", "--image-topic")
-            imu_c = _pick(conns, (IMU_TYPE,), imu_topic, "IMU", "--imu-topic")
-            img_topic = img_c[0].topic
-            info_topic = img_topic.rsplit("/", 1)[0] + "/camera_info"
-            info_c = [c for c in conns if c.msgtype == INFO_TYPE and c.topic == info_topic]
-            frames: list[NDArray[np.float32]] = []
-            t_img: list[float] = []
-            t_imu: list[float] = []
-            w_imu: list[tuple[float, float, float]] = []
-            info: Any = None
+    with _open(p) as reader:
+        conns = list(reader.connections)
+        img_c = _pick(conns, IMAGE_TYPES, image_topic, "image", "--image-topic")
+        imu_c = _pick(conns, (IMU_TYPE,), imu_topic, "IMU", "--imu-topic")
+        img_topic = img_c[0].topic
+        info_topic = img_topic.rsplit("/", 1)[0] + "/camera_info"
+        info_c = [c for c in conns if c.msgtype == INFO_TYPE and c.topic == info_topic]
+        first: NDArray[np.float32] | None = None
+        t_img: list[float] = []
+        t_imu: list[float] = []
+        w_imu: list[tuple[float, float, float]] = []
+        info: Any = None
+        try:
             for conn, _, raw in reader.messages(connections=[*img_c, *imu_c, *info_c]):
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 if conn.msgtype == IMU_TYPE:
@@ -142,18 +149,12 @@ def read_rosbag(
                 elif conn.msgtype == INFO_TYPE:
                     info = info if info is not None else msg
                 else:
-                    where = f"{conn.topic} message {len(frames)}"
-                    img = decode_image(msg, where)
-                    if frames and img.shape != frames[0].shape:
-                        raise FormatError(
-                            f"{where}: image is {img.shape[1]} x {img.shape[0]}; "
-                            f"the first was {frames[0].shape[1]} x {frames[0].shape[0]}"
-                        )
-                    frames.append(img)
+                    if first is None:
+                        first = decode_image(msg, f"{conn.topic} message 0")
                     t_img.append(_stamp(msg))
-    except AnyReaderError as exc:
-        raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
-    if not frames:
+        except AnyReaderError as exc:
+            raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
+    if first is None:
         raise EmptyRecordingError(f"topic {img_topic!r} holds no images")
     if len(t_imu) < 2:
         raise EmptyRecordingError(f"topic {imu_c[0].topic!r} holds {len(t_imu)} IMU messages; need at least 2")
@@ -166,7 +167,7 @@ def read_rosbag(
     if bad.size:
         i, j = (int(v) for v in bad[0])
         raise NonFiniteError(f"{imu_c[0].topic} message {i}: angular_velocity.{'xyz'[j]} is {float(w[i, j])!r}")
-    H, W = frames[0].shape
+    H, W = first.shape
     note = ""
     if info is not None and K is None and fov_deg is None:
         K = np.asarray(getattr(info, "k", None) if hasattr(info, "k") else info.K, dtype=float).reshape(3, 3)
@@ -190,6 +191,48 @@ def read_rosbag(
     }
     if note:
         meta["note"] = note
-    return Recording(
-        frames=np.stack(frames), row_time_s=row_t, gyro_time_s=t_g, gyro_rad_s=w @ R.T, camera=cam, meta=meta
-    )
+
+    def chunks(size: int) -> Iterator[Chunk]:
+        block: list[NDArray[np.float32]] = []
+        k = 0
+        with _open(p) as reader:
+            conns = [c for c in reader.connections if c.topic == img_topic]
+            try:
+                for conn, _, raw in reader.messages(connections=conns):
+                    block.append(decode_image(reader.deserialize(raw, conn.msgtype), f"{img_topic} message {k}"))
+                    k += 1
+                    if len(block) == size:
+                        yield np.stack(block), None
+                        block = []
+            except AnyReaderError as exc:
+                raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
+        if block:
+            yield np.stack(block), None
+
+    return Source(row_time_s=row_t, gyro_time_s=t_g, gyro_rad_s=w @ R.T, camera=cam, iter_chunks=chunks, meta=meta)
+
+
+def _open(p: Path) -> Any:
+    """An AnyReader over the bag (ROS 2 message types for bags that carry no definitions)."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    reader = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    try:
+        reader.open()
+    except AnyReaderError as exc:
+        raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
+    return _Closing(reader)
+
+
+class _Closing:
+    """``with`` support for an already opened reader."""
+
+    def __init__(self, reader: Any) -> None:
+        self.reader = reader
+
+    def __enter__(self) -> Any:
+        return self.reader
+
+    def __exit__(self, *exc: object) -> None:
+        self.reader.close()
