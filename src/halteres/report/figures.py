@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -17,6 +18,36 @@ from ..analysis import pair_time_s
 from ..recording import Recording
 
 __all__ = ["flow_gyro_figure", "looming_figure"]
+
+
+def _row_image(ax: Any, rec: Recording, row: int, title: str) -> None:
+    """Kept row ``row`` of every frame, stacked over time (the thesis's video plots)."""
+    tf = rec.frame_time_s
+    img = rec.frames[:, row, :].T
+    ax.imshow(
+        img,
+        aspect="auto",
+        cmap="gray",
+        origin="upper",
+        vmin=0,
+        vmax=max(255.0, float(img.max())),
+        extent=(tf[0], tf[-1], rec.camera.width - 0.5, -0.5),
+        interpolation="nearest",
+    )
+    ax.set_ylabel(f"row {row}\npixel")
+    ax.set_title(title)
+
+
+def _finish(fig: Any, axes: Any, path: str | os.PathLike[str]) -> Path:
+    for ax in axes[1:]:
+        ax.legend(loc="upper right", fontsize=8, frameon=False)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def flow_gyro_figure(
@@ -35,24 +66,11 @@ def flow_gyro_figure(
     ``row`` is the kept row shown over time (default: the middle one). Pitch flow is plotted as
     ``-scale_v * v_int`` so that it lies on the pitch rate (image v is inverted w.r.t. pitch).
     """
-    _T, H, W = rec.frames.shape
-    r = H // 2 if row is None else int(row)
+    r = rec.camera.height // 2 if row is None else int(row)
     tf = rec.frame_time_s
     tp = pair_time_s(rec)
     fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True, gridspec_kw={"height_ratios": [1.3, 1, 1, 1]})
-    img = rec.frames[:, r, :].T
-    axes[0].imshow(
-        img,
-        aspect="auto",
-        cmap="gray",
-        origin="upper",
-        vmin=0,
-        vmax=max(255.0, float(img.max())),
-        extent=(tf[0], tf[-1], W - 0.5, -0.5),
-        interpolation="nearest",
-    )
-    axes[0].set_ylabel(f"row {r}\npixel")
-    axes[0].set_title(title)
+    _row_image(axes[0], rec, r, title)
     g = rec.gyro_time_s
     sel = (g >= tf[0]) & (g <= tf[-1])
     labels = [
@@ -65,14 +83,7 @@ def flow_gyro_figure(
         if flow is not None:
             ax.plot(tp, flow, color="tab:red", lw=1.2, marker=".", ms=3, label=flabel)
         ax.set_ylabel(f"{name}\nrad/s")
-        ax.legend(loc="upper right", fontsize=8, frameon=False)
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, axes, path)
 
 
 def looming_figure(
@@ -86,24 +97,11 @@ def looming_figure(
     """A looming run in the style of thesis Fig. 4.13: row ``row`` of every frame over time on
     top (the thesis picks row 10, on the checkerboard), the yaw gyro, then each integrated-flow
     series in ``series`` (label -> (T-1,) values at the frame-pair times)."""
-    _T, H, W = rec.frames.shape
-    r = min(max(int(row), 0), H - 1)
+    r = min(max(int(row), 0), rec.camera.height - 1)
     tf = rec.frame_time_s
     tp = pair_time_s(rec)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, gridspec_kw={"height_ratios": [1.3, 1, 1.2]})
-    img = rec.frames[:, r, :].T
-    axes[0].imshow(
-        img,
-        aspect="auto",
-        cmap="gray",
-        origin="upper",
-        vmin=0,
-        vmax=255,
-        extent=(tf[0], tf[-1], W - 0.5, -0.5),
-        interpolation="nearest",
-    )
-    axes[0].set_ylabel(f"row {r}\npixel")
-    axes[0].set_title(title)
+    _row_image(axes[0], rec, r, title)
     g = rec.gyro_time_s
     sel = (g >= tf[0]) & (g <= tf[-1])
     axes[1].plot(g[sel], rec.gyro_rad_s[sel, 2], color="0.3", lw=0.8, label="gyro w_z")
@@ -112,12 +110,4 @@ def looming_figure(
         axes[2].plot(tp, values, lw=1.2, marker=".", ms=3, label=label)
     axes[2].axhline(0.0, color="0.6", lw=0.6)
     axes[2].set_ylabel("u_int")
-    for ax in axes[1:]:
-        ax.legend(loc="upper right", fontsize=8, frameon=False)
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, axes, path)

@@ -314,6 +314,17 @@ def _scenario(
     return rec.replace(pose=pose, truth=truth)
 
 
+def _sensors(
+    gyro: GyroModel | None, camera: CameraModel | None, mocap: MocapModel | None
+) -> tuple[GyroModel, CameraModel, MocapModel]:
+    """The thesis board's sensors and a 120 Hz motion capture, where none is given."""
+    return (
+        GyroModel() if gyro is None else gyro,
+        CameraModel() if camera is None else camera,
+        MocapModel() if mocap is None else mocap,
+    )
+
+
 def _n_frames(duration_s: float, fps: float) -> int:
     n = int(np.floor(duration_s * fps)) + 1
     if n < 2:
@@ -389,9 +400,7 @@ def looming(
             "need 0.02 <= end_distance_m < start_distance_m <= 2; "
             f"got start {start_distance_m!r}, end {end_distance_m!r}"
         )
-    gyro = GyroModel() if gyro is None else gyro
-    camera = CameraModel() if camera is None else camera
-    mocap = MocapModel() if mocap is None else mocap
+    gyro, camera, mocap = _sensors(gyro, camera, mocap)
     scene = arena(square_m=square_m) if scene is None else scene
     board_x = 0.5 * float(scene.panels[0].hi[0] + scene.panels[0].lo[0]) if scene.panels else 0.6
     h = np.deg2rad(a)
@@ -468,9 +477,7 @@ def translation(
     5 m beyond the arena: weak contrast and little looming, so the flow is mostly the robot's own
     wobble (Figs. 4.9 and 4.10). Parameters as :func:`looming`.
     """
-    gyro = GyroModel() if gyro is None else gyro
-    camera = CameraModel() if camera is None else camera
-    mocap = MocapModel() if mocap is None else mocap
+    gyro, camera, mocap = _sensors(gyro, camera, mocap)
     scene = arena() if scene is None else scene
     model = _make_platform(
         platform,
