@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from tests.conftest import SHARED_DATA
 from tests.io.test_euroc import write_euroc
 from tests.io.test_frames import make_folder
 from tests.io.test_rosbag import write_bag
-from tests.io.test_ulog import combined, flight
+from tests.io.test_ulog import combined, flight, sensor_optical_flow
 from tests.io.ulog_writer import write_ulog
 
 PHONE = SHARED_DATA / "phone_rs_gyro"
@@ -23,6 +25,29 @@ def sim() -> ht.Recording:
     return ht.sim.looming(
         platform="dolly", supersample=1, start_distance_m=0.15, camera=ht.sim.CameraModel(row_period_s=0.0), seed=3
     )
+
+
+def frames_args(folder: Path, out: Path, *extra: str) -> list[str]:
+    """``halteres import frames`` of a folder made by ``make_folder``."""
+    return [
+        "import",
+        "frames",
+        str(folder),
+        "-o",
+        str(out),
+        "--images",
+        "img/*.png",
+        "--frame-times",
+        "times.txt",
+        "--gyro",
+        "gyro.csv",
+        "--time-unit",
+        "ms",
+        "--fov",
+        "60",
+        "40",
+        *extra,
+    ]
 
 
 def ok(args: list[str], capsys) -> str:
@@ -45,29 +70,7 @@ def test_import_board_and_info(tmp_path, capsys):
 
 def test_import_frames_euroc_rosbag(tmp_path, sim, capsys):
     folder, _ = make_folder(tmp_path / "f")
-    ok(
-        [
-            "import",
-            "frames",
-            str(folder),
-            "-o",
-            str(tmp_path / "f.h5"),
-            "--images",
-            "img/*.png",
-            "--frame-times",
-            "times.txt",
-            "--gyro",
-            "gyro.csv",
-            "--time-unit",
-            "ms",
-            "--rate-unit",
-            "deg/s",
-            "--fov",
-            "60",
-            "40",
-        ],
-        capsys,
-    )
+    ok(frames_args(folder, tmp_path / "f.h5", "--rate-unit", "deg/s"), capsys)
     assert ht.load(tmp_path / "f.h5").n_frames == 6
     root = write_euroc(tmp_path / "e", sim)
     ok(["import", "euroc", str(root), "-o", str(tmp_path / "e.h5")], capsys)
@@ -83,13 +86,7 @@ def test_import_ulog_and_calibrate_flow_sensor(tmp_path, capsys):
         tmp_path / "flow.ulg",
         {
             "sensor_combined": combined(t_g, w),
-            "sensor_optical_flow": [
-                ("uint64_t", "timestamp", np.rint(t_f * 1e6).astype(np.uint64)),
-                ("float", "pixel_flow", flow),
-                ("float", "delta_angle", ang),
-                ("uint32_t", "integration_timespan_us", np.rint(dt * 1e6).astype(np.uint32)),
-                ("uint8_t", "quality", np.full(t_f.size, 200, np.uint8)),
-            ],
+            "sensor_optical_flow": sensor_optical_flow(t_f, flow, ang, dt, with_available=False),
         },
     )
     ok(["import", "ulog", str(path), "-o", str(tmp_path / "u.h5")], capsys)
@@ -110,24 +107,7 @@ def test_import_bad_input_is_one_line_and_no_file(tmp_path, capsys):
     assert not out.exists()
     folder, _ = make_folder(tmp_path / "f")
     (folder / "img" / "frame_0013.png").write_bytes(b"garbage")
-    args = [
-        "import",
-        "frames",
-        str(folder),
-        "-o",
-        str(out),
-        "--images",
-        "img/*.png",
-        "--frame-times",
-        "times.txt",
-        "--gyro",
-        "gyro.csv",
-        "--time-unit",
-        "ms",
-        "--fov",
-        "60",
-        "40",
-    ]
+    args = frames_args(folder, out)
     assert main(args) == 2
     assert "frame_0013.png" in capsys.readouterr().err
     assert not out.exists() and not list(tmp_path.glob(".x.h5*"))  # no partial or temporary file

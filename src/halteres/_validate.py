@@ -40,11 +40,22 @@ def check_shape(name: str, arr: NDArray[Any], shape: tuple[int | None, ...]) -> 
 
 
 def check_increasing(name: str, t: NDArray[np.float64]) -> None:
-    """Raise :class:`TimestampError` unless ``t`` is strictly increasing."""
+    """Raise :class:`TimestampError` unless ``t`` is strictly increasing, saying whether it
+    repeats a value or goes backwards and where."""
     if t.size > 1:
         d = np.diff(t)
         if not (d > 0).all():
             i = int(np.argmax(d <= 0))
+            what = "repeats" if d[i] == 0 else "goes backwards"
             raise TimestampError(
-                f"{name} must be strictly increasing; {name}[{i + 1}] = {t[i + 1]!r} follows {name}[{i}] = {t[i]!r}"
+                f"{name} {what}: {name}[{i + 1}] = {t[i + 1]!r} follows {name}[{i}] = {t[i]!r}; "
+                "it must be strictly increasing"
             )
+
+
+def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    """``float(value)``, which must be finite and positive (or zero, with ``allow_zero``)."""
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ShapeError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite; got {value!r}")
+    return v

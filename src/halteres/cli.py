@@ -13,7 +13,6 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.progress import Progress
 from rich.table import Table
 
 from ._cli_common import console, err_console, handled, progress
@@ -54,15 +53,8 @@ class MethodChoice(str, Enum):
     thesis = "thesis"
 
 
-_handled = handled
-
-
-def _progress() -> Progress:
-    return progress()
-
-
 @simulate_app.command("bar2d")
-@_handled
+@handled
 def simulate_bar2d(
     out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
     duration_s: Annotated[float, typer.Option(help="Video length in s.")] = 4.0,
@@ -75,7 +67,7 @@ def simulate_bar2d(
     from .io import save
     from .sim import bar2d
 
-    with _progress() as p:
+    with progress() as p:
         p.add_task("rendering bar2d", total=None)
         rec = bar2d(
             duration_s=duration_s,
@@ -112,7 +104,7 @@ def _gyro_model(bias: tuple[float, float, float] | None, time_offset_s: float, i
 def _write_simulated(name: str, out: Path, make: Callable[[], Any]) -> None:
     from .io import save
 
-    with _progress() as p:
+    with progress() as p:
         p.add_task(f"rendering {name} (and its smooth twin)", total=None)
         rec = make()
         save(rec, out)
@@ -136,7 +128,7 @@ SeedOpt = Annotated[int, typer.Option(help="Random seed.")]
 
 
 @simulate_app.command("looming")
-@_handled
+@handled
 def simulate_looming(
     out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
     platform: PlatformOpt = PlatformChoice.legged,
@@ -174,7 +166,7 @@ def simulate_looming(
 
 
 @simulate_app.command("translation")
-@_handled
+@handled
 def simulate_translation(
     out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
     platform: PlatformOpt = PlatformChoice.legged,
@@ -217,7 +209,7 @@ def _gaps(t: np.ndarray) -> tuple[int, float, float]:
 
 
 @app.command()
-@_handled
+@handled
 def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording or flow-sensor log.")]) -> None:
     """Durations, rates, sizes, clock span and gaps of a recording (frames are not read)."""
     from .io.hdf5 import FLOWLOG_SCHEMA, file_schema, load_flowlog, load_header
@@ -283,7 +275,7 @@ def _gyro_rows(table: Table, gt: np.ndarray, g: np.ndarray) -> None:
 
 
 @app.command()
-@_handled
+@handled
 def flow(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
@@ -355,7 +347,7 @@ def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
 
 
 @app.command()
-@_handled
+@handled
 def calibrate(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     method: Annotated[ScaleChoice, typer.Option(help="Scale fit.")] = ScaleChoice.least_squares,
@@ -446,7 +438,7 @@ def _calibrate_flow_sensor(path: Path) -> None:
 
 
 @app.command("derotate")
-@_handled
+@handled
 def derotate_cmd(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
@@ -460,7 +452,7 @@ def derotate_cmd(
     rec = load(path)
     if reference is ReferenceChoice.pair:
         raise HalteresError("reference 'pair' applies to flow only; derotate takes 'sequence' or 'smoothed'")
-    with _progress() as p:
+    with progress() as p:
         p.add_task(f"derotating ({method.value})", total=None)
         der = run(rec, method=method.value, reference=reference.value)
         save(der, out)
@@ -469,14 +461,14 @@ def derotate_cmd(
 
 
 @app.command()
-@_handled
+@handled
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out"),
 ) -> None:
     """The thesis's experiments end to end: bar2d (derotation, calibration) and looming runs."""
     from .demo import run_demo
 
-    with _progress() as p:
+    with progress() as p:
         task = p.add_task("demo", total=None)
         res = run_demo(out, step=lambda s: p.update(task, description=s))
     table = Table(title="bar2d: yaw 3 Hz, 1 deg; 152 x 30 px at 25 Hz; gyro 1 kHz")
@@ -498,12 +490,12 @@ def demo(
 
 
 @app.command()
-@_handled
+@handled
 def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7) -> None:
     """Time per frame pair at 152 x 30 (EMD, derotation, OpenCV DIS / Farneback) and render speed."""
     from .bench import run_bench, run_render_bench
 
-    with _progress() as p:
+    with progress() as p:
         p.add_task("benchmarking", total=None)
         rows = run_bench(repeats=repeats)
         render_rows = run_render_bench(repeats=repeats)

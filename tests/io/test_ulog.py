@@ -38,6 +38,19 @@ def combined(t_g, w):
     return [("uint64_t", "timestamp", np.rint(t_g * 1e6).astype(np.uint64)), ("float", "gyro_rad", w)]
 
 
+def sensor_optical_flow(t_f, flow, ang, dt, *, with_available=True):
+    """The fields of a PX4 ``sensor_optical_flow`` topic."""
+    fields = [
+        ("uint64_t", "timestamp", np.rint(t_f * 1e6).astype(np.uint64)),
+        ("float", "pixel_flow", flow),
+        ("float", "delta_angle", ang),
+        ("bool", "delta_angle_available", np.ones(t_f.size, bool)),
+        ("uint32_t", "integration_timespan_us", np.rint(dt * 1e6).astype(np.uint32)),
+        ("uint8_t", "quality", np.full(t_f.size, 200, np.uint8)),
+    ]
+    return fields if with_available else [f for f in fields if f[1] != "delta_angle_available"]
+
+
 def test_sample_log_gyro():
     if not SAMPLE.is_file():
         pytest.skip("../shared/data/px4_ulog/sample.ulg is absent")
@@ -56,14 +69,7 @@ def test_sensor_optical_flow_calibration(tmp_path):
         tmp_path / "flow.ulg",
         {
             "sensor_combined": combined(t_g, w),
-            "sensor_optical_flow": [
-                ("uint64_t", "timestamp", np.rint(t_f * 1e6).astype(np.uint64)),
-                ("float", "pixel_flow", flow),
-                ("float", "delta_angle", ang),
-                ("bool", "delta_angle_available", np.ones(t_f.size, bool)),
-                ("uint32_t", "integration_timespan_us", np.rint(dt * 1e6).astype(np.uint32)),
-                ("uint8_t", "quality", np.full(t_f.size, 200, np.uint8)),
-            ],
+            "sensor_optical_flow": sensor_optical_flow(t_f, flow, ang, dt),
         },
     )
     log = read_ulog(path)

@@ -74,14 +74,6 @@ def unwrap_u32(ticks: NDArray[np.integer], name: str, *, max_step: int = 1 << 31
     return np.concatenate([t[:1], t[0] + np.cumsum(step)])
 
 
-def check_strictly_increasing(name: str, t: FloatArray) -> None:
-    d = np.diff(t)
-    if d.size and not (d > 0).all():
-        i = int(np.argmax(d <= 0))
-        what = "repeats" if d[i] == 0 else "goes backwards"
-        raise TimestampError(f"{name} {what}: {name}[{i + 1}] = {t[i + 1]!r} follows {name}[{i}] = {t[i]!r}")
-
-
 def publish(tmp: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
     """Give a finished temporary file the usual permissions (mkstemp makes it 0600) and rename it."""
     umask = os.umask(0)

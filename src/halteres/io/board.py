@@ -289,9 +289,10 @@ def encode_board(
     keep = np.ones(T * H, dtype=bool) if drop_rows is None else ~np.asarray(drop_rows, dtype=bool).reshape(-1)
     rows_idx = np.flatnonzero(keep)
     # the sample that logs each row: the first free one at or after its capture
+    # slot[k] >= slot[k - 1] + 1: a running maximum of slot[k] - k, shifted back
     slot = np.searchsorted(gyro_us, row_us[rows_idx], side="left")
-    for k in range(1, slot.size):
-        slot[k] = max(slot[k], slot[k - 1] + 1)
+    k = np.arange(slot.size)
+    slot = np.maximum.accumulate(slot - k) + k
     if slot.size and slot[-1] >= gyro_us.size:
         raise ShapeError("the gyro ends before the last row could be logged; extend gyro_time_s")
     R = axis_map_matrix(axis_map)

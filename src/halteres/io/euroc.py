@@ -30,9 +30,10 @@ import yaml
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from .._validate import check_increasing
 from ..errors import FormatError, ShapeError
 from ..recording import Pose, Recording
-from ._common import check_strictly_increasing, image_camera
+from ._common import image_camera
 from ._source import Chunk, Source
 from ._table import read_table
 
@@ -192,17 +193,16 @@ def _load_images(
     files: list[Path],
     intr: Intrinsics,
     maps: tuple[FloatArray, FloatArray] | None,
+    valid_src: NDArray[np.bool_] | None,
     *,
     resize: float | None,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_] | None]:
+    """Decode, undistort (``maps``: where each pixel comes from; ``valid_src``: whether that is
+    inside the image) and resize ``files``."""
     from PIL import Image, UnidentifiedImageError
 
     out: list[NDArray[np.float32]] = []
     masks: list[NDArray[np.bool_]] = []
-    valid_src: NDArray[np.bool_] | None = None
-    if maps is not None:
-        r, c = maps
-        valid_src = (r >= 0) & (r <= intr.height - 1) & (c >= 0) & (c <= intr.width - 1)
     for f in files:
         try:
             with Image.open(f) as im:
@@ -233,7 +233,7 @@ def _load_images(
 def _imu(path: Path) -> tuple[FloatArray, FloatArray, list[str]]:
     tab = read_table(path, ["t", "wx", "wy", "wz"], name=str(path), extra_columns=True)
     t = tab["t"] * 1e-9
-    check_strictly_increasing("imu time", t)
+    check_increasing("imu time", t)
     return t, np.stack([tab["wx"], tab["wy"], tab["wz"]], axis=-1), tab.dropped
 
 
@@ -250,7 +250,7 @@ def _assemble(
     pose: Pose | None = None,
 ) -> Source:
     t_frame = stamps_ns.astype(float) * 1e-9
-    check_strictly_increasing("frame time", t_frame)
+    check_increasing("frame time", t_frame)
     g_t, g_w, dropped = _imu(imu_path)
     if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
         raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
@@ -258,6 +258,10 @@ def _assemble(
     if missing is not None:
         raise FormatError(f"image {str(missing)!r} listed in the timestamps is missing")
     maps = intr.source_map() if undistort and intr.distorts else None
+    valid_src = None
+    if maps is not None:
+        r, c = maps
+        valid_src = (r >= 0) & (r <= intr.height - 1) & (c >= 0) & (c <= intr.width - 1)
     H, W = _out_shape(intr, resize)
     R = _VISION_TO_CAM @ R_cam_imu
     cam = image_camera((intr.fu, intr.fv, intr.cu, intr.cv), (intr.width, intr.height), (H, W), R)
@@ -272,7 +276,7 @@ def _assemble(
 
     def chunks(size: int) -> Iterator[Chunk]:
         for a in range(0, len(files), size):
-            yield _load_images(files[a : a + size], intr, maps, resize=resize)
+            yield _load_images(files[a : a + size], intr, maps, valid_src, resize=resize)
 
     return Source(
         row_time_s=np.repeat(t_frame[:, None], H, axis=1),

@@ -23,9 +23,10 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
 from ..recording import Camera, Recording
-from ._common import axis_map_matrix, check_strictly_increasing, image_camera, pinhole, rate_scale, time_scale
+from ._common import axis_map_matrix, image_camera, pinhole, rate_scale, time_scale
 from ._source import Chunk, Source
 from ._table import read_table
 
@@ -81,7 +82,7 @@ def gyro_table(
         raise ShapeError(f"gyro columns {columns!r} must name t, wx, wy and wz; missing {', '.join(missing)}")
     tab = read_table(path, names, name="gyro table")
     t = tab["t"] * time_scale(time_unit)
-    check_strictly_increasing("gyro time", t)
+    check_increasing("gyro time", t)
     w = np.stack([tab["wx"], tab["wy"], tab["wz"]], axis=-1) * rate_scale(rate_unit)
     return t, w @ axis_map_matrix(axis_map).T, tab.dropped
 
@@ -219,7 +220,7 @@ def open_frames(
         if stamps.size != len(paths):
             raise ShapeError(f"{len(paths)} images but {stamps.size} frame timestamps (mismatched counts)")
         t_frame = stamps
-    check_strictly_increasing("frame time", t_frame)
+    check_increasing("frame time", t_frame)
     g_t, g_w, dropped = gyro_table(
         rel(gyro),
         columns=gyro_columns,

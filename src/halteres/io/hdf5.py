@@ -256,8 +256,7 @@ def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Rec
     piece carries the whole gyro and no truth.
     """
     f = _check_file(Path(path))
-    with f:
-        g = f
+    with f as g:
         head = _read_recording(g, frames=slice(0, 1), with_truth=False)
         T = int(g["frames"].shape[0])
         step = max(1, int(chunk))

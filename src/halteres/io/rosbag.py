@@ -10,6 +10,7 @@ says so), else from ``K`` or ``fov_deg``.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 from collections.abc import Iterator, Sequence
@@ -19,9 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
 from ..recording import Recording
-from ._common import axis_map_matrix, check_strictly_increasing, image_camera, pinhole
+from ._common import axis_map_matrix, image_camera, pinhole
 from ._source import Chunk, Source
 
 __all__ = ["IMAGE_TYPES", "open_rosbag", "read_rosbag"]
@@ -160,8 +162,8 @@ def open_rosbag(
         raise EmptyRecordingError(f"topic {imu_c[0].topic!r} holds {len(t_imu)} IMU messages; need at least 2")
     t_f = np.asarray(t_img)
     t_g = np.asarray(t_imu)
-    check_strictly_increasing(f"{img_topic} header stamp", t_f)
-    check_strictly_increasing(f"{imu_c[0].topic} header stamp", t_g)
+    check_increasing(f"{img_topic} header stamp", t_f)
+    check_increasing(f"{imu_c[0].topic} header stamp", t_g)
     w = np.asarray(w_imu)
     bad = np.argwhere(~np.isfinite(w))
     if bad.size:
@@ -222,17 +224,4 @@ def _open(p: Path) -> Any:
         reader.open()
     except AnyReaderError as exc:
         raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
-    return _Closing(reader)
-
-
-class _Closing:
-    """``with`` support for an already opened reader."""
-
-    def __init__(self, reader: Any) -> None:
-        self.reader = reader
-
-    def __enter__(self) -> Any:
-        return self.reader
-
-    def __exit__(self, *exc: object) -> None:
-        self.reader.close()
+    return contextlib.closing(reader)

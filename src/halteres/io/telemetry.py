@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, ShapeError
-from ._common import atomic_write, axis_map_matrix, check_strictly_increasing, image_camera, pinhole, require_file
+from ._common import atomic_write, axis_map_matrix, image_camera, pinhole, require_file
 from ._source import Chunk, Source
 
 __all__ = ["NOMINAL_FOV_DEG", "open_telemetry", "read_gcsv", "write_gcsv"]
@@ -83,7 +84,7 @@ def read_gcsv(path: str | os.PathLike[str]) -> tuple[FloatArray, FloatArray, dic
     names = [c if c in ("t", "gx", "gy", "gz") else "_" for c in cols]
     tab = read_table(body.encode(), names, name=str(p), extra_columns=True)
     t = tab["t"] * scales["tscale"]
-    check_strictly_increasing("gcsv t", t)
+    check_increasing("gcsv t", t)
     raw = np.stack([tab["gx"], tab["gy"], tab["gz"]], axis=-1) * scales["gscale"]
     orient = header.get("orientation", "XYZ")
     if len(orient) != 3 or sorted(orient.upper()) != ["X", "Y", "Z"]:
@@ -106,7 +107,7 @@ def write_gcsv(
     w = np.asarray(rate_rad_s, dtype=float)
     if t.ndim != 1 or w.shape != (t.size, 3):
         raise ShapeError(f"time_s (N,) and rate_rad_s (N, 3) expected; got {t.shape} and {w.shape}")
-    check_strictly_increasing("time_s", t)
+    check_increasing("time_s", t)
     if not np.isfinite(w).all():
         raise ShapeError("rate_rad_s holds non-finite values")
     head = [
@@ -191,7 +192,7 @@ def _parser_gyro(path: Path) -> tuple[FloatArray, FloatArray, str]:
         i, j = (int(v) for v in bad[0])
         raise FormatError(f"{str(path)!r}: gyro sample {i} holds {arr[i, j]!r} ({['t', 'x', 'y', 'z'][j]})")
     t = arr[:, 0] * 1e-3
-    check_strictly_increasing("telemetry gyro time", t)
+    check_increasing("telemetry gyro time", t)
     return t, np.deg2rad(arr[:, 1:]), model
 
 

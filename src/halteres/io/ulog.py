@@ -14,6 +14,7 @@ says so. A file cut off before its data starts, or not a ULog, raises :class:`Fo
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 from pathlib import Path
@@ -22,9 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_increasing
 from ..errors import FormatError, NonFiniteError
 from ..recording import FlowSensorLog
-from ._common import check_strictly_increasing, require_file
+from ._common import require_file
 
 __all__ = ["read_ulog"]
 
@@ -87,7 +89,7 @@ def read_ulog(
     if not has_data:
         raise FormatError(f"{str(p)!r}: the ULog ends before its data section (truncated in the definitions)")
     try:
-        ulog = ULog(str(p))
+        ulog = ULog(io.BytesIO(data))  # the bytes already read for the scan
     except (ULogException, struct.error, ValueError, IndexError) as exc:
         raise FormatError(f"{str(p)!r}: not a readable ULog: {exc}") from None
     topics = sorted({d.name for d in ulog.data_list})
@@ -99,7 +101,7 @@ def read_ulog(
     g = _vec(gyro_d, fields, g_name) * _FRD_TO_FLU
     tkey = "timestamp_sample" if "timestamp_sample" in gyro_d else "timestamp"
     gt = np.asarray(gyro_d[tkey], dtype=float) * 1e-6
-    check_strictly_increasing(f"{g_name}.{tkey}", gt)
+    check_increasing(f"{g_name}.{tkey}", gt)
     bad = np.argwhere(~np.isfinite(g))
     if bad.size:
         i, j = (int(v) for v in bad[0])
@@ -124,7 +126,7 @@ def read_ulog(
         dt = _vec(flow_d, ["integration_timespan"], f_name)[:, 0] * 1e-6
     quality = _vec(flow_d, ["quality"], f_name)[:, 0]
     ft = np.asarray(flow_d.get("timestamp_sample", flow_d["timestamp"]), dtype=float) * 1e-6
-    check_strictly_increasing(f"{f_name} timestamp", ft)
+    check_increasing(f"{f_name} timestamp", ft)
     bad = np.argwhere(~np.isfinite(flow))
     if bad.size:
         i, j = (int(v) for v in bad[0])

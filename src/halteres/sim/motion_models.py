@@ -47,7 +47,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_array, check_finite
+from .._validate import as_array, check_finite, check_positive
 from ..errors import ShapeError, check_choice
 
 __all__ = [
@@ -77,35 +77,31 @@ _TERRAIN_RATE_RMS = {  # roll, pitch, yaw in rad/s
 }
 
 
-def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ShapeError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite; got {value!r}")
-    return v
+def _resonance(stride_hz: float, terrain: Terrain) -> float:
+    """Roll amplitude gain of a terrain (Fig. 2.5): resonances at 4 and 7 Hz, damping on gravel."""
+    f = stride_hz
+    peak = float(np.exp(-0.5 * ((f - 4.0) / 0.5) ** 2) + 0.8 * np.exp(-0.5 * ((f - 7.0) / 0.5) ** 2))
+    if terrain == "tile":
+        return 1.0 + peak
+    if terrain == "carpet":
+        return float(1.0 + 0.6 * peak + 0.8 / (1.0 + np.exp(-(f - 6.0) / 0.7)))
+    return 0.7
 
 
 def _roll_gain(stride_hz: float, terrain: Terrain) -> float:
-    """Roll amplitude relative to the base, by terrain (Fig. 2.5): resonances and damping."""
-    f = stride_hz
-    peak = float(np.exp(-0.5 * ((f - 4.0) / 0.5) ** 2) + 0.8 * np.exp(-0.5 * ((f - 7.0) / 0.5) ** 2))
-    rolloff = 1.0 / np.sqrt(1.0 + (f / 10.0) ** 2)  # inertia: the angle shrinks at high strides
-    if terrain == "tile":
-        gain = 1.0 + peak
-    elif terrain == "carpet":
-        gain = 1.0 + 0.6 * peak + 0.8 / (1.0 + np.exp(-(f - 6.0) / 0.7))
-    else:
-        gain = 0.7
-    return float(gain * rolloff)
+    """Roll amplitude relative to the base: the terrain's resonance, shrinking at high strides
+    (inertia)."""
+    return float(_resonance(stride_hz, terrain) / np.sqrt(1.0 + (stride_hz / 10.0) ** 2))
 
 
 def legged_speed_m_s(stride_hz: float, terrain: Terrain = "tile") -> float:
     """Forward speed of the legged model at a stride frequency on a terrain (Fig. 2.4's shape)."""
     check_choice("terrain", terrain, TERRAINS)
-    f = _positive("stride_hz", stride_hz)
+    f = check_positive("stride_hz", stride_hz)
     if f > 25.0:
         raise ShapeError(f"stride_hz must be at most 25 Hz (the VelociRoACH's range); got {stride_hz!r}")
-    base = _roll_gain(f, terrain) * np.sqrt(1.0 + (f / 10.0) ** 2)  # the resonance part of the gain
-    return float(_STRIDE_LENGTH_M[terrain] * f / (1.0 + 0.35 * max(base - 1.0, 0.0)))
+    excess = max(_resonance(f, terrain) - 1.0, 0.0)  # energy that goes into rolling
+    return float(_STRIDE_LENGTH_M[terrain] * f / (1.0 + 0.35 * excess))
 
 
 @dataclass(frozen=True)
@@ -264,9 +260,9 @@ class LeggedRobot:
     def __post_init__(self) -> None:
         check_choice("terrain", self.terrain, TERRAINS)
         legged_speed_m_s(self.stride_hz, self.terrain)  # validates stride_hz
-        _positive("roll_amplitude_deg", self.roll_amplitude_deg, allow_zero=True)
+        check_positive("roll_amplitude_deg", self.roll_amplitude_deg, allow_zero=True)
         if self.speed_m_s is not None:
-            _positive("speed_m_s", self.speed_m_s, allow_zero=True)
+            check_positive("speed_m_s", self.speed_m_s, allow_zero=True)
 
     @property
     def speed(self) -> float:
@@ -321,10 +317,10 @@ class Dolly:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _positive("speed_m_s", self.speed_m_s, allow_zero=True)
+        check_positive("speed_m_s", self.speed_m_s, allow_zero=True)
         for v in self.bump_rate_rad_s:
-            _positive("bump_rate_rad_s", v, allow_zero=True)
-        _positive("bump_heave_m", self.bump_heave_m, allow_zero=True)
+            check_positive("bump_rate_rad_s", v, allow_zero=True)
+        check_positive("bump_heave_m", self.bump_heave_m, allow_zero=True)
 
     def oscillation(self) -> Oscillation:
         if not self.oscillating:
@@ -371,7 +367,7 @@ class SingleAxis:
 
     def __post_init__(self) -> None:
         check_choice("axis", self.axis, _AXES)
-        _positive("freq_hz", self.freq_hz)
+        check_positive("freq_hz", self.freq_hz)
         if not (np.isfinite(self.amplitude_deg) and np.isfinite(self.rate_rad_s)):
             raise ShapeError(
                 f"amplitude_deg and rate_rad_s must be finite; got {self.amplitude_deg!r}, {self.rate_rad_s!r}"

@@ -16,6 +16,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_positive
 from ..errors import ShapeError, check_choice
 from ..recording import Camera, Pose, Recording, Truth
 from .motion_models import TERRAINS, Dolly, LeggedRobot, MotionModel, Terrain, legged_speed_m_s
@@ -38,13 +39,6 @@ THESIS_APPROACH_ANGLES_DEG: dict[str, tuple[float, ...]] = {
 _SWEEP_HZ = tuple(float(f) for f in range(1, 12))  # section 2.2: 1..11 Hz in 1 Hz steps
 
 FloatArray = NDArray[np.float64]
-
-
-def _positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ShapeError(f"{name} must be positive and finite; got {value!r}")
-    return v
 
 
 def _render_bar(
@@ -122,8 +116,8 @@ def bar2d(
         ``truth.gyro_rad_s`` holds the true rates, ``truth.extra["yaw_rad"]`` the yaw at every
         row time, and ``truth.smooth`` the motionless twin.
     """
-    fps = _positive("fps", fps)
-    duration_s = _positive("duration_s", duration_s)
+    fps = check_positive("fps", fps)
+    duration_s = check_positive("duration_s", duration_s)
     n_frames = round(duration_s * fps)
     if n_frames < 2:
         raise ShapeError(f"duration_s * fps must give at least 2 frames; got {duration_s * fps:.3f}")
@@ -131,13 +125,13 @@ def bar2d(
         raise ShapeError(f"supersample must be a positive integer; got {supersample!r}")
     rng = np.random.default_rng(seed)
     camera = Camera.thesis_board()
-    row_period_s = _positive("row_period_s", row_period_s)
+    row_period_s = check_positive("row_period_s", row_period_s)
     if row_period_s * camera.height >= 1.0 / fps:
         raise ShapeError(f"row_period_s = {row_period_s!r} leaves no time between frames at {fps} fps")
     amp = np.deg2rad(float(yaw_amplitude_deg))
     w = 2 * np.pi * float(yaw_freq_hz)
     row_t = np.arange(n_frames)[:, None] / fps + np.arange(camera.height)[None, :] * row_period_s
-    gyro_rate_hz = _positive("gyro_rate_hz", gyro_rate_hz)
+    gyro_rate_hz = check_positive("gyro_rate_hz", gyro_rate_hz)
     t_end = row_t.max() + 2.0 / gyro_rate_hz
     gyro_t = np.arange(0.0, t_end, 1.0 / gyro_rate_hz)
 
