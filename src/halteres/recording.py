@@ -166,6 +166,9 @@ class Truth:
         True body rates in camera axes at the recording's gyro timestamps (camera clock).
     bias_rad_s : ndarray, shape (3,), optional
         Constant gyro bias added by the sensor model.
+    bias_mean_rad_s : ndarray, shape (3,), optional
+        The bias actually present, averaged over the recording's gyro samples: the constant bias
+        plus the mean of its random walk (what a calibration should recover).
     time_offset_s : float, optional
     scale : float, optional
         Gyro scale error factor (1 means none).
@@ -177,6 +180,7 @@ class Truth:
 
     gyro_rad_s: FloatArray | None = None
     bias_rad_s: FloatArray | None = None
+    bias_mean_rad_s: FloatArray | None = None
     time_offset_s: float | None = None
     scale: float | None = None
     smooth: Recording | None = None
@@ -188,11 +192,12 @@ class Truth:
             check_shape("truth.gyro_rad_s", g, (None, 3))
             check_finite("truth.gyro_rad_s", g)
             _set(self, "gyro_rad_s", g)
-        if self.bias_rad_s is not None:
-            b = as_array("truth.bias_rad_s", self.bias_rad_s, ndim=1)
-            check_shape("truth.bias_rad_s", b, (3,))
-            check_finite("truth.bias_rad_s", b)
-            _set(self, "bias_rad_s", b)
+        for name in ("bias_rad_s", "bias_mean_rad_s"):
+            if getattr(self, name) is not None:
+                b = as_array(f"truth.{name}", getattr(self, name), ndim=1)
+                check_shape(f"truth.{name}", b, (3,))
+                check_finite(f"truth.{name}", b)
+                _set(self, name, b)
         for name in ("time_offset_s", "scale"):
             v = getattr(self, name)
             if v is not None:

@@ -104,7 +104,7 @@ def _write_header(g: h5py.Group, rec: Recording | Source) -> None:
     if truth is not None:
         tr = g.create_group("truth")
         t = truth
-        for name in ("gyro_rad_s", "bias_rad_s"):
+        for name in ("gyro_rad_s", "bias_rad_s", "bias_mean_rad_s"):
             if getattr(t, name) is not None:
                 tr.create_dataset(name, data=getattr(t, name))
         for name in ("time_offset_s", "scale"):
@@ -328,7 +328,7 @@ def _read_recording(g: h5py.Group, *, frames: slice | None = None, with_truth: b
     if with_truth and "truth" in g:
         tr = g["truth"]
         kw: dict[str, Any] = {}
-        for name in ("gyro_rad_s", "bias_rad_s"):
+        for name in ("gyro_rad_s", "bias_rad_s", "bias_mean_rad_s"):
             if name in tr:
                 kw[name] = tr[name][()]
         for name in ("time_offset_s", "scale"):
