@@ -38,7 +38,8 @@ def test_derotation_removes_the_flow_field(bar, method, reference):
     reason=(
         "u_int = sum / L2 norm is scale-invariant: the sub-pixel interpolation residual left after "
         "derotation (about 4% of the field) integrates to O(1), so std(u_int) falls only to ~21% "
-        "(exact) and ~23% (thesis) of its raw value. Needs a magnitude-preserving normalisation."
+        "(exact) and ~23% (thesis) of its raw value. The magnitude-preserving measure, "
+        "integrate(normalize='contrast'), meets the bound: test_derotation_std_of_pixel_flow."
     ),
 )
 @pytest.mark.parametrize("method", ["exact", "thesis"])
@@ -46,6 +47,41 @@ def test_derotation_std_of_normalised_u_int(bar, method):
     u0, _ = ht.integrate(ht.emd_flow(bar))
     u1, _ = ht.integrate(ht.derotated_flow(bar, method=method, reference="pair"))
     assert u1.std() <= MAX_STD_RATIO * u0.std()
+
+
+@pytest.fixture(scope="module")
+def bar_fine() -> ht.Recording:
+    """bar2d with 8 x 8 rays per pixel instead of 4 x 4.
+
+    With 4 x 4 the renderer moves the bar's edges in quarter-pixel steps while the camera turns
+    smoothly: derotation cannot undo that staircase, and it leaves 0.044 px/frame of apparent
+    motion (exact; 0.023 with 8 x 8, 0.020 with 16 x 16 and 32 x 32, where the bilinear
+    resampling of the sharp edges is the floor). See test_pixel_flow_residual_is_the_renders.
+    """
+    return ht.sim.bar2d(supersample=8)
+
+
+def _pixel_flow_std(rec: ht.Recording, method: str | None) -> float:
+    frames = rec if method is None else ht.derotate(rec, method=method)
+    u_px, _ = ht.integrate(ht.emd_flow(frames), normalize="contrast", frames=frames)
+    assert np.isfinite(u_px).all()
+    return float(u_px.std())
+
+
+@pytest.mark.parametrize("method", ["exact", "thesis"])
+def test_derotation_std_of_pixel_flow(bar_fine, method):
+    # The thesis's Fig. 4.12 on the magnitude-preserving measure (px/frame): no flow is left.
+    # Measured: exact 2.5%, thesis 3.5% (the thesis method's paraxial shift misses the pinhole's
+    # stretch at the bar's edges, 0.1 rad off axis).
+    before = _pixel_flow_std(bar_fine, None)
+    after = _pixel_flow_std(bar_fine, method)
+    assert after <= MAX_STD_RATIO * before
+
+
+def test_pixel_flow_residual_is_the_renders(bar, bar_fine):
+    # Why bar_fine: at the default 4 x 4 rays the residual after exact derotation is about twice
+    # that at 8 x 8 (0.044 vs 0.023 px/frame; 4.8% and 5.2% of the raw spread for exact and thesis).
+    assert _pixel_flow_std(bar, "exact") > 1.5 * _pixel_flow_std(bar_fine, "exact")
 
 
 def test_motionless_recording_derotates_to_exactly_zero_flow(bar):
