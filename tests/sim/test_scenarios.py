@@ -126,3 +126,55 @@ def test_every_thesis_approach_angle_runs_and_the_smooth_sign_flips_at_head_on(p
     # approach has crossed this perpendicular")
     assert all(s > 0 for a, s in signs.items() if a < -110)
     assert all(s < 0 for a, s in signs.items() if a > -70)
+
+
+def _exact_gyro(walk: float) -> ht.sim.GyroModel:
+    """A gyro whose record is exactly ``(1 + scale_error) * rate + bias``: no noise, LSB, filter, clipping."""
+    return ht.sim.GyroModel(
+        noise_density_rad_s=0.0,
+        bias_walk_rad_s2=walk,
+        scale_error=-0.02,
+        lsb_per_deg_s=0.0,
+        range_deg_s=np.inf,
+        lowpass_hz=None,
+    )
+
+
+def test_truth_bias_mean_holds_the_walk():
+    gyro = _exact_gyro(walk=0.05)  # 170x the default: the mean moves by about 0.05 rad/s in 1.4 s
+    rec = ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.15, gyro=gyro, seed=3)
+    bar = ht.sim.bar2d(duration_s=1.0, supersample=1, gyro=gyro, seed=3)
+    for r in (rec, rec.truth.smooth, bar):
+        t = r.truth
+        assert t.bias_mean_rad_s is not None
+        np.testing.assert_array_equal(t.bias_rad_s, gyro.bias_rad_s)
+        assert np.abs(t.bias_mean_rad_s - t.bias_rad_s).max() > 0.005
+        np.testing.assert_allclose(t.bias_mean_rad_s, (r.gyro_rad_s - t.scale * t.gyro_rad_s).mean(axis=0), atol=1e-12)
+    # twin and run draw their own walks
+    assert not np.array_equal(rec.truth.bias_mean_rad_s, rec.truth.smooth.truth.bias_mean_rad_s)
+    # without a walk the mean is the constant bias; bar2d's default perfect gyro has none
+    still = ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.15, gyro=_exact_gyro(0.0), seed=3)
+    np.testing.assert_allclose(still.truth.bias_mean_rad_s, gyro.bias_rad_s, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(ht.sim.bar2d(duration_s=0.2, supersample=1).truth.bias_mean_rad_s, 0.0)
+
+
+def test_paths_that_leave_the_arena_raise_before_rendering():
+    # 0.215 m/s along +y from y = 0.5 m: the 1.8 m arena ends after 6 s
+    with pytest.raises(ShapeError, match=r"leaves the arena at t = 6\.0\d s .*y = 1\.80\d m.*duration_s = 10\.0"):
+        ht.sim.translation(duration_s=10.0)
+    with pytest.raises(ShapeError, match=r"leaves the arena at t = 2\.3\d s .*y 0\.\.1\.8 m"):
+        ht.sim.translation(heading_deg=-90.0)  # through the checkerboard at y = 0
+    with pytest.raises(ShapeError, match=r"starts outside the arena .*x = 1\.300 m.*move start_xy_m"):
+        ht.sim.translation(start_xy_m=(1.3, 0.5))
+    with pytest.raises(ShapeError, match=r"starts outside the arena .*angle_deg = -170\.0, start_distance_m = 0\.4"):
+        ht.sim.looming(angle_deg=-170.0)  # a grazing approach starts 2.9 m along the board
+    with pytest.raises(ShapeError, match="starts outside the arena"):
+        ht.sim.looming(start_distance_m=1.9, end_distance_m=1.5)
+    # a scene of one's own: the path must stay in its room
+    grey = ht.sim.scene.Uniform(100.0)
+    box = ht.sim.Scene(room=ht.sim.scene.Room(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0), textures=(grey,) * 6))
+    with pytest.raises(ShapeError, match=r"leaves the room at t = 2\.3\d s .*z 0\.\.1 m"):
+        ht.sim.translation(scene=box, start_xy_m=(0.5, 0.5), duration_s=3.0)
+    # the thesis's runs stay inside: 3 s along +y from the default start
+    rec = ht.sim.translation(platform="dolly", duration_s=3.0, supersample=1)
+    assert rec.truth.extra["camera_position_m"][..., 1].max() < 1.8

@@ -103,3 +103,28 @@ def test_gyro_model_rejects_bad_values():
         ht.sim.GyroModel(lowpass_hz=5000.0)
     with pytest.raises(ShapeError, match="rate_hz"):
         ht.sim.GyroModel(rate_hz=float("nan"))
+
+
+def test_measure_with_bias_reports_the_walk_exactly():
+    # no noise, quantisation, filter or saturation: what is left after the scaled rate is the bias
+    gyro = ht.sim.GyroModel(
+        noise_density_rad_s=0.0,
+        bias_rad_s=(0.1, -0.2, 0.05),
+        bias_walk_rad_s2=0.05,
+        scale_error=0.03,
+        lsb_per_deg_s=0.0,
+        range_deg_s=np.inf,
+        lowpass_hz=None,
+    )
+    stamps = gyro.timestamps(0.0, 4.0)
+    measured, bias = gyro.measure_with_bias(stamps, rate_fn, np.random.default_rng(3))
+    assert bias.shape == measured.shape == (stamps.size, 3)
+    np.testing.assert_allclose(measured - 1.03 * rate_fn(stamps), bias, rtol=0, atol=1e-12)
+    assert np.abs(bias.mean(axis=0) - gyro.bias_rad_s).max() > 0.01  # the walk moved it (about 0.05 rad/s)
+    # measure() is the first half of measure_with_bias(), drawing the same numbers
+    np.testing.assert_array_equal(gyro.measure(stamps, rate_fn, np.random.default_rng(3)), measured)
+    # the ITG-3200 defaults: noise, filter and quantisation on top; without a walk the bias is constant
+    steady = ht.sim.GyroModel(bias_walk_rad_s2=0.0)
+    rec, const = steady.measure_with_bias(stamps, rate_fn, np.random.default_rng(0))
+    np.testing.assert_array_equal(rec, steady.measure(stamps, rate_fn, np.random.default_rng(0)))
+    np.testing.assert_array_equal(const, np.broadcast_to(steady.bias_rad_s, const.shape))

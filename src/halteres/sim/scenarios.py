@@ -31,6 +31,7 @@ PLATFORMS: tuple[Platform, ...] = ("legged", "dolly")
 # body-centre heights above the floor: the VelociRoACH's and a camera dolly's (estimates)
 _BODY_HEIGHT_M = {"legged": 0.025, "dolly": 0.06}
 _CAMERA_START_S = 0.05  # the gyro starts this long before the first row
+_ARENA_SIZE_M = (1.2, 1.8)  # the thesis arena's floor, x by y (section 4.1), where the runs stay
 # The average approach angles alpha of the thesis's looming runs: Table 4.1 (legged) and 4.2 (dolly).
 THESIS_APPROACH_ANGLES_DEG: dict[str, tuple[float, ...]] = {
     "legged": (-135.37, -132.99, -141.94, -124.43, -133.14, -131.64, -129.43, -122.98, -106.80, -83.15),
@@ -146,7 +147,7 @@ def bar2d(
     else:
         gyro_t = gyro.timestamps(0.0, float(t_end))
         true_rate = rate(gyro_t)
-        measured = gyro.measure(gyro_t, rate, rng)
+        measured, bias_at = gyro.measure_with_bias(gyro_t, rate, rng)
     yaw = amp * np.sin(w * row_t)
 
     def make(yaw_rows: FloatArray, rates: FloatArray, noise: float) -> Recording:
@@ -172,6 +173,7 @@ def bar2d(
     truth = Truth(
         gyro_rad_s=true_rate,
         bias_rad_s=np.zeros(3) if gyro is None else np.asarray(gyro.bias_rad_s, dtype=float),
+        bias_mean_rad_s=np.zeros(3) if gyro is None else bias_at.mean(axis=0),
         time_offset_s=0.0 if gyro is None else gyro.time_offset_s,
         scale=1.0 if gyro is None else 1.0 + gyro.scale_error,
         smooth=smooth,
@@ -233,8 +235,9 @@ def _observe(
     *,
     supersample: int,
     meta: dict[str, Any],
-) -> tuple[Recording, FloatArray, dict[str, FloatArray]]:
-    """Render and sense one run: the recording (no truth yet), the true rates and extras."""
+) -> tuple[Recording, FloatArray, FloatArray, dict[str, FloatArray]]:
+    """Render and sense one run: the recording (no truth yet), the true rates, the mean bias
+    the gyro added (3,), and extras."""
     cam = sensor.camera
     row_t = sensor.row_times(n_frames, start_s=_CAMERA_START_S)
     st = model.state(row_t.reshape(-1))
@@ -247,7 +250,7 @@ def _observe(
     def rate(t: FloatArray) -> FloatArray:
         return model.state(t).rate_rad_s
 
-    measured = gyro.measure(stamps, rate, rng_gyro)
+    measured, bias = gyro.measure_with_bias(stamps, rate, rng_gyro)
     rec = Recording(frames=frames, row_time_s=row_t, gyro_time_s=stamps, gyro_rad_s=measured, camera=cam, meta=meta)
     extra = {
         "camera_position_m": pos,
@@ -255,7 +258,7 @@ def _observe(
         "path_position_m": st.path_position_m.reshape(T, H, 3),
         "gyro_filter_delay_s": np.asarray(gyro.filter_delay_s()),
     }
-    return rec, rate(stamps), extra
+    return rec, rate(stamps), bias.mean(axis=0), extra
 
 
 def _scenario(
@@ -280,7 +283,7 @@ def _scenario(
         "scale": 1.0 + gyro.scale_error,
     }
     smooth_model = model.smooth()
-    twin, twin_rate, twin_extra = _observe(
+    twin, twin_rate, twin_bias, twin_extra = _observe(
         smooth_model,
         scene,
         camera,
@@ -291,20 +294,20 @@ def _scenario(
         supersample=supersample,
         meta={**meta, "smooth_twin": True},
     )
-    rec, true_rate, extra = _observe(
+    rec, true_rate, bias_mean, extra = _observe(
         model, scene, camera, gyro, n_frames, rng["camera"], rng["gyro"], supersample=supersample, meta=meta
     )
     if extra_fn is not None:
         extra.update(extra_fn(extra))
         twin_extra.update(extra_fn(twin_extra))
-    twin = twin.replace(truth=Truth(gyro_rad_s=twin_rate, extra=twin_extra, **truth_common))
+    twin = twin.replace(truth=Truth(gyro_rad_s=twin_rate, bias_mean_rad_s=twin_bias, extra=twin_extra, **truth_common))
 
     def body_pose(t: FloatArray) -> tuple[FloatArray, FloatArray]:
         s = model.state(t)
         return s.body_position_m, s.R_world_cam
 
     pose = mocap.measure(0.0, float(rec.row_time_s.max()), body_pose, rng["mocap"])
-    truth = Truth(gyro_rad_s=true_rate, smooth=twin, extra=extra, **truth_common)
+    truth = Truth(gyro_rad_s=true_rate, bias_mean_rad_s=bias_mean, smooth=twin, extra=extra, **truth_common)
     return rec.replace(pose=pose, truth=truth)
 
 
@@ -317,6 +320,51 @@ def _sensors(
         CameraModel() if camera is None else camera,
         MocapModel() if mocap is None else mocap,
     )
+
+
+def _bounds(scene: Scene | None, square_m: float = 0.06) -> tuple[Scene, FloatArray, FloatArray, str]:
+    """The scene and the box a path must stay in: the arena floor (x, y) for the default arena,
+    or a given scene's own ``size_x_m`` and ``size_y_m``; otherwise the room (x, y, z)."""
+    if scene is None:
+        sx, sy = _ARENA_SIZE_M
+        return arena(square_m=square_m, size_m=_ARENA_SIZE_M), np.zeros(2), np.array([sx, sy]), "arena"
+    if "size_x_m" in scene.meta and "size_y_m" in scene.meta:
+        return scene, np.zeros(2), np.array([scene.meta["size_x_m"], scene.meta["size_y_m"]], dtype=float), "arena"
+    return scene, np.asarray(scene.room.lo, dtype=float), np.asarray(scene.room.hi, dtype=float), "room"
+
+
+def _check_inside(
+    model: LeggedRobot | Dolly,
+    t_s: FloatArray,
+    bounds: tuple[FloatArray, FloatArray, str],
+    *,
+    settings: str,
+    advice: tuple[str, str],
+) -> None:
+    """Raise :class:`ShapeError` at the first time ``t_s`` the camera or the body, on the run's
+    path or its smooth twin's, lies outside ``bounds`` (checked before anything is rendered).
+    ``advice`` says what to change when the path starts outside and when it leaves later."""
+    lo, hi, where = bounds
+    first: tuple[int, str, FloatArray] | None = None
+    for m in (model, model.smooth()):
+        st = m.state(t_s)
+        for who, p in (("camera", st.position_m), ("body", st.body_position_m)):
+            out = ((p[:, : lo.size] < lo) | (p[:, : lo.size] > hi)).any(axis=1)
+            if out.any() and (first is None or int(np.argmax(out)) < first[0]):
+                first = (int(np.argmax(out)), who, p[int(np.argmax(out))])
+    if first is None:
+        return
+    i, who, p = first
+    names = "xyz"[: lo.size]
+    at = ", ".join(f"{c} = {v + 0.0:.3f} m" for c, v in zip(names, p, strict=False))
+    box = ", ".join(f"{c} {a:g}..{b:g} m" for c, a, b in zip(names, lo, hi, strict=True))
+    when = f"starts outside the {where}" if i == 0 else f"leaves the {where} at t = {t_s[i]:.2f} s"
+    raise ShapeError(f"the path {when} ({who} at {at}; {where} {box}) with {settings}: {advice[0 if i == 0 else 1]}")
+
+
+def _path_times(camera: CameraModel, n_frames: int) -> FloatArray:
+    """Times at which a path is checked: the start of the gyro and motion capture, then every row."""
+    return np.concatenate([[0.0], camera.row_times(n_frames, start_s=_CAMERA_START_S).reshape(-1)])
 
 
 def _n_frames(duration_s: float, fps: float) -> int:
@@ -395,7 +443,7 @@ def looming(
             f"got start {start_distance_m!r}, end {end_distance_m!r}"
         )
     gyro, camera, mocap = _sensors(gyro, camera, mocap)
-    scene = arena(square_m=square_m) if scene is None else scene
+    scene, lo, hi, where = _bounds(scene, square_m)
     board_x = 0.5 * float(scene.panels[0].hi[0] + scene.panels[0].lo[0]) if scene.panels else 0.6
     h = np.deg2rad(a)
     sin_h = abs(np.sin(h))
@@ -422,6 +470,16 @@ def looming(
         n = _n_frames(float(duration_s), camera.fps)
     if v * sin_h * ((n - 1) / camera.fps + readout) > d0 - 0.02:
         raise ShapeError(f"duration_s = {duration_s!r} at {v:.3f} m/s runs into the wall")
+    _check_inside(
+        model,
+        _path_times(camera, n),
+        (lo, hi, where),
+        settings=f"angle_deg = {a!r}, start_distance_m = {d0!r}, {v:.3f} m/s for {(n - 1) / camera.fps:.2f} s",
+        advice=(
+            "choose an angle nearer -90 or a smaller start_distance_m",
+            "choose an angle nearer -90, a smaller start_distance_m or a shorter duration_s",
+        ),
+    )
 
     def wall(extra: dict[str, FloatArray]) -> dict[str, FloatArray]:
         return {"wall_distance_m": np.asarray(extra["camera_position_m"][..., 1])}
@@ -472,7 +530,7 @@ def translation(
     wobble (Figs. 4.9 and 4.10). Parameters as :func:`looming`.
     """
     gyro, camera, mocap = _sensors(gyro, camera, mocap)
-    scene = arena() if scene is None else scene
+    scene, lo, hi, where = _bounds(scene)
     model = _make_platform(
         platform,
         heading_deg=float(heading_deg),
@@ -484,11 +542,19 @@ def translation(
         camera_offset_m=camera_offset_m,
     )
     v = model.speed if isinstance(model, LeggedRobot) else model.speed_m_s
+    n = _n_frames(float(duration_s), camera.fps)
+    _check_inside(
+        model,
+        _path_times(camera, n),
+        (lo, hi, where),
+        settings=f"start_xy_m = {tuple(start_xy_m)!r}, heading_deg = {heading_deg!r}, speed {v:.3f} m/s",
+        advice=("move start_xy_m", f"shorten duration_s = {duration_s!r}, lower the speed or move start_xy_m"),
+    )
     return _scenario(
         "translation",
         model,
         scene=scene,
-        n_frames=_n_frames(float(duration_s), camera.fps),
+        n_frames=n,
         seed=seed,
         gyro=gyro,
         camera=camera,

@@ -189,7 +189,32 @@ class GyroModel:
     def measure(self, stamps_s: FloatArray, rate_fn: RateFn, rng: np.random.Generator) -> FloatArray:
         """What the gyro records at ``stamps_s`` (gyro clock) from the true rates ``rate_fn(t)``.
 
-        ``rate_fn`` maps camera times (n,) to body rates (n, 3) in rad/s.
+        ``rate_fn`` maps camera times (n,) to body rates (n, 3) in rad/s. The same as the first
+        result of :meth:`measure_with_bias`.
+        """
+        return self.measure_with_bias(stamps_s, rate_fn, rng)[0]
+
+    def measure_with_bias(
+        self, stamps_s: FloatArray, rate_fn: RateFn, rng: np.random.Generator
+    ) -> tuple[FloatArray, FloatArray]:
+        """What the gyro records, and the bias it added at each sample.
+
+        Parameters
+        ----------
+        stamps_s : ndarray, shape (N,)
+            Sample stamps on the gyro clock.
+        rate_fn : callable
+            Camera times (n,) to true body rates (n, 3) in rad/s.
+        rng : numpy.random.Generator
+            Draws the white noise, then the random walk (the order :meth:`measure` has always used).
+
+        Returns
+        -------
+        measured_rad_s : ndarray, shape (N, 3)
+            ``(1 + scale_error) * filtered rate + bias``, then saturated and quantised.
+        bias_rad_s : ndarray, shape (N, 3)
+            The bias in each sample: ``bias_rad_s`` plus the random walk so far (before saturation
+            and quantisation). Its mean over the samples is what ``Truth.bias_mean_rad_s`` holds.
         """
         t_cam = np.asarray(stamps_s, dtype=float) - self.time_offset_s
         sos = self._sos()
@@ -205,16 +230,19 @@ class GyroModel:
                 zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]  # start at steady state
                 x, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
             clean = np.stack([np.interp(t_cam, grid, x[:, j]) for j in range(3)], axis=-1)
-        out = (1.0 + self.scale_error) * clean + np.asarray(self.bias_rad_s)[None, :]
+        bias = np.broadcast_to(np.asarray(self.bias_rad_s, dtype=float), clean.shape)
+        out = (1.0 + self.scale_error) * clean + bias
         if self.bias_walk_rad_s2 > 0:
             steps = rng.standard_normal(out.shape) * self.bias_walk_rad_s2 * np.sqrt(1.0 / self.rate_hz)
-            out += np.cumsum(steps, axis=0)
+            walk = np.cumsum(steps, axis=0)
+            out += walk
+            bias = bias + walk
         limit = self.range_deg_s * _DEG
         out = np.clip(out, -limit, limit)
         if self.lsb_per_deg_s > 0:
             lsb = _DEG / self.lsb_per_deg_s
             out = np.rint(out / lsb) * lsb
-        return np.asarray(out)
+        return np.asarray(out), np.array(bias, dtype=float)
 
 
 @dataclass(frozen=True)
