@@ -17,7 +17,8 @@ def test_policy_gradient_agrees_with_least_squares_on_bar2d(bar):
     assert pg.scale_u == pytest.approx(ls.scale_u, rel=AGREE_REL)
     assert pg.evaluations["scale_u"] > 1
     assert ls.fits["u"].rmse_scaled < 0.1 * ls.fits["u"].rmse_unscaled
-    assert "scale_u" in ls.estimated and "time_offset_s" not in ls.estimated
+    assert "scale_u" in ls.estimated and "time_offset_s" in ls.estimated
+    assert "scale_v" not in ls.estimated and "not excited" in ls.reasons["scale_v"]
 
 
 def test_scale_recovers_a_known_factor_with_noise():

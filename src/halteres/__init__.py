@@ -11,6 +11,7 @@ from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_
 from .derotate import derotate, derotated_flow
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
+from .flow.metric import metric_flow, rotation_flow
 from .io import load, save
 from .motion import integrate_gyro, trajectory
 from .optim import policy_gradient
@@ -39,7 +40,9 @@ __all__ = [
     "integrate_gyro",
     "integrate_halves",
     "load",
+    "metric_flow",
     "policy_gradient",
+    "rotation_flow",
     "save",
     "sim",
     "trajectory",

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from scipy import signal
 from scipy.spatial.transform import Rotation
 
+from .calibrate.model import Calibration
 from .errors import EmptyRecordingError, ShapeError, check_choice
 from .flow.emd import FlowArray, emd_flow, emd_pairs
 from .motion import Trajectory, trajectory
@@ -155,6 +156,17 @@ def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> 
     return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
 
 
+def _calibrated(
+    rec: Recording, calibration: Calibration | None, bias_rad_s: FloatArray | None, time_offset_s: float | None
+) -> tuple[Recording, FloatArray | None, float]:
+    """The recording with a calibration applied (overrides honoured), and what is left to apply."""
+    if calibration is None:
+        return rec, bias_rad_s, 0.0 if time_offset_s is None else float(time_offset_s)
+    if not isinstance(calibration, Calibration):
+        raise TypeError(f"calibration must be a Calibration; got {type(calibration).__name__}")
+    return calibration.apply(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s), None, 0.0
+
+
 def derotated_flow(
     rec: Recording,
     *,
@@ -162,8 +174,9 @@ def derotated_flow(
     reference: Reference = "pair",
     levels: int = 1,
     bias_rad_s: FloatArray | None = None,
-    time_offset_s: float = 0.0,
+    time_offset_s: float | None = None,
     smooth_cutoff_hz: float = 1.0,
+    calibration: Calibration | None = None,
 ) -> FlowArray:
     """EMD flow of derotated frame pairs.
 
@@ -176,11 +189,15 @@ def derotated_flow(
     levels : int, keyword-only
         Pyramid levels of :func:`halteres.emd_flow`.
     bias_rad_s : ndarray, shape (3,), optional, keyword-only
-        Gyro bias to remove before integrating.
-    time_offset_s : float, keyword-only
-        Gyro stamps run this far ahead of the camera (see :class:`halteres.Truth`).
+        Gyro bias to remove before integrating (overrides the calibration's).
+    time_offset_s : float, optional, keyword-only
+        Gyro stamps run this far ahead of the camera (see :class:`halteres.Truth`); overrides the
+        calibration's (default 0 without one).
     smooth_cutoff_hz : float, keyword-only
         Low-pass cutoff of the ``"smoothed"`` reference.
+    calibration : Calibration, optional, keyword-only
+        Applied first (:meth:`halteres.Calibration.apply`): time offset, bias, axis map, field of
+        view and readout.
 
     Returns
     -------
@@ -192,6 +209,7 @@ def derotated_flow(
     if not isinstance(rec, Recording):
         raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_flow")
+    rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     frames, rt = rec.frames, rec.row_time_s
     t_mid = rec.frame_time_s
@@ -224,15 +242,16 @@ def derotate(
     method: Method = "exact",
     reference: Literal["sequence", "smoothed"] = "sequence",
     bias_rad_s: FloatArray | None = None,
-    time_offset_s: float = 0.0,
+    time_offset_s: float | None = None,
     smooth_cutoff_hz: float = 1.0,
+    calibration: Calibration | None = None,
 ) -> Recording:
     """A Recording whose frames are stabilised (for viewing and for further flow).
 
     Every frame is expressed in the ``reference`` orientation (``"sequence"``: the start of the
     recording, as the thesis; ``"smoothed"``: a low-pass path). Invalid pixels are 0 in
     ``frames`` and False in ``mask``; the gyro and times are kept, ``meta["derotated"]`` records
-    the method.
+    the method. ``bias_rad_s``, ``time_offset_s`` and ``calibration`` as :func:`derotated_flow`.
     """
     check_choice("method", method, METHODS)
     check_choice("reference", reference, ("sequence", "smoothed"))
@@ -240,6 +259,7 @@ def derotate(
         raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
     if rec.n_frames < 1:
         raise EmptyRecordingError("derotate needs at least one frame")
+    rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     T = rec.n_frames
     t_mid = rec.frame_time_s

@@ -1,4 +1,4 @@
-"""Calibrate the camera against the gyro: per-axis flow-to-rate scale (thesis section 3.4).
+"""Flow-to-rate scales: the thesis's per-axis EMD scale (section 3.4) and flow-sensor scales.
 
 The scale maps integrated flow to rad/s: ``w_z ~ scale_u * u_int`` and ``-w_y ~ scale_v * v_int``
 (see :mod:`halteres.analysis` for the sign), fitted at the gyro timestamps after the flow is
@@ -16,28 +16,18 @@ Both minimise the same RMSE and so agree to the optimiser's threshold.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .analysis import gyro_targets, rmse
-from .errors import EmptyRecordingError, ShapeError, check_choice
-from .flow.emd import emd_integrated
-from .motion import estimate_bias
-from .optim import policy_gradient
-from .recording import FlowSensorLog, Recording
+from ..analysis import rmse
+from ..errors import EmptyRecordingError, ShapeError, check_choice
+from ..optim import policy_gradient
+from ..recording import FlowSensorLog
 
-__all__ = [
-    "Calibration",
-    "CalibrationStderr",
-    "FlowSensorCalibration",
-    "ScaleFit",
-    "calibrate",
-    "calibrate_flow_sensor",
-    "fit_scale",
-]
+__all__ = ["SCALE_METHODS", "FlowSensorCalibration", "ScaleFit", "ScaleMethod", "calibrate_flow_sensor", "fit_scale"]
 
 FloatArray = NDArray[np.float64]
 ScaleMethod = Literal["least_squares", "policy_gradient"]
@@ -94,100 +84,6 @@ def fit_scale(
     stderr = float(np.sqrt((resid @ resid) / max(n - 1, 1) / uu) * np.sqrt(n / n_eff))
     return ScaleFit(
         scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w)
-    )
-
-
-@dataclass(frozen=True)
-class CalibrationStderr:
-    """Standard errors of the estimated fields (NaN where a field was assumed, not estimated)."""
-
-    time_offset_s: float = float("nan")
-    bias_rad_s: FloatArray = field(default_factory=lambda: np.full(3, np.nan))
-    scale_u: float = float("nan")
-    scale_v: float = float("nan")
-    ifov_x_rad: float = float("nan")
-    ifov_y_rad: float = float("nan")
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """Camera-gyro calibration. ``estimated`` names the fields that were fitted to data; the
-    others carry the values that were assumed (from the recording or the arguments)."""
-
-    time_offset_s: float
-    bias_rad_s: FloatArray
-    scale_u: float
-    scale_v: float
-    ifov_x_rad: float
-    ifov_y_rad: float
-    axis_map: str
-    stderr: CalibrationStderr
-    method: str
-    evaluations: dict[str, int]
-    estimated: tuple[str, ...]
-    fits: dict[str, ScaleFit]
-
-
-def calibrate(
-    rec: Recording,
-    *,
-    method: ScaleMethod = "least_squares",
-    still_s: tuple[float, float] | None = None,
-    flow: tuple[FloatArray, FloatArray] | None = None,
-) -> Calibration:
-    """Calibrate a recording's flow against its gyro.
-
-    Parameters
-    ----------
-    rec : Recording
-        Best a recording whose motion is mostly rotation against a distant background.
-    method : {"least_squares", "policy_gradient"}, keyword-only
-        How the per-axis scale is fitted.
-    still_s : (start, stop), optional, keyword-only
-        A still interval in s: the gyro bias is its mean rate (otherwise assumed zero).
-    flow : (u_int, v_int), optional, keyword-only
-        Integrated flow to use (default: the EMD of the raw frames).
-
-    Returns
-    -------
-    Calibration
-        Time offset 0 s, field of view from ``rec.camera`` and the identity axis map are assumed.
-    """
-    check_choice("method", method, SCALE_METHODS)
-    if not isinstance(rec, Recording):
-        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
-    rec.require_frames(3, "calibrate")
-    estimated = ["scale_u", "scale_v"]
-    bias = np.zeros(3)
-    bias_se = np.full(3, np.nan)
-    if still_s is not None:
-        bias = estimate_bias(rec.gyro_time_s, rec.gyro_rad_s, still_s=still_s)
-        sel = (rec.gyro_time_s >= still_s[0]) & (rec.gyro_time_s <= still_s[1])
-        bias_se = rec.gyro_rad_s[sel].std(axis=0, ddof=1) / np.sqrt(sel.sum())
-        estimated.append("bias_rad_s")
-    if flow is None:
-        u_int, v_int = emd_integrated(rec)  # honours rec.mask
-    else:
-        u_int, v_int = flow
-    ug, wz, vg, mwy = gyro_targets(rec, u_int, v_int)
-    wz = wz - bias[2]
-    mwy = mwy + bias[1]
-    n_pairs = rec.n_frames - 1
-    fu = fit_scale(ug, wz, method=method, effective_n=n_pairs)
-    fv = fit_scale(vg, mwy, method=method, effective_n=n_pairs)
-    return Calibration(
-        time_offset_s=0.0,
-        bias_rad_s=bias,
-        scale_u=fu.scale,
-        scale_v=fv.scale,
-        ifov_x_rad=rec.camera.ifov_x_rad,
-        ifov_y_rad=rec.camera.ifov_y_rad,
-        axis_map="+x+y+z",
-        stderr=CalibrationStderr(bias_rad_s=bias_se, scale_u=fu.stderr, scale_v=fv.stderr),
-        method=method,
-        evaluations={"scale_u": fu.evaluations, "scale_v": fv.evaluations},
-        estimated=tuple(estimated),
-        fits={"u": fu, "v": fv},
     )
 
 

@@ -1,0 +1,430 @@
+"""Metric (displacement) flow: how far the image moved between frames, in pixels per frame.
+
+The EMD measures motion in intensity-squared units that depend on the scene's contrast; this
+module measures it in pixels, by a global Lucas-Kanade fit (Lucas and Kanade 1981; Bergen et al.
+1992, "Hierarchical model-based motion estimation"): a linear motion model ``D(x) = sum_i p_i B_i(x)``
+(basis displacement fields ``B_i``) is fitted to a frame pair by Gauss-Newton on the brightness
+constancy residual, coarse to fine over a Gaussian pyramid, warping the second frame by the current
+estimate at every iteration.
+
+Two models:
+
+:func:`metric_flow`
+    Translation: ``B = (1, 0), (0, 1)``, the global shift in columns and kept rows.
+:func:`rotation_flow`
+    The rotational flow of the camera's pinhole model: the basis fields are the image motion of a
+    unit rotation about the camera's x (roll), y (pitch) and z (yaw) axes, exact to first order in
+    the angle at every pixel (the ``1 + tan^2`` stretch towards the edges included), optionally
+    varying linearly down the image in ``bands`` (a rolling shutter sees a different rotation in
+    each row), plus an expansion field (looming) as a nuisance. The result is the rotation between
+    the two frames *as the images see it with the camera's nominal field of view*: an error of the
+    field of view scales the measured yaw and pitch (see :mod:`halteres.calibrate`).
+
+Sign convention: a positive column shift is image motion to the right, a positive row shift motion
+downward (the EMD's convention, :mod:`halteres.flow.emd`).
+
+The range: the pyramid halves the shift at each level, so ``levels`` levels measure shifts up to
+about ``2 ** (levels - 1)`` pixels of the texture's scale; beyond that the estimate may lock onto
+a wrong match. Pairs without texture, or with fewer than ``min_valid`` valid pixels, give NaN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.spatial.transform import Rotation
+
+from .._validate import as_array, check_finite
+from ..errors import EmptyRecordingError, ShapeError
+from ..recording import Camera, Recording
+from .emd import _pyramid_down
+
+__all__ = ["band_rows", "metric_flow", "rotation_basis", "rotation_flow"]
+
+FloatArray = NDArray[np.float64]
+# basis(level, H_l, W_l) -> (B, displace): B (n_params, H_l, W_l, 2) is the displacement (columns, rows)
+# per unit parameter at p = 0 (the Gauss-Newton Jacobian), displace(p (P, n)) -> (P, H_l, W_l, 2) the
+# model's exact displacement (None: the linear model B p)
+Displace = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+Basis = Callable[[int, int, int, slice], tuple[NDArray[np.float64], Displace | None]]
+_PIX_PER_CHUNK = 1_500_000  # pixels of frame pairs solved together
+_ORDER = 3
+_ROBUST = True
+
+
+def _frames_mask(frames: Recording | NDArray[Any], mask: NDArray[np.bool_] | None) -> tuple[NDArray[np.float32], Any]:
+    if isinstance(frames, Recording):
+        return frames.frames, frames.mask if mask is None else mask
+    arr = as_array("frames", frames, ndim=3, dtype=np.float32)
+    check_finite("frames", arr)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != arr.shape:
+            raise ShapeError(f"mask must have the shape of frames {arr.shape}; got {mask.shape}")
+    return arr, mask
+
+
+def _check_levels(levels: int, H: int, W: int) -> int:
+    if isinstance(levels, bool) or not isinstance(levels, int | np.integer) or levels < 1:
+        raise ShapeError(f"levels must be a positive integer; got {levels!r}")
+    if min(H, W) < 4 * 2 ** (levels - 1):
+        raise ShapeError(f"levels={levels} needs frames of at least {4 * 2 ** (levels - 1)} pixels; got {H} x {W}")
+    return int(levels)
+
+
+def _gauss_newton(
+    I0: NDArray[np.float32],
+    I1: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    B: FloatArray,
+    displace: Displace | None,
+    p: FloatArray,
+    iterations: int,
+    min_valid: int,
+    robust: bool = _ROBUST,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Refine parameters ``p`` (P, n) of the model ``B`` (n, H, W, 2) on one pyramid level.
+
+    Returns the parameters and their covariance (P, n, n) from the last linearisation: the
+    residual variance times the inverse normal matrix.
+    """
+    P, H, W = I0.shape
+    n = B.shape[0]
+    coef = ndimage.spline_filter1d(
+        ndimage.spline_filter1d(I1, order=_ORDER, axis=1, mode="nearest"), order=_ORDER, axis=2, mode="nearest"
+    )
+    cov = np.full((P, n, n), np.nan)
+    rows = np.full((P, n, H), np.nan)
+    all_valid1 = bool(valid[1].all())
+    valid1f = valid[1].astype(np.float32)
+    rr, cc = np.meshgrid(np.arange(H, dtype=float), np.arange(W, dtype=float), indexing="ij")
+    g0r, g0c = np.gradient(I0.astype(np.float64), axis=(1, 2))
+    ok: NDArray[np.bool_] = np.asarray(np.isfinite(p).all(axis=1))
+    for it in range(iterations):
+        p0 = np.where(ok[:, None], p, 0.0)
+        D = np.einsum("pn,nhwc->phwc", p0, B) if displace is None else displace(p0)
+        src_c = cc[None] + D[..., 0]
+        src_r = rr[None] + D[..., 1]
+        inside = (src_c >= 0) & (src_c <= W - 1) & (src_r >= 0) & (src_r <= H - 1)
+        src_c = np.clip(src_c, 0, W - 1)
+        src_r = np.clip(src_r, 0, H - 1)
+        I1w = np.empty((P, H, W))
+        vw = np.ones((P, H, W), bool)
+        for k in range(P):  # 2-D sampling per frame: 16 taps, not the 64 of a 3-D spline
+            I1w[k] = ndimage.map_coordinates(
+                coef[k], (src_r[k], src_c[k]), order=_ORDER, mode="nearest", prefilter=False
+            )
+            if not all_valid1:
+                vw[k] = ndimage.map_coordinates(valid1f[k], (src_r[k], src_c[k]), order=1, mode="nearest") > 0.999
+        w = (inside & vw & valid[0]).astype(np.float64)
+        g1 = np.gradient(I1w, axis=(1, 2))
+        g1r, g1c = g1[0], g1[1]
+        gr, gc = 0.5 * (g0r + g1r), 0.5 * (g0c + g1c)
+        # the gradient's edge rows and columns are one-sided: leave them out
+        w[:, [0, -1], :] = 0
+        w[:, :, [0, -1]] = 0
+        J = gc[:, None] * B[None, ..., 0] + gr[:, None] * B[None, ..., 1]  # (P, n, H, W)
+        r = I1w - I0
+        if robust and it > 0:
+            # Cauchy weights on the brightness residual (Black and Anandan 1996): pixels whose motion
+            # the model does not explain (near objects' translation flow, occlusions) count less
+            valid_r = np.where(w > 0, np.abs(r), np.nan).reshape(P, -1)
+            scale = 1.4826 * np.nanmedian(valid_r, axis=1)
+            scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+            w = w / (1.0 + (r / (2.385 * scale[:, None, None])) ** 2)
+        Jf = J.reshape(P, n, H * W)
+        Jw = Jf * w.reshape(P, 1, H * W)
+        A = Jw @ Jf.transpose(0, 2, 1)
+        b = (Jw @ r.reshape(P, H * W, 1))[..., 0]
+        n_ok = w.reshape(P, -1).sum(axis=1)
+        tr = np.trace(A, axis1=1, axis2=2)
+        good = ok & (n_ok >= min_valid) & (tr > 0)
+        A = A + (1e-9 * np.where(good, tr, 1.0))[:, None, None] * np.eye(A.shape[1])
+        cond = np.linalg.cond(A)
+        good &= np.isfinite(cond) & (cond < 1e10)
+        step = np.zeros_like(p)
+        if good.any():
+            step[good] = np.linalg.solve(A[good], -b[good][..., None])[..., 0]
+        p = np.where(good[:, None], p + step, np.nan)
+        ok = good
+        if good.any():
+            res = (w * r * r).reshape(P, -1).sum(axis=1)[good]
+            dof = np.maximum(n_ok[good] - n, 1.0)
+            cov[good] = np.linalg.inv(A[good]) * (res / dof)[:, None, None]
+            per_row = (J * J * w[:, None]).sum(axis=3)[good]  # each row's share of each parameter's information
+            rows[good] = per_row / np.maximum(per_row.sum(axis=2, keepdims=True), 1e-300)
+        cov[~good] = np.nan
+        rows[~good] = np.nan
+        if np.nanmax(np.abs(step), initial=0.0) < 1e-5:
+            break
+    return p, cov, rows
+
+
+def _fit_model(
+    frames: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    basis: Basis,
+    n_params: int,
+    *,
+    levels: int,
+    iterations: int,
+    min_valid: int,
+    initial: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    T, H, W = frames.shape
+    if T < 2:
+        raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
+    levels = _check_levels(levels, H, W)
+    out = np.full((T - 1, n_params), np.nan)
+    cov = np.full((T - 1, n_params, n_params), np.nan)
+    rows = np.full((T - 1, n_params, H), np.nan)
+    step = max(1, _PIX_PER_CHUNK // (H * W * max(n_params, 1)))
+    for s in range(0, T - 1, step):
+        e = min(T - 1, s + step)
+        f = [frames[s : e + 1]]
+        m = [np.ones(f[0].shape, bool) if mask is None else np.asarray(mask[s : e + 1], bool)]
+        for _ in range(1, levels):
+            f.append(_pyramid_down(f[-1]))
+            m.append(ndimage.minimum_filter(m[-1], size=(1, 5, 5), mode="nearest")[:, ::2, ::2])
+        p = np.zeros((e - s, n_params)) if initial is None else np.nan_to_num(initial[s:e]).astype(float)
+        for level in range(levels - 1, -1, -1):
+            fl, ml = f[level], m[level]
+            B, displace = basis(level, fl.shape[1], fl.shape[2], slice(s, e))
+            valid = np.stack([ml[:-1], ml[1:]])
+            p, c, r = _gauss_newton(fl[:-1], fl[1:], valid, B, displace, p, iterations, max(8, min_valid // 4**level))
+        # a fit that moves the image by more than half its size has diverged: no estimate
+        reach = np.abs(p) @ np.abs(B).reshape(B.shape[0], -1).max(axis=1)
+        lost = ~(reach <= 0.5 * min(H, W))
+        p[lost] = np.nan
+        c[lost] = np.nan
+        out[s:e] = p
+        cov[s:e] = c
+        rows[s:e] = r  # the last level is full resolution
+    return out, cov, rows
+
+
+def metric_flow(
+    frames: Recording | NDArray[Any],
+    *,
+    levels: int = 3,
+    mask: NDArray[np.bool_] | None = None,
+    iterations: int = 10,
+    min_valid: int = 64,
+) -> FloatArray:
+    """Global image shift between consecutive frames, in pixels per frame.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (T, H, W), or Recording
+        Intensities; a Recording's ``mask`` is honoured.
+    levels : int, keyword-only
+        Pyramid levels (the range grows as ``2 ** (levels - 1)``; see the module docstring).
+    mask : ndarray of bool, shape (T, H, W), optional, keyword-only
+        Valid pixels; invalid ones are left out of the fit.
+    iterations : int, keyword-only
+        Gauss-Newton iterations per level.
+    min_valid : int, keyword-only
+        Fewest valid pixels a pair needs at full resolution (fewer gives NaN).
+
+    Returns
+    -------
+    shift : ndarray, shape (T - 1, 2)
+        ``[:, 0]`` columns (positive rightward), ``[:, 1]`` kept rows (positive downward): frame
+        ``k + 1`` is frame ``k`` moved by this much. NaN for a pair without texture.
+    """
+    arr, m = _frames_mask(frames, mask)
+
+    def basis(level: int, H: int, W: int, _pairs: slice) -> tuple[FloatArray, None]:
+        B = np.zeros((2, H, W, 2))
+        B[0, ..., 0] = B[1, ..., 1] = 2.0**-level
+        return B, None
+
+    return _fit_model(arr, m, basis, 2, levels=levels, iterations=iterations, min_valid=min_valid)[0]
+
+
+def _row_index(sensor_rows: FloatArray, srows: FloatArray) -> FloatArray:
+    """Kept-row index of sensor rows, linear between kept rows and extrapolated beyond them."""
+    k = np.interp(srows, sensor_rows, np.arange(sensor_rows.size, dtype=float))
+    lo, hi = sensor_rows[0], sensor_rows[-1]
+    k = np.where(srows < lo, (srows - lo) / (sensor_rows[1] - lo), k)
+    return np.asarray(np.where(srows > hi, sensor_rows.size - 1 + (srows - hi) / (hi - sensor_rows[-2]), k))
+
+
+def _hats(srows: FloatArray, bands: int) -> FloatArray:
+    """Weights (bands, H) over sensor rows that interpolate linearly between the band centres
+    (:func:`band_rows`) and extrapolate beyond the outer ones."""
+    if bands == 1:
+        return np.ones((1, srows.size))
+    c = _centres(srows, bands)
+    seg = np.clip(np.searchsorted(c, srows, side="right") - 1, 0, bands - 2)
+    f = (srows - c[seg]) / (c[seg + 1] - c[seg])
+    out = np.zeros((bands, srows.size))
+    cols = np.arange(srows.size)
+    out[seg, cols] = 1 - f
+    out[seg + 1, cols] = f
+    return out
+
+
+def _centres(srows: FloatArray, bands: int) -> FloatArray:
+    lo, hi = float(srows[0]), float(srows[-1])
+    return lo + (hi - lo) * (np.arange(bands) + 0.5) / bands
+
+
+def band_rows(camera: Camera, bands: int) -> FloatArray:
+    """Sensor row of each band's centre, shape (bands,): the centres of ``bands`` equal strips of
+    the image, where :func:`rotation_flow`'s per-band rotations hold (the rotation is linear in
+    the row between them and beyond)."""
+    return _centres(camera.sensor_rows, bands)
+
+
+def rotation_basis(camera: Camera) -> FloatArray:
+    """Image motion of a unit rotation of the camera, shape (3, H, W, 2), in (columns, kept rows).
+
+    Entry ``j`` is the displacement of each pixel when the camera turns by a small angle about its
+    axis ``j`` (x roll, y pitch, z yaw), per radian, from the pinhole model: a direction
+    ``d = (1, Y, Z)`` is seen after the turn along ``d + d x e_j``.
+    """
+    cols = np.arange(camera.width, dtype=float)[None, :]
+    srows = camera.sensor_rows[:, None]
+    a, b = camera.ifov_x_rad, camera.ifov_y_rad
+    Y = -(cols - camera.cx) * a + 0 * srows
+    Z = -(srows - camera.cy) * b + 0 * cols
+    # d x e_j for j = x, y, z, as (dx, dy, dz)
+    dd = [(0.0 * Y, Z, -Y), (-Z, 0.0 * Y, 1.0 + 0.0 * Y), (Y, -1.0 + 0.0 * Y, 0.0 * Y)]
+    row_pitch = np.gradient(camera.sensor_rows)[:, None]  # sensor rows per kept row
+    out = np.empty((3, camera.height, camera.width, 2))
+    for j, (ddx, ddy, ddz) in enumerate(dd):
+        out[j, ..., 0] = -(ddy - Y * ddx) / a
+        out[j, ..., 1] = -(ddz - Z * ddx) / b / row_pitch
+    return out
+
+
+def rotation_flow(
+    frames: Recording | NDArray[Any],
+    camera: Camera | None = None,
+    *,
+    bands: int = 1,
+    levels: int = 3,
+    mask: NDArray[np.bool_] | None = None,
+    iterations: int = 10,
+    min_valid: int = 64,
+    expansion: bool = True,
+    initial: FloatArray | None = None,
+    prior: FloatArray | None = None,
+    row_weights: bool = False,
+) -> tuple[FloatArray, ...]:
+    """The camera's rotation between consecutive frames as the images show it.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (T, H, W), or Recording (whose camera is then the default)
+    camera : Camera, optional
+        The pinhole model whose rotational flow is fitted.
+    bands : int, keyword-only
+        The rotation varies linearly down the image between ``bands`` equally spaced rows
+        (:func:`band_rows`); use more than 1 for a rolling shutter.
+    levels, mask, iterations, min_valid
+        As :func:`metric_flow`.
+    expansion : bool, keyword-only
+        Also fit an expansion about the principal point (looming), so that it does not leak into
+        the rotation.
+    initial : ndarray, shape (T - 1, bands, 3), optional, keyword-only
+        A first guess (for example the gyro's rotation): the fit starts there, so that large
+        rotations stay within the pyramid's range. The result is still the images' own estimate.
+    prior : ndarray, shape (T - 1, H, 3), optional, keyword-only
+        A known rotation of every kept row between the two frames (rotation vectors, e.g. from a
+        gyro with a rolling shutter's row times): the fit then measures what is left on top of it,
+        common to all rows in a band.
+    row_weights : bool, keyword-only
+        Also return each kept row's share of the information behind each estimate.
+
+    Returns
+    -------
+    rotation_rad : ndarray, shape (T - 1, bands, 3)
+        About x (roll), y (pitch), z (yaw), in rad with the camera's field of view: frame
+        ``k + 1`` was captured with the camera turned by this much from frame ``k`` (in each
+        band's rows). NaN for a pair without texture.
+    covariance : ndarray, shape (T - 1, 3 * bands, 3 * bands)
+        Its covariance (band-major, axis-minor), from the fit's residual and normal matrix: pixel
+        noise only, not the model's errors (translation flow, lens distortion).
+    weights : ndarray, shape (T - 1, bands, 3, H), with ``row_weights``
+        Each kept row's share (summing to 1 over rows) of the information behind each estimate: a
+        rotation that varies down the image (rolling shutter) is measured as this weighted mean,
+        so the rows' capture times weighted so give the estimate's time.
+    """
+    if camera is None:
+        if not isinstance(frames, Recording):
+            raise ShapeError("rotation_flow needs a camera when frames is an array")
+        camera = frames.camera
+    arr, m = _frames_mask(frames, mask)
+    if arr.shape[1:] != (camera.height, camera.width):
+        raise ShapeError(f"frames are {arr.shape[1:]} pixels but the camera is {(camera.height, camera.width)}")
+    if isinstance(bands, bool) or not isinstance(bands, int | np.integer) or not 1 <= bands <= camera.height // 2:
+        raise ShapeError(f"bands must be an integer in [1, {camera.height // 2}]; got {bands!r}")
+    full = rotation_basis(camera)
+    hats = _hats(camera.sensor_rows, int(bands))
+    basis_full = (hats[:, None, :, None, None] * full[None]).reshape(-1, camera.height, camera.width, 2)
+    if expansion:
+        rr, cc = np.meshgrid(camera.sensor_rows, np.arange(camera.width, dtype=float), indexing="ij")
+        rp = np.gradient(camera.sensor_rows)[:, None]
+        ex = np.stack([(cc - camera.cx) / camera.width, (rr - camera.cy) / rp / camera.width], axis=-1)
+        basis_full = np.concatenate([basis_full, ex[None]])
+    n = basis_full.shape[0]
+    H, W = camera.height, camera.width
+    srow_all = camera.sensor_rows
+    cache: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
+    nb3 = 3 * hats.shape[0]
+    pri = None
+    if prior is not None:
+        pri = np.asarray(prior, dtype=float)
+        if pri.shape != (arr.shape[0] - 1, H, 3) or not np.isfinite(pri).all():
+            raise ShapeError(f"prior must be finite with shape {(arr.shape[0] - 1, H, 3)}; got {pri.shape}")
+
+    def basis(level: int, Hl: int, Wl: int, pairs: slice) -> tuple[FloatArray, Displace]:
+        if level not in cache:
+            # a coarse pixel (J, I) sits on fine pixel (2**l J, 2**l I); displacements in coarse pixels
+            sc = 2**level
+            jj = np.minimum(np.arange(Hl) * sc, H - 1)
+            ii = np.minimum(np.arange(Wl) * sc, W - 1).astype(float)
+            B = basis_full[:, jj][:, :, ii.astype(int)] / sc
+            rays = camera.rays(ii[None, :], srow_all[jj][:, None])  # (Hl, Wl, 3)
+            cache[level] = (B, rays, hats[:, jj], jj.astype(float), ii)
+        B, rays, hl, jj, ii = cache[level]
+        sc = 2**level
+        Rp = None
+        if pri is not None:
+            pr = pri[pairs][:, jj.astype(int)]
+            Rp = Rotation.from_rotvec(pr.reshape(-1, 3)).as_matrix().reshape(*pr.shape[:2], 3, 3)
+
+        def displace(p: FloatArray) -> FloatArray:
+            phi = np.einsum("pbj,bh->phj", p[:, :nb3].reshape(p.shape[0], -1, 3), hl)
+            R = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix().reshape(*phi.shape[:2], 3, 3)
+            if Rp is not None:
+                R = Rp @ R  # the prior's turn, then the fitted one
+            d = np.matmul(rays[None], R)  # R^T d, row by row: the direction seen after the turn
+            cols, srows, _front = camera.project(d)
+            krow = _row_index(srow_all, srows)
+            D = np.stack([(cols - ii[None, None, :]) / sc, (krow - jj[None, :, None]) / sc], axis=-1)
+            if p.shape[1] > nb3:
+                D += np.einsum("pn,nhwc->phwc", p[:, nb3:], B[nb3:])
+            return np.asarray(D)
+
+        return B, displace
+
+    k = 3 * int(bands)
+    start = None
+    if initial is not None:
+        init = np.asarray(initial, dtype=float)
+        if init.shape != (arr.shape[0] - 1, int(bands), 3):
+            raise ShapeError(f"initial must have shape {(arr.shape[0] - 1, int(bands), 3)}; got {init.shape}")
+        start = np.zeros((init.shape[0], n))
+        start[:, :k] = init.reshape(init.shape[0], k)
+    p, cov, rows = _fit_model(
+        arr, m, basis, n, levels=levels, iterations=iterations, min_valid=min_valid, initial=start
+    )
+    out = p[:, :k].reshape(-1, int(bands), 3), cov[:, :k, :k]
+    return (*out, rows[:, :k].reshape(-1, int(bands), 3, camera.height)) if row_weights else out
