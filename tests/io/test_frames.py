@@ -143,3 +143,44 @@ def test_phone_recording_flow_follows_gyro():
     assert cmp.rho_v > 0.2
     flow = ht.derotated_flow(rec, method="exact")
     assert np.isfinite(ht.integrate(flow)[0]).all()
+
+
+def test_index_offset_shifts_the_line_of_every_image(tmp_path):
+    folder, _ = make_folder(tmp_path)  # images frame_0010 .. frame_0015, 16 timestamp lines
+    base = read(folder)
+    shifted = read(folder, index_offset=-4)  # image k is line k - 4: frame_0010 -> line 6
+    np.testing.assert_allclose(shifted.row_time_s[:, 0], 1.0 + 0.04 * np.arange(6, 12))
+    np.testing.assert_array_equal(shifted.frames, base.frames)
+    assert shifted.meta["index_offset"] == -4 and "index_offset" not in base.meta
+    assert read(folder, index_offset=0).row_time_s[0, 0] == base.row_time_s[0, 0]
+    with pytest.raises(ShapeError, match=r"frame_0015.png.*line 16 with index_offset 1.*lines 0 \.\. 15"):
+        read(folder, index_offset=1)
+    with pytest.raises(ShapeError, match=r"frame_0010.png.*line -1"):
+        read(folder, index_offset=-11)
+    # by order: the offset skips that many first lines, the rest match one to one
+    (folder / "order.txt").write_text("\n".join(str(900 + 40 * k) for k in range(9)))
+    by_order = read(folder, frame_times="order.txt", index="order", index_offset=3)
+    np.testing.assert_allclose(by_order.row_time_s[:, 0], 0.9 + 0.04 * np.arange(3, 9))
+    for bad in (2, 4, -1):
+        with pytest.raises(ShapeError, match="mismatched counts"):
+            read(folder, frame_times="order.txt", index="order", index_offset=bad)
+    with pytest.raises(TypeError, match="index_offset"):
+        read(folder, index_offset=1.5)
+
+
+def test_unknown_axis_map_keeps_the_gyro_channels_for_the_search(tmp_path):
+    folder, _ = make_folder(tmp_path)
+    rec = read(folder, axis_map="unknown")
+    np.testing.assert_array_equal(rec.camera.R_cam_gyro, np.eye(3))
+    assert rec.meta["axis_map"] == "unknown"
+    t = rec.gyro_time_s
+    np.testing.assert_allclose(rec.gyro_rad_s[:, 0], np.deg2rad(np.sin(t)), atol=1e-8)  # channel x as stored
+    assert read(folder, axis_map="Unknown").meta["axis_map"] == "unknown"
+    with pytest.raises(ShapeError, match="axis_map"):
+        read(folder, axis_map="unknwon")
+
+
+def test_row_times_are_nominal_only_with_a_readout(tmp_path):
+    folder, _ = make_folder(tmp_path)
+    assert read(folder, readout_s=0.02).meta["row_times"] == "nominal"  # a figure given: calibrate fits it
+    assert "row_times" not in read(folder).meta  # a global shutter, as declared

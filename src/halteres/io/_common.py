@@ -57,6 +57,23 @@ def axis_map_matrix(spec: str) -> FloatArray:
     return R
 
 
+UNKNOWN_AXIS_MAP = "unknown"
+
+
+def reader_axis_map(spec: str) -> FloatArray:
+    """``R_cam_gyro`` for a reader's ``axis_map``: :func:`axis_map_matrix`, or the identity for
+    ``"unknown"``, which the reader stores as ``meta["axis_map"] = "unknown"`` so that
+    :func:`halteres.calibrate` searches the map (the gyro is then kept in its own channels)."""
+    if isinstance(spec, str) and spec.strip().lower() == UNKNOWN_AXIS_MAP:
+        return np.eye(3)
+    return axis_map_matrix(spec)
+
+
+def axis_map_meta(spec: str) -> str:
+    """What a reader stores in ``meta["axis_map"]``: the map as given, ``"unknown"`` normalised."""
+    return UNKNOWN_AXIS_MAP if str(spec).strip().lower() == UNKNOWN_AXIS_MAP else str(spec)
+
+
 def unwrap_u32(ticks: NDArray[np.integer], name: str, *, max_step: int = 1 << 31) -> NDArray[np.int64]:
     """Unwrap a 32-bit counter that wraps at 2**32.
 

@@ -2,9 +2,11 @@
 
 Images (JPEG or PNG, converted to grey with ITU-R 601 luma) are matched to timestamp lines either
 by the number in their file name (``index="number"``: ``frame-0042.jpg`` is line 42, counting
-from 0) or by order (``index="order"``). The camera model comes from intrinsics ``K`` or from a
-field of view; a rolling shutter is one linear ``readout_s`` from the top row to the bottom one.
-``crop`` and ``resize`` apply to every image, and the camera model follows them exactly.
+from 0) or by order (``index="order"``), shifted by ``index_offset``: image ``k`` (its number, or
+its place in the sorted list) is line ``k + index_offset``. The camera model comes from intrinsics
+``K`` or from a field of view; a rolling shutter is one linear ``readout_s`` from the top row to the
+bottom one, a nominal figure (``meta["row_times"] = "nominal"``, so that :func:`halteres.calibrate`
+fits it). ``crop`` and ``resize`` apply to every image, and the camera model follows them exactly.
 
 Convention: frame timestamps are the capture time of each image's top row. Rows after it are
 ``row / image_height * readout_s`` later (``image_height`` before any crop or resize).
@@ -26,14 +28,15 @@ from numpy.typing import NDArray
 from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
 from ..recording import Camera, Recording
-from ._common import axis_map_matrix, image_camera, pinhole, rate_scale, time_scale
+from ._common import axis_map_meta, image_camera, pinhole, rate_scale, reader_axis_map, time_scale
 from ._source import Chunk, Source
 from ._table import read_table
 
-__all__ = ["FrameSource", "gyro_table", "open_frames", "read_frames"]
+__all__ = ["INDEX_CHOICES", "FrameSource", "gyro_table", "open_frames", "read_frames"]
 
 FloatArray = NDArray[np.float64]
 Index = Literal["number", "order"]
+INDEX_CHOICES: tuple[str, ...] = ("number", "order")
 _IMAGE_EXT = (".jpg", ".jpeg", ".png")
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
@@ -75,7 +78,8 @@ def gyro_table(
     axis_map: str = "x,y,z",
 ) -> tuple[FloatArray, FloatArray, list[str]]:
     """Gyro samples from a table: times (N,) in s, rates (N, 3) in rad/s in camera axes, and
-    the lines dropped as cut off. ``columns`` names ``t``, ``wx``, ``wy``, ``wz`` (``_`` skips)."""
+    the lines dropped as cut off. ``columns`` names ``t``, ``wx``, ``wy``, ``wz`` (``_`` skips);
+    ``axis_map="unknown"`` keeps the gyro's own channels."""
     names = [c.strip() for c in columns.split(",")]
     missing = [c for c in ("t", "wx", "wy", "wz") if c not in names]
     if missing:
@@ -84,7 +88,7 @@ def gyro_table(
     t = tab["t"] * time_scale(time_unit)
     check_increasing("gyro time", t)
     w = np.stack([tab["wx"], tab["wy"], tab["wz"]], axis=-1) * rate_scale(rate_unit)
-    return t, w @ axis_map_matrix(axis_map).T, tab.dropped
+    return t, w @ reader_axis_map(axis_map).T, tab.dropped
 
 
 @dataclass(frozen=True)
@@ -166,6 +170,7 @@ def open_frames(
     crop: tuple[int, int, int, int] | None = None,
     resize: float | None = None,
     index: Index = "number",
+    index_offset: int = 0,
 ) -> Source:
     """Images, their timestamps and a gyro table, as a :class:`~halteres.io._source.Source`
     (everything checked, frames decoded on demand; ``.load()`` gives the Recording).
@@ -184,18 +189,28 @@ def open_frames(
         ``rate_unit`` ("rad/s" or "deg/s").
     axis_map : str
         Which gyro channel is the camera's x (forward), y (left), z (up); e.g. "-y,x,z".
+        ``"unknown"``: the gyro is kept in its own channels (``R_cam_gyro`` the identity) and
+        ``meta["axis_map"] = "unknown"``, so that :func:`halteres.calibrate` searches the map.
     K : (3, 3), optional
         Intrinsics of the stored images (pixels). Or ``fov_deg`` = (horizontal, vertical).
     readout_s : float
-        Rolling-shutter readout time, top row to bottom row (0: global shutter).
+        Rolling-shutter readout time, top row to bottom row (0: global shutter). Above 0 the row
+        times are marked nominal (``meta["row_times"]``): :func:`halteres.calibrate` fits the readout.
     crop : (x0, y0, width, height), optional
         In stored-image pixels, applied before ``resize``.
     resize : float, optional
         Scale factor (area averaging), e.g. 0.25.
     index : "number" or "order"
         How images are matched to timestamp lines.
+    index_offset : int
+        Image ``k`` (by number, or by place in the sorted list) is timestamp line ``k + index_offset``
+        (lines count from 0). With ``index="order"`` the first ``index_offset`` lines are skipped
+        and the rest must match the images one to one.
     """
-    check_choice("index", index, ("number", "order"))
+    check_choice("index", index, INDEX_CHOICES)
+    if isinstance(index_offset, bool) or not isinstance(index_offset, int | np.integer):
+        raise TypeError(f"index_offset must be an integer; got {type(index_offset).__name__}")
+    offset = int(index_offset)
     base = None if folder is None else Path(folder)
     if base is not None and not base.is_dir():
         raise FormatError(f"frames folder {str(base)!r} is not a folder")
@@ -207,19 +222,24 @@ def open_frames(
     paths = _list_images(base, images)
     ft_tab = read_table(rel(frame_times), ["t"], name="frame timestamps", extra_columns=True)
     stamps = ft_tab["t"] * time_scale(time_unit)
+    shifted = f" with index_offset {offset}" if offset else ""
     if index == "number":
-        idx = np.array([_image_number(p) for p in paths])
-        bad = np.flatnonzero(idx >= stamps.size)
+        idx = np.array([_image_number(p) for p in paths]) + offset
+        bad = np.flatnonzero((idx < 0) | (idx >= stamps.size))
         if bad.size:
+            i = int(bad[0])
             raise ShapeError(
-                f"image {paths[int(bad[0])].name!r} is number {int(idx[bad[0]])} but the frame timestamps "
-                f"have {stamps.size} lines (mismatched counts)"
+                f"image {paths[i].name!r} is number {int(idx[i]) - offset}, line {int(idx[i])}{shifted}, but the "
+                f"frame timestamps have lines 0 .. {stamps.size - 1} (mismatched counts)"
             )
         t_frame = stamps[idx]
     else:
-        if stamps.size != len(paths):
-            raise ShapeError(f"{len(paths)} images but {stamps.size} frame timestamps (mismatched counts)")
-        t_frame = stamps
+        if offset < 0 or stamps.size - offset != len(paths):
+            raise ShapeError(
+                f"{len(paths)} images but {stamps.size} frame timestamps{shifted} (mismatched counts; "
+                "with index='order' the index offset skips that many first lines)"
+            )
+        t_frame = stamps[offset:]
     check_increasing("frame time", t_frame)
     g_t, g_w, dropped = gyro_table(
         rel(gyro),
@@ -251,7 +271,7 @@ def open_frames(
         raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
     source = FrameSource(tuple(paths), crop, resize, full)
     cam, note = _camera_for(
-        source, None if K is None else np.asarray(K, dtype=float), fov_deg, axis_map_matrix(axis_map)
+        source, None if K is None else np.asarray(K, dtype=float), fov_deg, reader_axis_map(axis_map)
     )
     row_t = t_frame[:, None] + np.clip(cam.sensor_rows[None, :], 0, None) / full[1] * readout_s
     meta: dict[str, str | int | float | bool] = {
@@ -259,9 +279,13 @@ def open_frames(
         "images": len(paths),
         "image_size": f"{full[0]}x{full[1]}",
         "readout_s": float(readout_s),
-        "axis_map": axis_map,
+        "axis_map": axis_map_meta(axis_map),
         "gyro_lines_dropped": len(dropped),
     }
+    if readout_s > 0:
+        meta["row_times"] = "nominal"  # a figure given, not measured: calibrate fits it
+    if offset:
+        meta["index_offset"] = offset
     if base is not None:
         meta["folder"] = str(base)
     if dropped:

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
 from ..recording import Recording
-from ._common import axis_map_matrix, image_camera, pinhole
+from ._common import axis_map_meta, image_camera, pinhole, reader_axis_map
 from ._source import Chunk, Source
 
 __all__ = ["IMAGE_TYPES", "open_rosbag", "read_rosbag"]
@@ -122,7 +122,11 @@ def open_rosbag(
         Rolling-shutter readout, top to bottom row (0: global shutter).
     axis_map : str
         Which IMU axis is the camera's x (forward), y (left), z (up): e.g. ``"z,-x,-y"`` for an IMU
-        aligned with a vision camera frame (x right, y down, z forward).
+        aligned with a vision camera frame (x right, y down, z forward); ``"unknown"`` keeps the
+        IMU's axes and lets :func:`halteres.calibrate` search the map.
+
+    The row times are nominal (header stamps and ``readout_s``): ``meta["row_times"]`` says so, and
+    :func:`halteres.calibrate` fits the readout.
     """
     from rosbags.highlevel import AnyReaderError
 
@@ -181,15 +185,19 @@ def open_rosbag(
         raise ShapeError(f"the bag has no {info_topic} (CameraInfo): give K or fov_deg")
     fx, fy, cx, cy, k_note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W, H)
     note = note or k_note
-    R = axis_map_matrix(axis_map)
+    R = reader_axis_map(axis_map)
     cam = image_camera((fx, fy, cx, cy), (W, H), (H, W), R)
+    if not (np.isfinite(readout_s) and 0 <= readout_s <= float(np.min(np.diff(t_f), initial=np.inf)) + 1e-9):
+        raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
     row_t = t_f[:, None] + np.arange(H)[None, :] / H * float(readout_s)
     meta: dict[str, Any] = {
         "source": "rosbag",
         "bag": str(p),
         "image_topic": img_topic,
         "imu_topic": imu_c[0].topic,
-        "axis_map": axis_map,
+        "axis_map": axis_map_meta(axis_map),
+        "readout_s": float(readout_s),
+        "row_times": "nominal",  # header stamps and a readout figure: calibrate fits the readout
     }
     if note:
         meta["note"] = note

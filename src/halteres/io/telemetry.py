@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, ShapeError
-from ._common import atomic_write, axis_map_matrix, image_camera, pinhole, require_file
+from ._common import atomic_write, axis_map_meta, image_camera, pinhole, reader_axis_map, require_file
 from ._source import Chunk, Source
 
 __all__ = ["NOMINAL_FOV_DEG", "open_telemetry", "read_gcsv", "write_gcsv"]
@@ -219,9 +219,13 @@ def open_telemetry(
         Rolling-shutter readout time, top to bottom row (GoPro: about 8 to 30 ms depending on mode).
     axis_map : str, optional
         Gyro frame to camera axes; default ``"-z,y,x"`` for telemetry-parser's normalised frame,
-        ``"x,y,z"`` for a ``.gcsv`` (Gyroflow's frame after its ``orientation``).
+        ``"x,y,z"`` for a ``.gcsv`` (Gyroflow's frame after its ``orientation``); ``"unknown"``
+        keeps the gyro's channels and lets :func:`halteres.calibrate` search the map.
     resize : float, optional
         Scale factor for the frames (area averaging).
+
+    The row times are nominal (the frame stamps and ``readout_s``): ``meta["row_times"]`` says so,
+    and :func:`halteres.calibrate` fits the readout.
     """
     p = require_file(path, "video")
     t_frame, W0, H0 = _video_times(p)
@@ -238,7 +242,7 @@ def open_telemetry(
         g_t, g_w, model = _parser_gyro(require_file(gyro, "gyro log"))
         amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
         gyro_src = f"telemetry-parser normalized_imu of {Path(gyro).name}"
-    R = axis_map_matrix(amap)
+    R = reader_axis_map(amap)
     if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
         raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
     W, H = (W0, H0) if resize is None else (max(2, round(W0 * resize)), max(2, round(H0 * resize)))
@@ -260,9 +264,10 @@ def open_telemetry(
         "video": str(p),
         "camera_model": model or "unknown",
         "gyro_source": gyro_src,
-        "axis_map": amap,
+        "axis_map": axis_map_meta(amap),
         "video_size": f"{W0}x{H0}",
         "readout_s": float(readout_s),
+        "row_times": "nominal",  # from the frame stamps and a readout figure: calibrate fits the readout
     }
     if note:
         meta["note"] = note
