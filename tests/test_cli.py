@@ -13,23 +13,28 @@ from halteres.cli import main
 @pytest.fixture(scope="module")
 def run_h5(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("cli") / "run.h5"
-    assert main(["simulate", "bar2d", "-o", str(path), "--duration-s", "2"]) == 0
+    assert main(["simulate", "bar2d", "-o", str(path), "--duration-s", "1"]) == 0
     return path
 
 
 def test_info_flow_calibrate_derotate(run_h5: Path, tmp_path: Path, capsys):
     assert main(["info", str(run_h5)]) == 0
-    assert "50 x 30 rows x 152 px" in capsys.readouterr().out
+    assert "25 x 30 rows x 152 px" in capsys.readouterr().out
+    # as recorded: tests/test_cli_calibrate.py has the automatic calibration and its options
     for mode in ("none", "exact", "thesis"):
         out = tmp_path / f"flow_{mode}.csv"
-        assert main(["flow", str(run_h5), "--derotate", mode, "-o", str(out)]) == 0
+        extra = [] if mode == "none" else ["--no-calibrate"]
+        assert main(["flow", str(run_h5), "--derotate", mode, "-o", str(out), *extra]) == 0
         rows = list(csv.DictReader(out.read_text().splitlines()))
-        assert len(rows) == 49
+        assert len(rows) == 24
         assert set(rows[0]) >= {"time_s", "u_int", "v_int", "gyro_z_rad_s"}
+        printed = capsys.readouterr().out
+        assert ("global image motion" in printed) == (mode != "none")
     assert main(["calibrate", str(run_h5), "--method", "policy_gradient"]) == 0
-    assert "scale_u" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "scale_u" in printed and "policy_gradient" in printed
     out = tmp_path / "der.h5"
-    assert main(["derotate", str(run_h5), "-o", str(out), "--method", "thesis"]) == 0
+    assert main(["derotate", str(run_h5), "-o", str(out), "--method", "thesis", "--no-calibrate"]) == 0
     assert out.is_file()
 
 

@@ -77,7 +77,44 @@ def test_import_frames_euroc_rosbag(tmp_path, sim, capsys):
     np.testing.assert_allclose(ht.load(tmp_path / "e.h5").gyro_rad_s, sim.gyro_rad_s, atol=1e-9)
     bag = write_bag(tmp_path / "bag", ros1=False)
     ok(["import", "rosbag", str(bag), "-o", str(tmp_path / "r.h5")], capsys)
-    assert ht.load(tmp_path / "r.h5").meta["imu_topic"] == "/imu"
+    meta = ht.load(tmp_path / "r.h5").meta
+    assert meta["imu_topic"] == "/imu"
+    assert meta["row_times"] == "nominal"  # header stamps and a readout figure: calibrate fits it
+    ok(["import", "rosbag", str(bag), "-o", str(tmp_path / "r2.h5"), "--axis-map", "unknown"], capsys)
+    r2 = ht.load(tmp_path / "r2.h5")
+    assert r2.meta["axis_map"] == "unknown"
+    np.testing.assert_array_equal(r2.camera.R_cam_gyro, np.eye(3))
+
+
+def test_import_frames_index_offset_and_unknown_axis_map(tmp_path, capsys):
+    folder, _ = make_folder(tmp_path / "f")  # frame_0010 .. frame_0015; timestamp line k at 1000 + 40 k ms
+    ok(frames_args(folder, tmp_path / "a.h5", "--index-offset", "-10", "--axis-map", "unknown"), capsys)
+    rec = ht.load(tmp_path / "a.h5")
+    np.testing.assert_allclose(rec.row_time_s[:, 0], 1.0 + 0.04 * np.arange(6))  # image 10 is line 0
+    assert rec.meta["index_offset"] == -10 and rec.meta["axis_map"] == "unknown"
+    np.testing.assert_array_equal(rec.camera.R_cam_gyro, np.eye(3))
+    ok(frames_args(folder, tmp_path / "b.h5", "--readout-s", "0.01"), capsys)
+    assert ht.load(tmp_path / "b.h5").meta["row_times"] == "nominal"
+    out = tmp_path / "c.h5"
+    assert main(frames_args(folder, out, "--index-offset", "1")) == 2  # frame_0015 would be line 16 of 0 .. 15
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frame_0015.png" in err[0] and "index_offset 1" in err[0]
+    assert not out.exists()
+
+
+def test_import_telemetry_row_times_are_nominal(tmp_path, capsys):
+    pytest.importorskip("av")
+    pytest.importorskip("telemetry_parser")
+    from halteres.io.telemetry import write_gcsv
+    from tests.io.test_telemetry import write_video
+
+    frames = np.random.default_rng(0).integers(0, 256, size=(6, 24, 32), dtype=np.uint8)
+    video = write_video(tmp_path / "v.mkv", frames)
+    t = np.arange(-0.1, 0.4, 0.002)
+    gyro = write_gcsv(tmp_path / "v.gcsv", t, np.column_stack([0 * t, 0 * t, np.sin(t)]))
+    args = ["import", "telemetry", str(video), "-o", str(tmp_path / "v.h5"), "--gyro", str(gyro), "--fov", "90", "60"]
+    ok(args, capsys)
+    assert ht.load(tmp_path / "v.h5").meta["row_times"] == "nominal"  # calibrate fits the readout
 
 
 def test_import_ulog_and_calibrate_flow_sensor(tmp_path, capsys):
@@ -93,6 +130,8 @@ def test_import_ulog_and_calibrate_flow_sensor(tmp_path, capsys):
     assert "flow gaps" in ok(["info", str(tmp_path / "u.h5")], capsys)
     out = ok(["calibrate", str(tmp_path / "u.h5")], capsys)
     assert "FLOW_FXSCALER" in out and "1.12" in out
+    assert main(["calibrate", str(tmp_path / "u.h5"), "-o", str(tmp_path / "c.json")]) == 2  # never ignored
+    assert "-o applies to camera recordings" in capsys.readouterr().err
 
 
 def test_import_bad_input_is_one_line_and_no_file(tmp_path, capsys):
@@ -138,7 +177,10 @@ def test_phone_import_then_flow(tmp_path, capsys):
         ],
         capsys,
     )
-    ok(["flow", str(out), "--derotate", "exact", "-o", str(tmp_path / "flow.csv")], capsys)
+    # the calibration on 10 frames only, to keep the test short (all 103 take about 40 s)
+    args = ["flow", str(out), "--derotate", "exact", "-o", str(tmp_path / "flow.csv")]
+    printed = ok([*args, "--fit-frames", "10", "--check-frames", "10"], capsys)
+    assert "calibrated on 10 frames (the first of 103)" in printed and "global image motion" in printed
     rows = (tmp_path / "flow.csv").read_text().splitlines()
     assert len(rows) == 103  # header + 102 pairs
 
@@ -147,5 +189,12 @@ def test_phone_import_then_flow(tmp_path, capsys):
 def test_karma_import_then_flow(tmp_path, capsys):
     out = tmp_path / "karma.h5"
     ok(["import", "telemetry", str(KARMA), "-o", str(out), "--resize", "0.25"], capsys)
-    ok(["flow", str(out), "--derotate", "exact", "-o", str(tmp_path / "flow.csv")], capsys)
-    assert len((tmp_path / "flow.csv").read_text().splitlines()) == 362
+    assert ht.load(out).meta["row_times"] == "nominal"
+    # as recorded (an automatic calibration of the 362 frames takes minutes), with a time offset
+    # that leaves the first frames outside the gyro, as the fitted one does (about -35 ms)
+    args = ["flow", str(out), "--derotate", "exact", "-o", str(tmp_path / "flow.csv"), "--no-calibrate"]
+    printed = ok([*args, "--time-offset-s", "-0.035", "--check-frames", "10"], capsys)
+    assert "global image motion" in printed
+    rows = (tmp_path / "flow.csv").read_text().splitlines()
+    assert len(rows) == 362
+    assert rows[1].split(",")[1] == "nan" and rows[3].split(",")[1] != "nan"

@@ -4,18 +4,26 @@ from __future__ import annotations
 
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import numpy as np
 import typer
 
-from ._cli_common import console, handled, progress
+from ._cli_common import choice_option, console, handled, progress
 from .errors import ShapeError
+from .io._common import RATE_UNITS, TIME_UNITS
+from .io.frames import INDEX_CHOICES
+
+if TYPE_CHECKING:
+    from .io.frames import Index
 
 import_app = typer.Typer(no_args_is_help=True, help="Turn a log into a halteres recording (HDF5).")
 
 OutOpt = Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")]
-AxisOpt = Annotated[str | None, typer.Option(help="Gyro channel of camera x,y,z, e.g. '-y,x,z'.")]
+AxisOpt = Annotated[
+    str | None,
+    typer.Option(help="Gyro channel of camera x,y,z, e.g. '-y,x,z'; 'unknown': halteres calibrate searches it."),
+]
 KOpt = Annotated[str | None, typer.Option("--K", help="Intrinsics 'fx,fy,cx,cy' in pixels.")]
 FovOpt = Annotated[tuple[float, float] | None, typer.Option("--fov", help="Field of view H V in degrees.")]
 ReadoutOpt = Annotated[float, typer.Option(help="Rolling-shutter readout time, top to bottom row, in s.")]
@@ -28,21 +36,9 @@ class IncompleteChoice(str, Enum):
     fill = "fill"
 
 
-class TimeUnit(str, Enum):
-    s = "s"
-    ms = "ms"
-    us = "us"
-    ns = "ns"
-
-
-class RateUnit(str, Enum):
-    rad_s = "rad/s"
-    deg_s = "deg/s"
-
-
-class IndexChoice(str, Enum):
-    number = "number"
-    order = "order"
+# the library's own choices, checked by a parser (not enums declared again here)
+TIME_CHOICES: tuple[str, ...] = tuple(TIME_UNITS)
+RATE_CHOICES: tuple[str, ...] = tuple(RATE_UNITS)
 
 
 def _K(text: str | None) -> np.ndarray | None:
@@ -108,18 +104,21 @@ def import_frames(
     gyro_columns: Annotated[str, typer.Option(help="Column names in order: t, wx, wy, wz, _ to skip.")] = (
         "t,wx,wy,wz"
     ),
-    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the frame timestamps.")] = TimeUnit.s,
-    gyro_time_unit: Annotated[TimeUnit | None, typer.Option(help="Unit of the gyro times (default: same).")] = None,
-    rate_unit: Annotated[RateUnit, typer.Option(help="Unit of the gyro rates.")] = RateUnit.rad_s,
+    time_unit: Annotated[str, choice_option(TIME_CHOICES, "Unit of the frame timestamps.")] = "s",
+    gyro_time_unit: Annotated[
+        str | None, choice_option(TIME_CHOICES, "Unit of the gyro times (default: same).")
+    ] = None,
+    rate_unit: Annotated[str, choice_option(RATE_CHOICES, "Unit of the gyro rates.")] = "rad/s",
     axis_map: AxisOpt = None,
     K: KOpt = None,
     fov: FovOpt = None,
     readout_s: ReadoutOpt = 0.0,
     crop: Annotated[tuple[int, int, int, int] | None, typer.Option(help="Crop X0 Y0 W H (stored pixels).")] = None,
     resize: ResizeOpt = None,
-    index: Annotated[IndexChoice, typer.Option(help="Match images to lines by file number or by order.")] = (
-        IndexChoice.number
-    ),
+    index: Annotated[str, choice_option(INDEX_CHOICES, "Match images to lines by file number or by order.")] = "number",
+    index_offset: Annotated[
+        int, typer.Option(help="Image number (or place) k is timestamp line k + N (lines count from 0).")
+    ] = 0,
     chunk: ChunkOpt = 32,
 ) -> None:
     """An image folder with a frame-timestamp file and a gyro table."""
@@ -131,16 +130,17 @@ def import_frames(
         frame_times=frame_times,
         gyro=gyro,
         gyro_columns=gyro_columns,
-        time_unit=time_unit.value,
-        gyro_time_unit=None if gyro_time_unit is None else gyro_time_unit.value,
-        rate_unit=rate_unit.value,
+        time_unit=time_unit,
+        gyro_time_unit=gyro_time_unit,
+        rate_unit=rate_unit,
         axis_map=axis_map or "x,y,z",
         K=_K(K),
         fov_deg=fov,
         readout_s=readout_s,
         crop=crop,
         resize=resize,
-        index=index.value,
+        index=cast("Index", index),
+        index_offset=index_offset,
     )
     _write_source(source, out, chunk, "images")
 

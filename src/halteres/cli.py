@@ -9,16 +9,43 @@ import tempfile
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import numpy as np
 import typer
+from rich import box
 from rich.table import Table
 
-from ._cli_common import console, err_console, handled, progress
+from ._cli_common import (
+    bias_triple,
+    choice,
+    choice_option,
+    console,
+    derotation_calibration,
+    err_console,
+    finite_float,
+    fit_calibration,
+    fit_warnings,
+    fov_deg,
+    fov_stderr_deg,
+    handled,
+    progress,
+    report_motion,
+    say,
+    warn,
+    warnings_as_lines,
+)
+from ._cli_common import fov_pair as parse_fov
 from ._cli_import import import_app
-from .errors import HalteresError
+from .calibrate import FIELDS, SCALE_METHODS
+from .derotate import METHODS, REFERENCES
+from .errors import HalteresError, MethodError, TimestampError
 from .io._common import publish
+
+if TYPE_CHECKING:
+    from .calibrate import Calibration
+    from .derotate import Method, Reference
+    from .recording import Camera, Recording
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -31,26 +58,10 @@ app.add_typer(simulate_app, name="simulate")
 app.add_typer(import_app, name="import")
 
 
-class DerotateChoice(str, Enum):
-    none = "none"
-    exact = "exact"
-    thesis = "thesis"
-
-
-class ReferenceChoice(str, Enum):
-    pair = "pair"
-    sequence = "sequence"
-    smoothed = "smoothed"
-
-
-class ScaleChoice(str, Enum):
-    least_squares = "least_squares"
-    policy_gradient = "policy_gradient"
-
-
-class MethodChoice(str, Enum):
-    exact = "exact"
-    thesis = "thesis"
+# The choices are the library's own tuples, checked by a parser, not enums declared again here.
+DEROTATE_CHOICES: tuple[str, ...] = ("none", *METHODS)
+DEROTATE_REFERENCES: tuple[str, ...] = tuple(r for r in REFERENCES if r != "pair")  # derotate(): whole frames
+AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
 
 
 @simulate_app.command("bar2d")
@@ -274,22 +285,189 @@ def _gyro_rows(table: Table, gt: np.ndarray, g: np.ndarray) -> None:
     table.add_row("gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((g**2).mean(axis=0))) + " rad/s")
 
 
+CalibrationOpt = Annotated[
+    Path | None,
+    typer.Option("--calibration", help="A calibration file (halteres calibrate -o) to use instead of fitting one."),
+]
+NoCalibrateOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-calibrate", help="Derotate with the recording as it is: no time offset or bias, its field of view."
+    ),
+]
+TimeOffsetOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--time-offset-s", parser=finite_float, help="Gyro clock minus camera clock in s (overrides the calibration)."
+    ),
+]
+GyroBiasOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--gyro-bias", metavar="WX,WY,WZ", help="Gyro bias in rad/s, camera axes (overrides the calibration)."
+    ),
+]
+FovOpt = Annotated[
+    str | None,
+    typer.Option("--fov", metavar="H,V", help="Full field of view in degrees, pinhole (overrides the calibration)."),
+]
+CheckOpt = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        help="Frames on which the global image motion is measured before and after derotation, in runs spread "
+        "over the recording (0: skip).",
+    ),
+]
+FitFramesOpt = Annotated[
+    int | None,
+    typer.Option(min=8, help="Frames the automatic calibration fits, from the start (default: all, up to 1 GiB)."),
+]
+FIT_BYTES = 1 << 30  # frames read for the automatic calibration: the whole recording up to this size
+
+
+def _head(path: Path, n: int) -> Recording:
+    """The first ``n`` frames of a recording file (all of it, with its truth, when it has no more)."""
+    from .io import load
+    from .io.hdf5 import iter_pairs, n_frames
+
+    if n >= n_frames(path):
+        return load(path)
+    pieces = iter_pairs(path, chunk=max(1, n - 1))
+    try:
+        return next(pieces)
+    finally:
+        close = getattr(pieces, "close", None)  # the generator: let go of the file now
+        if callable(close):
+            close()
+
+
+def _frames(rec: Recording, i: int, j: int) -> Recording:
+    """Frames ``i`` to ``j - 1`` of a recording (all its gyro; no truth, whose arrays follow the frames)."""
+    if i == 0 and j >= rec.n_frames:
+        return rec
+    mask = None if rec.mask is None else rec.mask[i:j]
+    return rec.replace(frames=rec.frames[i:j], row_time_s=rec.row_time_s[i:j], mask=mask, truth=None)
+
+
+def _covered(row_time_s: np.ndarray, camera: Camera, gyro_time_s: np.ndarray, cal: Calibration) -> tuple[int, int]:
+    """The frames ``lo .. hi - 1`` that the gyro covers once the calibration moves it onto the
+    camera clock (a negative offset uncovers the first frames of a gyro that starts with the video).
+
+    The commands derotate the covered frames only, say so, and leave the others NaN (flow) or
+    blank and masked (derotate), whatever the derotation itself would do with them. The row times
+    are those that :meth:`Calibration.apply` uses (re-spread to a fitted readout, as
+    ``retime_rows``); a frame is covered when all its rows lie within one gyro sample of its span.
+    """
+    rt = row_time_s
+    s = camera.sensor_rows
+    if "readout_s" in cal.estimated and np.isfinite(cal.readout_s) and s[-1] > s[0]:
+        rt = rt.mean(axis=1, keepdims=True) + cal.readout_s * ((s - s.mean()) / (s[-1] - s[0]))[None, :]
+    g = gyro_time_s - cal.time_offset_s  # as Calibration.apply moves it
+    tol = float(np.median(np.diff(g)))  # one gyro sample, as halteres.motion's trajectory allows
+    idx = np.flatnonzero((rt.min(axis=1) >= g[0] - tol) & (rt.max(axis=1) <= g[-1] + tol))
+    if idx.size < 2:
+        raise TimestampError(
+            f"with the time offset {cal.time_offset_s * 1e3:+.1f} ms the gyro ({g[0]:.3f} .. {g[-1]:.3f} s on the "
+            f"camera clock) covers {idx.size} frames; derotation needs 2"
+        )
+    lo, hi = int(idx[0]), int(idx[-1]) + 1
+    if (lo, hi) != (0, len(rt)):
+        warn(
+            f"with the time offset {cal.time_offset_s * 1e3:+.1f} ms the gyro covers frames {lo} .. {hi - 1} of "
+            f"0 .. {len(rt) - 1}: the others are left out of the derotation (NaN flow, masked frames)"
+        )
+    return lo, hi
+
+
+def _calibration_for(
+    path: Path,
+    T: int,
+    frame_bytes: int,
+    check_frames: int,
+    *,
+    calibration: Path | None,
+    no_calibrate: bool,
+    time_offset_s: float | None,
+    gyro_bias: str | None,
+    fov: str | None,
+    fit_frames: int | None,
+) -> tuple[Calibration, Recording]:
+    """The calibration of a derotating command, and the frames read for it and for the motion check
+    (the whole recording up to FIT_BYTES; two frames when nothing is fitted or checked)."""
+    if calibration is not None and no_calibrate:
+        raise MethodError("--calibration and --no-calibrate exclude each other")
+    bias, fov_hv = bias_triple(gyro_bias), parse_fov(fov)  # bad values fail before any work
+    fit = calibration is None and not no_calibrate
+    if fit_frames is not None and not fit:
+        raise MethodError("--fit-frames applies only to the automatic calibration (not --calibration, --no-calibrate)")
+    n_read = max(8, FIT_BYTES // frame_bytes)  # the whole recording, as a rule
+    n_fit = (fit_frames or n_read) if fit else 2
+    rec = _head(path, max(n_fit, n_read if check_frames else 2))
+    sub = _frames(rec, 0, n_fit) if fit else rec
+    note = f" on {sub.n_frames} frames" + (f" (the first of {T})" if sub.n_frames < T else "")
+    cal = derotation_calibration(
+        sub, path=calibration, fit=fit, time_offset_s=time_offset_s, gyro_bias=bias, fov=fov_hv, fitted_on=note
+    )
+    return cal, rec
+
+
+CHECK_BLOCKS = 5  # the motion check's frames: this many runs of consecutive frames, spread over the recording
+
+
+def _blocks(lo: int, hi: int, n: int) -> list[tuple[int, int]]:
+    """Up to ``n`` frames of ``lo .. hi - 1``: all of them, or CHECK_BLOCKS runs spread evenly (a
+    recording's motion changes along it; each run is derotated on its own, so nothing drifts)."""
+    if hi - lo <= n:
+        return [(lo, hi)]
+    k = max(1, min(CHECK_BLOCKS, n // 10))
+    size = max(2, n // k)
+    starts = (lo + (hi - lo - size) * (np.arange(k) + 0.5) / k).round().astype(int)  # centred in k spans
+    return [(int(a), int(a) + size) for a in starts]
+
+
+def _check_label(blocks: list[tuple[int, int]], T: int, label: str) -> str:
+    if len(blocks) == 1:
+        a, b = blocks[0]
+        return label + ("" if (a, b) == (0, T) else f", frames {a}..{b - 1} of {T}")
+    return label + f", {len(blocks)} runs of {blocks[0][1] - blocks[0][0]} frames spread over {T}"
+
+
 @app.command()
 @handled
 def flow(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
-    derotate: Annotated[DerotateChoice, typer.Option(help="Derotation before the EMD.")] = DerotateChoice.none,
+    derotate: Annotated[
+        str,
+        choice_option(DEROTATE_CHOICES, "Derotation before the EMD."),
+    ] = "none",
     reference: Annotated[
-        ReferenceChoice, typer.Option(help="Orientation the pairs are expressed in.")
-    ] = ReferenceChoice.pair,
+        str,
+        choice_option(REFERENCES, "Orientation the pairs are expressed in."),
+    ] = "pair",
     levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
+    calibration: CalibrationOpt = None,
+    no_calibrate: NoCalibrateOpt = False,
+    time_offset_s: TimeOffsetOpt = None,
+    gyro_bias: GyroBiasOpt = None,
+    fov: FovOpt = None,
+    check_frames: CheckOpt = 100,
+    fit_frames: FitFramesOpt = None,
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV.
 
-    With no derotation or the ``pair`` reference, the recording is read and processed a few
-    frames at a time, so a file larger than memory works; other references load it whole.
+    With derotation, the camera is first calibrated against its gyro (time offset, bias, field of
+    view; one line says what came out), unless --calibration or --no-calibrate says otherwise;
+    --time-offset-s, --gyro-bias and --fov override single values. Afterwards the global image
+    motion is measured on --check-frames frames (runs spread over the recording), raw and
+    derotated, with a warning when derotation removes little of it. Frames that the gyro does not
+    cover once the time offset moves it get NaN flow, with a warning. With no derotation or the
+    ``pair`` reference, the recording is read and processed a few frames at a time, so a file
+    larger than memory works (calibration and check read up to 1 GiB of frames); other references
+    load it whole.
     """
+    from .derotate import derotate as derotate_frames
     from .derotate import derotated_flow
     from .flow.emd import emd_flow, integrate, integrate_halves
     from .io import load
@@ -299,28 +477,56 @@ def flow(
     if h.n_frames < 2:
         raise HalteresError(f"flow needs at least 2 frames; the recording has {h.n_frames}")
     H, W = h.shape
+    cal = None
+    head = None
+    if derotate == "none":
+        given = [o for o, v in (("--calibration", calibration), ("--time-offset-s", time_offset_s)) if v is not None]
+        given += [o for o, v in (("--gyro-bias", gyro_bias), ("--fov", fov)) if v is not None]
+        if given or no_calibrate:
+            raise MethodError(f"{', '.join(given or ['--no-calibrate'])} applies only with --derotate exact or thesis")
+    else:
+        if derotate == "thesis" and reference == "smoothed":
+            raise MethodError("reference 'smoothed' needs --derotate exact (the thesis method has no orientation path)")
+        cal, head = _calibration_for(
+            path,
+            h.n_frames,
+            H * W * 4,
+            check_frames,
+            calibration=calibration,
+            no_calibrate=no_calibrate,
+            time_offset_s=time_offset_s,
+            gyro_bias=gyro_bias,
+            fov=fov,
+            fit_frames=fit_frames,
+        )
+    lo, hi = (0, h.n_frames) if cal is None else _covered(h.row_time_s, h.camera, h.gyro_time_s, cal)
     per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
     chunk = max(2, (256 << 20) // per_frame)
-    pieces = (
-        iter_pairs(path, chunk=chunk)
-        if derotate is DerotateChoice.none or reference is ReferenceChoice.pair
-        else [load(path)]
-    )
-    cols: list[list[np.ndarray]] = [[], [], [], []]
-    with progress(bar=True) as p:
-        task = p.add_task(f"EMD flow (derotate={derotate.value})", total=h.n_frames - 1)
+    pieces = iter_pairs(path, chunk=chunk) if derotate == "none" or reference == "pair" else [load(path)]
+    cols = np.full((4, h.n_frames - 1), np.nan)  # u, v, left u, right u per pair; NaN outside the gyro
+    with progress(bar=True) as p, warnings_as_lines("flow" if cal is None else "derotation"):
+        task = p.add_task(f"EMD flow (derotate={derotate})", total=h.n_frames - 1)
+        a = 0  # the piece's first frame in the recording
         for rec in pieces:
-            if derotate is DerotateChoice.none:
-                f = emd_flow(rec, levels=levels)
-            else:
-                f = derotated_flow(rec, method=derotate.value, reference=reference.value, levels=levels)
-            u, v = integrate(f)
-            (ul, _), (ur, _) = integrate_halves(f)
-            for c, x in zip(cols, (u, v, ul, ur), strict=True):
-                c.append(x)
-            p.advance(task, len(u))
-            del f
-    u, v, ul, ur = (np.concatenate(c) for c in cols)
+            i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
+            if j - i >= 2:
+                part = _frames(rec, i, j)
+                if cal is None:
+                    f = emd_flow(part, levels=levels)
+                else:
+                    f = derotated_flow(
+                        part,
+                        method=cast("Method", derotate),
+                        reference=cast("Reference", reference),
+                        levels=levels,
+                        calibration=cal,
+                    )
+                (ul, _), (ur, _) = integrate_halves(f)
+                cols[:, a + i : a + j - 1] = (*integrate(f), ul, ur)
+                del f
+            p.advance(task, rec.n_frames - 1)
+            a += rec.n_frames - 1
+    u, v, ul, ur = cols
     ft = h.row_time_s.mean(axis=1)
     t = 0.5 * (ft[:-1] + ft[1:])
     wz = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 2])
@@ -330,7 +536,22 @@ def flow(
         ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
         np.column_stack([t, u, v, ul, ur, wz, wy]),
     )
-    console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {u.std():.3f}, std v_int {v.std():.3f}")
+    console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {np.nanstd(u):.3f}, std v_int {np.nanstd(v):.3f}")
+    if cal is not None and head is not None and check_frames > 0:
+        # "pair" warps each pair to its own orientation; whole frames are compared in the run's start's
+        ref = "sequence" if reference == "pair" else reference
+        blocks = _blocks(lo, min(hi, head.n_frames), check_frames)
+        if blocks[0][1] - blocks[0][0] < 2:
+            warn("the global image motion was not measured: fewer than 2 of the frames read lie inside the gyro")
+            return
+        pairs = []
+        with progress() as p, warnings_as_lines("motion check"):
+            p.add_task("derotating for the motion check", total=None)
+            for a, b in blocks:
+                raw = _frames(head, a, b)
+                der = derotate_frames(raw, method=cast("Method", derotate), reference=cast("Any", ref), calibration=cal)
+                pairs.append((raw, der))
+        report_motion(pairs, _check_label(blocks, h.n_frames, f"{derotate}/{ref} derotation"))
 
 
 def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
@@ -346,68 +567,141 @@ def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
         raise
 
 
+def _vec(v: np.ndarray, fmt: str) -> str:
+    return " ".join("-" if not np.isfinite(x) else format(x, fmt) for x in v)
+
+
+def _num(x: float, fmt: str) -> str:
+    return "-" if not np.isfinite(x) else format(x, fmt)
+
+
+def _calibration_table(cal: Calibration, camera: Camera, title: str) -> tuple[Table, list[str]]:
+    """Every field of a calibration in natural units with its standard error and whether it was
+    estimated; the reasons for what was not (or only partly) are notes below the table, numbered."""
+    se = cal.stderr
+    deg = np.degrees
+    fov = fov_deg(camera, cal.ifov_x_rad, cal.ifov_y_rad)
+    fov_se = fov_stderr_deg(camera, cal)
+    rows: dict[str, list[tuple[str, str, str]]] = {  # (value, stderr, unit)
+        "time_offset_s": [(_num(cal.time_offset_s * 1e3, "+.3f"), _num(se.time_offset_s * 1e3, ".3f"), "ms")],
+        "bias_rad_s": [
+            (_vec(deg(cal.bias_rad_s), "+.3f"), _vec(deg(se.bias_rad_s), ".2g"), "deg/s (x y z)"),
+            (_vec(cal.bias_rad_s, "+.5f"), _vec(se.bias_rad_s, ".2g"), "rad/s"),
+        ],
+    }
+    for k, (name, across) in enumerate((("ifov_x_rad", "wide"), ("ifov_y_rad", "high"))):
+        ifov, s = getattr(cal, name), getattr(se, name)
+        rows[name] = [
+            (f"{fov[k]:.2f}", _num(fov_se[k], ".2g"), f"deg {across} (FOV)"),
+            (f"{ifov * 1e3:.4f}", _num(s * 1e3, ".2g"), "mrad per pixel"),
+        ]
+    for name, flow_name, rate in (("scale_u", "u_int", "w_z"), ("scale_v", "v_int", "-w_y")):
+        sc, s = getattr(cal, name), getattr(se, name)
+        rows[name] = [  # ours: rate per unit of flow; the thesis's Table 3.1: the reciprocal
+            (_num(sc, ".4g"), _num(s, ".2g"), f"rad/s ({rate}) per {flow_name}"),
+            (_num(getattr(cal, f"{name}_thesis"), ".4g"), _num(s / sc**2, ".2g"), f"{flow_name} per rad/s (thesis)"),
+        ]
+    margin = f"margin {cal.diagnostics.get('axis_map_margin', np.nan):.3g}" if "axis_map" in cal.estimated else ""
+    rows["axis_map"] = [(cal.axis_map, margin, "camera <- gyro")]
+    rows["readout_s"] = [(_num(cal.readout_s * 1e3, ".3f"), _num(se.readout_s * 1e3, ".2g"), "ms")]
+    rows["lever_arm_m"] = [(_vec(cal.lever_arm_m, "+.4f"), _vec(se.lever_arm_m, ".2g"), "m")]
+    table = Table(title=title, box=box.SIMPLE_HEAD)
+    for c in ("field", "value", "stderr", "unit", "estimated"):
+        table.add_column(c)
+    notes: list[str] = []
+    for name in FIELDS:
+        status = "yes" if name in cal.estimated else "no"
+        why = cal.reasons.get(name)
+        if why:
+            if why not in notes:
+                notes.append(why)
+            status += f" ({notes.index(why) + 1})"
+        for i, (value, err, unit) in enumerate(rows[name]):
+            table.add_row(name if i == 0 else "", value, err, unit, status if i == 0 else "")
+    return table, [f"({i + 1}) {why}" for i, why in enumerate(notes)]
+
+
+def _fit_table(cal: Calibration) -> Table | None:
+    d = cal.diagnostics
+    if not d:
+        return None
+    table = Table(title=f"fit: {d.get('pairs_used', np.nan):.0f} of {d.get('pairs', np.nan):.0f} frame pairs used")
+    for c in ("axis", "excitation (x noise)", "rotation RMS (mrad/frame)", "residual RMS (mrad/frame)", "ratio"):
+        table.add_column(c, justify="left" if c == "axis" else "right")
+    for a, label in (("x", "roll (x)"), ("y", "pitch (y)"), ("z", "yaw (z)")):
+        rot, res = d.get(f"rotation_rms_{a}_rad", np.nan), d.get(f"residual_rms_{a}_rad", np.nan)
+        table.add_row(
+            label,
+            _num(d.get(f"excitation_{a}", np.nan), ".3g"),
+            _num(rot * 1e3, ".3g"),
+            _num(res * 1e3, ".3g"),
+            _num(res / rot if rot > 0 else np.nan, ".2f"),
+        )
+    return table
+
+
 @app.command()
 @handled
 def calibrate(
-    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
-    method: Annotated[ScaleChoice, typer.Option(help="Scale fit.")] = ScaleChoice.least_squares,
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording (or a flow-sensor log).")],
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the calibration here (JSON).")] = None,
+    method: Annotated[
+        str,
+        choice_option(SCALE_METHODS, "How the EMD scales are fitted."),
+    ] = "least_squares",
     still: Annotated[
-        tuple[float, float] | None, typer.Option(help="Still interval START STOP (s) for the gyro bias.")
+        tuple[float, float] | None,
+        typer.Option(help="A still interval START STOP (s, camera clock): extra information on the gyro bias."),
+    ] = None,
+    axis_map: Annotated[
+        str | None,
+        typer.Option(
+            parser=choice(AXIS_MAP_CHOICES),
+            metavar="search",
+            help="Search the 24 signed axis permutations (default: when the recording's map is unknown).",
+        ),
+    ] = None,
+    estimate_readout: Annotated[
+        bool | None,
+        typer.Option(
+            "--estimate-readout/--no-estimate-readout",
+            help="Fit the rolling-shutter readout (default: when the recording's row times are nominal).",
+            show_default=False,
+        ),
     ] = None,
 ) -> None:
-    """Fit the flow-to-gyro scale per axis (and the bias, given a still interval).
+    """Calibrate the camera against its gyro from the recording's own motion.
 
-    On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
+    Prints every field (time offset, gyro bias, field of view, EMD scales in both conventions, axis
+    map, readout, lever arm) with its standard error, or why it was not estimated, and writes it
+    with -o. On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
     ArduPilot's in-flight calibrator does.
     """
-    from .calibrate import calibrate as run
     from .io import load
     from .io.hdf5 import FLOWLOG_SCHEMA, file_schema
 
     if file_schema(path) == FLOWLOG_SCHEMA:
+        given = [o for o, v in (("-o", out), ("--still", still), ("--axis-map", axis_map)) if v is not None]
+        given += [o for o, v in (("--estimate-readout", estimate_readout),) if v is not None]
+        given += ["--method"] if method != "least_squares" else []
+        if given:
+            raise MethodError(f"{', '.join(given)} applies to camera recordings, not to a flow-sensor log")
         _calibrate_flow_sensor(path)
         return
     rec = load(path)
-    cal = run(rec, method=method.value, still_s=still)
-    table = Table(title=f"calibration of {path} ({cal.method})")
-    table.add_column("field")
-    table.add_column("value")
-    table.add_column("stderr")
-    table.add_column("source")
-    est = set(cal.estimated)
-    table.add_row(
-        "scale_u (rad/s per u_int)",
-        f"{cal.scale_u:.6g}",
-        f"{cal.stderr.scale_u:.2g}",
-        f"fitted, {cal.evaluations['scale_u']} evaluations",
-    )
-    table.add_row(
-        "scale_v (rad/s per v_int)",
-        f"{cal.scale_v:.6g}",
-        f"{cal.stderr.scale_v:.2g}",
-        f"fitted, {cal.evaluations['scale_v']} evaluations",
-    )
-    table.add_row(
-        "bias_rad_s",
-        " ".join(f"{b:.5f}" for b in cal.bias_rad_s),
-        " ".join(f"{b:.1g}" for b in cal.stderr.bias_rad_s),
-        "fitted" if "bias_rad_s" in est else "assumed",
-    )
-    table.add_row("time_offset_s", f"{cal.time_offset_s:.6f}", "", "assumed")
-    table.add_row("ifov_x_rad, ifov_y_rad", f"{cal.ifov_x_rad:.6f}, {cal.ifov_y_rad:.6f}", "", "from the recording")
-    table.add_row(
-        "RMSE u vs yaw",
-        f"{cal.fits['u'].rmse_unscaled:.4f} -> {cal.fits['u'].rmse_scaled:.4f} rad/s",
-        "",
-        "unscaled -> scaled",
-    )
-    table.add_row(
-        "RMSE v vs -pitch",
-        f"{cal.fits['v'].rmse_unscaled:.4f} -> {cal.fits['v'].rmse_scaled:.4f} rad/s",
-        "",
-        "unscaled -> scaled",
-    )
+    cal = fit_calibration(rec, method=method, still_s=still, axis_map=axis_map, estimate_readout=estimate_readout)
+    table, notes = _calibration_table(cal, rec.camera, f"calibration of {path} (scales: {cal.method})")
     console.print(table)
+    for line in notes:
+        say(line)
+    fit = _fit_table(cal)
+    if fit is not None:
+        console.print(fit)
+    for text in fit_warnings(cal):
+        warn(text)
+    if out is not None:
+        cal.save(out)
+        say(f"wrote {out}")
 
 
 def _calibrate_flow_sensor(path: Path) -> None:
@@ -442,22 +736,68 @@ def _calibrate_flow_sensor(path: Path) -> None:
 def derotate_cmd(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
-    method: Annotated[MethodChoice, typer.Option(help="Derotation method.")] = MethodChoice.exact,
-    reference: Annotated[ReferenceChoice, typer.Option(help="sequence or smoothed.")] = ReferenceChoice.sequence,
+    method: Annotated[
+        str,
+        choice_option(METHODS, "Derotation method."),
+    ] = "exact",
+    reference: Annotated[
+        str,
+        choice_option(DEROTATE_REFERENCES, "Orientation the frames are expressed in."),
+    ] = "sequence",
+    calibration: CalibrationOpt = None,
+    no_calibrate: NoCalibrateOpt = False,
+    time_offset_s: TimeOffsetOpt = None,
+    gyro_bias: GyroBiasOpt = None,
+    fov: FovOpt = None,
+    check_frames: CheckOpt = 100,
+    fit_frames: FitFramesOpt = None,
 ) -> None:
-    """Write a recording with stabilised frames (invalid pixels masked)."""
+    """Write a recording with stabilised frames (invalid pixels masked).
+
+    Calibrates first, as ``halteres flow`` does (same options), then reports how much of the global
+    image motion the derotation removed on --check-frames frames (runs spread over the recording).
+    """
     from .derotate import derotate as run
     from .io import load, save
+    from .io.hdf5 import load_header
 
-    rec = load(path)
-    if reference is ReferenceChoice.pair:
-        raise HalteresError("reference 'pair' applies to flow only; derotate takes 'sequence' or 'smoothed'")
-    with progress() as p:
-        p.add_task(f"derotating ({method.value})", total=None)
-        der = run(rec, method=method.value, reference=reference.value)
+    if method == "thesis" and reference == "smoothed":
+        raise MethodError("reference 'smoothed' needs --method exact (the thesis method has no orientation path)")
+    h = load_header(path)
+    H, W = h.shape
+    cal, head = _calibration_for(
+        path,
+        h.n_frames,
+        H * W * 4,
+        0,
+        calibration=calibration,
+        no_calibrate=no_calibrate,
+        time_offset_s=time_offset_s,
+        gyro_bias=gyro_bias,
+        fov=fov,
+        fit_frames=fit_frames,
+    )
+    rec = head if head.n_frames == h.n_frames else load(path)
+    lo, hi = _covered(rec.row_time_s, rec.camera, rec.gyro_time_s, cal)
+    with progress() as p, warnings_as_lines("derotation"):
+        p.add_task(f"derotating ({method})", total=None)
+        der = run(
+            _frames(rec, lo, hi), method=cast("Method", method), reference=cast("Any", reference), calibration=cal
+        )
+        if (lo, hi) != (0, rec.n_frames):  # frames outside the gyro: kept, blank and masked
+            frames = np.zeros_like(rec.frames)
+            mask = np.zeros(rec.frames.shape, dtype=bool)
+            frames[lo:hi] = der.frames
+            mask[lo:hi] = True if der.mask is None else der.mask
+            meta = {**der.meta, "derotated_frames": f"{lo}..{hi - 1} of {rec.n_frames} (the rest outside the gyro)"}
+            der = der.replace(frames=frames, mask=mask, row_time_s=rec.row_time_s, meta=meta)
         save(der, out)
     valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
     console.print(f"wrote {out}: {der.n_frames} frames, {valid:.1f}% valid pixels")
+    if check_frames > 0:
+        blocks = _blocks(lo, hi, check_frames)
+        pairs = [(_frames(rec, a, b), _frames(der, a, b)) for a, b in blocks]
+        report_motion(pairs, _check_label(blocks, rec.n_frames, f"{method}/{reference}"))
 
 
 @app.command()
