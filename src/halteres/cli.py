@@ -625,7 +625,10 @@ def _fit_table(cal: Calibration) -> Table | None:
     d = cal.diagnostics
     if not d:
         return None
-    table = Table(title=f"fit: {d.get('pairs_used', np.nan):.0f} of {d.get('pairs', np.nan):.0f} frame pairs used")
+    table = Table(
+        title=f"fit: {d.get('pairs_used', np.nan):.0f} of {d.get('pairs', np.nan):.0f} frame pairs used",
+        box=box.SIMPLE_HEAD,
+    )
     for c in ("axis", "excitation (x noise)", "rotation RMS (mrad/frame)", "residual RMS (mrad/frame)", "ratio"):
         table.add_column(c, justify="left" if c == "axis" else "right")
     for a, label in (("x", "roll (x)"), ("y", "pitch (y)"), ("z", "yaw (z)")):
