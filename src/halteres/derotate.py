@@ -30,6 +30,7 @@ the flow and left out of :func:`halteres.integrate`, never filled with a value t
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Literal
 
 import numpy as np
@@ -156,6 +157,30 @@ def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> 
     return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
 
 
+def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Row times clamped to the gyro's span, and which frames lie wholly inside it.
+
+    A frame the gyro does not cover (after a time offset, the gyro may start a little after the
+    first frame) is masked out entirely, with a warning: no flow is made up for it.
+    """
+    t0, t1 = float(traj.time_s[0]), float(traj.time_s[-1])
+    rt = rec.row_time_s
+    covered: NDArray[np.bool_] = np.asarray((rt.min(axis=1) >= t0) & (rt.max(axis=1) <= t1))
+    if not covered.any():
+        raise EmptyRecordingError(
+            f"the gyro covers [{t0:.6f}, {t1:.6f}] s (camera clock) but the frames span "
+            f"[{rt.min():.6f}, {rt.max():.6f}] s: no frame can be derotated"
+        )
+    if not covered.all():
+        warnings.warn(
+            f"{int((~covered).sum())} of {covered.size} frames lie outside the gyro's span "
+            f"[{t0:.6f}, {t1:.6f}] s on the camera clock: they are masked (no derotated flow)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return np.clip(rt, t0, t1), covered
+
+
 def _calibrated(
     rec: Recording, calibration: Calibration | None, bias_rad_s: FloatArray | None, time_offset_s: float | None
 ) -> tuple[Recording, FloatArray | None, float]:
@@ -211,13 +236,16 @@ def derotated_flow(
     rec.require_frames(2, "derotated_flow")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
-    frames, rt = rec.frames, rec.row_time_s
-    t_mid = rec.frame_time_s
+    frames = rec.frames
+    rt, covered = _covered(rec, traj)
+    t_mid = rt.mean(axis=1)
     if reference == "pair":
         # Frame k and frame k + 1 both in the orientation at frame k's mean time.
         ref = t_mid[:-1]
         a, va = warp_rows(frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
         b, vb = warp_rows(frames[1:], rt[1:], ref, rec.camera, traj, method=method)
+        va[~covered[:-1]] = False
+        vb[~covered[1:]] = False
         if rec.mask is not None:
             va &= rec.mask[:-1]
             vb &= rec.mask[1:]
@@ -262,16 +290,19 @@ def derotate(
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     T = rec.n_frames
-    t_mid = rec.frame_time_s
+    rt, covered = _covered(rec, traj)
+    t_mid = rt.mean(axis=1)
     ref_rot: Rotation | None = None
     if reference == "sequence":
-        ref_t = np.full(T, rec.row_time_s[0, 0])
+        ref_t = np.full(T, rt[int(np.argmax(covered)), 0])
     else:
         if method == "thesis":
             raise ShapeError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
         ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
-    frames, valid = warp_rows(rec.frames, rec.row_time_s, ref_t, rec.camera, traj, method=method, ref_rotations=ref_rot)
+    frames, valid = warp_rows(rec.frames, rt, ref_t, rec.camera, traj, method=method, ref_rotations=ref_rot)
+    valid[~covered] = False
+    frames[~covered] = 0.0
     if rec.mask is not None:
         valid &= rec.mask
     meta: dict[str, Any] = dict(rec.meta)

@@ -32,6 +32,7 @@ gyro's mean rate is real.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import warnings
@@ -55,6 +56,8 @@ __all__ = ["AXIS_MAPS", "calibrate"]
 
 FloatArray = NDArray[np.float64]
 AXES = "xyz"
+_OUTLIER = 1e9
+_WORK_PIXELS = 8000  # image size the rotations are measured at (a pyramid level of larger ones)
 AXIS_NAMES = ("roll (x)", "pitch (y)", "yaw (z)")
 
 
@@ -84,6 +87,7 @@ def _matrix(spec: str) -> FloatArray:
 class _Data:
     rot: FloatArray  # (P, B, 3) measured
     cov: FloatArray  # (P, 3B, 3B)
+    expansion: FloatArray  # (P,) measured expansion (looming)
     weights: FloatArray  # (P, B, 3, H): each row's share of each estimate
     t0: FloatArray  # (P, H) row times of the first frame of each pair (camera clock, as recorded)
     t1: FloatArray  # (P, H)
@@ -93,10 +97,20 @@ class _Data:
     gyro_span: tuple[float, float]
 
 
+def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
+    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels, with two coarser levels."""
+    H, W = rec.camera.height, rec.camera.width
+    finest = max(0, math.ceil(math.log2(math.sqrt(H * W / _WORK_PIXELS))))
+    most = max(1, math.floor(math.log2(min(H, W) / 4)) + 1)  # what the image size allows
+    finest = min(finest, most - 1)
+    return min(max(levels, finest + 2), most), finest
+
+
 def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None = None) -> _Data:
     """Measure the images' rotations; with a ``prior`` (P, H, 3) per-row rotation, what the images
     show on top of it, returned with the prior added back (as weighed by each estimate)."""
-    rot, cov, weights = rotation_flow(rec, bands=bands, levels=levels, prior=prior, row_weights=True)
+    lv, finest = _pyramid(rec, levels)
+    rot, cov, weights, expansion = rotation_flow(rec, bands=bands, levels=lv, prior=prior, finest_level=finest)
     s = rec.camera.sensor_rows
     if bands > 1:
         # each band's estimate is the rotation at its centre row (linear in between): weigh that row
@@ -111,6 +125,7 @@ def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None =
     return _Data(
         rot=rot,
         cov=cov,
+        expansion=expansion,
         weights=weights,
         t0=rec.row_time_s[:-1],
         t1=rec.row_time_s[1:],
@@ -137,7 +152,9 @@ def _row_rotation(d: _Data, offset: float, readout_s: float | None) -> tuple[Flo
 def _prior(d: _Data, fit: _Fit, M: FloatArray) -> FloatArray:
     """Each row's rotation between the two frames (P, H, 3) predicted by a fit, for the images' frame."""
     dA, dt, _covered = _row_rotation(d, fit.offset, fit.readout)
-    return np.asarray(fit.gain * (dA @ M.T - fit.bias * dt[..., None]))
+    e = np.nan_to_num(d.expansion)
+    e = e - e.mean()
+    return np.asarray(fit.gain * (dA @ M.T - fit.bias * dt[..., None]) + fit.foe * e[:, None, None])
 
 
 def _gyro_rotation(
@@ -202,6 +219,7 @@ class _Fit:
     readout: float | None
     bias: FloatArray
     gain: FloatArray
+    foe: FloatArray
     se: dict[str, Any]
     resid: FloatArray  # (P, B, 3) measured - predicted, raw units
     used: NDArray[np.bool_]
@@ -224,14 +242,20 @@ def _fine(
     B = d.rot.shape[1]
     names = ["offset"] + (["readout"] if readout0 is not None else [])
     names += [f"bias_{AXES[j]}" for j in range(3) if fit_bias[j]] + [f"gain_{AXES[j]}" for j in range(3) if fit_gain[j]]
+    # the focus of expansion off the principal point: a translation that moves with the looming
+    expansion = np.nan_to_num(d.expansion)
+    expansion = np.where(good, expansion - expansion[good].mean(), 0.0)  # its mean would be a bias
+    fit_foe = np.array([False, True, True]) & bool(np.std(expansion[good]) > 0)
+    names += [f"foe_{AXES[j]}" for j in range(3) if fit_foe[j]]
     x0 = np.array(
         [offset0]
         + ([readout0] if readout0 is not None else [])
         + ([0.0] * int(fit_bias.sum()) if x_start is None else list(x_start.bias[fit_bias]))
         + ([1.0] * int(fit_gain.sum()) if x_start is None else list(x_start.gain[fit_gain]))
+        + ([0.0] * int(fit_foe.sum()) if x_start is None else list(x_start.foe[fit_foe]))
     )
 
-    def unpack(x: FloatArray) -> tuple[float, float | None, FloatArray, FloatArray]:
+    def unpack(x: FloatArray) -> tuple[float, float | None, FloatArray, FloatArray, FloatArray]:
         i = 1
         ro = None
         if readout0 is not None:
@@ -241,13 +265,16 @@ def _fine(
         bias[fit_bias] = x[i : i + int(fit_bias.sum())]
         i += int(fit_bias.sum())
         gain = np.ones(3)
-        gain[fit_gain] = x[i:]
-        return float(x[0]), ro, bias, gain
+        gain[fit_gain] = x[i : i + int(fit_gain.sum())]
+        i += int(fit_gain.sum())
+        foe = np.zeros(3)
+        foe[fit_foe] = x[i:]
+        return float(x[0]), ro, bias, gain, foe
 
     def predict(x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-        off, ro, bias, gain = unpack(x)
+        off, ro, bias, gain, foe = unpack(x)
         rot, covered = _gyro_rotation(d, off, ro, M, bias)
-        return gain * rot, covered
+        return gain * rot + foe * expansion[:, None, None], covered
 
     meas = d.rot.reshape(d.rot.shape[0], -1)
     model_var = np.zeros(3 * B)
@@ -270,7 +297,7 @@ def _fine(
             e = np.where((sel & covered)[:, None], e, 0.0)
             r = np.einsum("pij,pj->pi", W, e).ravel()
             if still is not None:
-                _off, _ro, bias, _g = unpack(xx)
+                bias = unpack(xx)[2]
                 r = np.concatenate([r, (still[0] - bias)[fit_bias] / still[1][fit_bias]])
             return np.asarray(r)
 
@@ -287,12 +314,12 @@ def _fine(
         z = np.einsum("pij,pj->pi", Wn, np.nan_to_num(e))
         chi = (z * z).sum(axis=1)
         med = np.median(chi[sel]) if sel.any() else 0.0
-        new_used = good & covered & (chi <= max(25.0 * med, 1e-30))
+        new_used = good & covered & (chi <= max(_OUTLIER * med, 1e-30))
         if np.array_equal(new_used, used) and _round > 0:
             break
         used = new_used
     assert res is not None
-    off, ro, bias, gain = unpack(x)
+    off, ro, bias, gain, foe = unpack(x)
     J = res.jac
     r = res.fun
     dof = max(r.size - x.size, 1)
@@ -319,7 +346,7 @@ def _fine(
     for k, name in enumerate(names):
         f = float(np.max(infl)) if name in ("offset", "readout") else float(infl[AXES.index(name[-1])])
         se[name] = float(se_x[k] * math.sqrt(f))
-    return _Fit(off, ro, bias, gain, se, e, used, float(res.cost), int(res.nfev))
+    return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev))
 
 
 def calibrate(
@@ -334,7 +361,8 @@ def calibrate(
     max_offset_s: float = 0.2,
     levels: int = 3,
     min_excitation: float = 4.0,
-    outer: int = 3,
+    outer: int = 6,
+    max_gain_stderr: float = 0.03,
 ) -> Calibration:
     """Calibrate a recording's camera against its gyro from its own motion.
 
@@ -373,6 +401,9 @@ def calibrate(
         image measurement's noise.
     outer : int, keyword-only
         Rounds of re-measuring the images after warping them by the fitted gyro rotation.
+    max_gain_stderr : float, keyword-only
+        A field of view is fitted only where the motion fixes the image's gain on that axis to
+        this standard error (relative); otherwise the nominal one is kept, with the reason.
 
     Returns
     -------
@@ -423,9 +454,9 @@ def calibrate(
     M = _matrix(best_map)
     # excitation per camera axis: the gyro's rotation per frame against the image's noise
     rot0, covered = _gyro_rotation(d, off0, readout_start, M)
-    cam = rot0[good & covered].mean(axis=1)
+    gyro_rot = rot0[good & covered].mean(axis=1)
     noise = np.sqrt(np.nanmedian(np.diagonal(d.cov[good], axis1=1, axis2=2).reshape(-1, nb, 3).mean(axis=1), axis=0))
-    snr = cam.std(axis=0) / np.maximum(noise, 1e-15)
+    snr = gyro_rot.std(axis=0) / np.maximum(noise, 1e-15)
     excited = snr >= min_excitation
     if not excited.any():
         raise EmptyRecordingError(
@@ -443,18 +474,30 @@ def calibrate(
         still = (w.mean(axis=0), np.maximum(w.std(axis=0, ddof=1) / math.sqrt(sel.sum()), 1e-9))
         measured = np.ones(3, bool)  # the still interval measures the bias on every axis
     fit = _fine(d, M, off0, readout_start, excited, measured, good, still, max_offset_s)
+    # a gain the motion pins down only loosely stays nominal (it would carry noise into the geometry)
+    loose = np.array([excited[j] and not fit.se[f"gain_{AXES[j]}"] < max_gain_stderr for j in range(3)])
+    gain_se = {j: fit.se[f"gain_{AXES[j]}"] for j in range(3) if excited[j]}
+    if loose.any():
+        excited = excited & ~loose
+        fit = _fine(d, M, off0, readout_start, excited, measured, good, still, max_offset_s)
     # Refine: warp each row by the fit's gyro rotation and measure what is left, until nothing is:
-    # the fixed point does not depend on how the rows are weighed (rolling shutter).
+    # the fixed point does not depend on how the rows are weighed (rolling shutter). The camera
+    # model moves to the fitted field of view each round, since a wide lens's rotational flow
+    # changes shape (not only scale) with it.
+    cam = rec.camera
     for it in range(outer):
-        dk = _measure(rec, nb, 2 if it == 0 else 1, prior=_prior(d, fit, M))
+        gain_z, gain_y = (fit.gain[2] if excited[2] else 1.0), (fit.gain[1] if excited[1] else 1.0)
+        cam = dataclasses.replace(cam, ifov_x_rad=cam.ifov_x_rad / gain_z, ifov_y_rad=cam.ifov_y_rad / gain_y)
+        fit.gain = np.array([fit.gain[0], 1.0, 1.0])  # relative to the new camera
+        rec_k = rec.replace(camera=cam)
+        dk = _measure(rec_k, nb, 2 if it == 0 else 1, prior=_prior(d, fit, M))  # the prior is close: few levels
         good_k = np.asarray(good & np.isfinite(dk.rot).all(axis=(1, 2)) & np.isfinite(dk.cov).all(axis=(1, 2)))
         if good_k.sum() < 8:
             break
-        ro = fit.readout
-        new = _fine(dk, M, fit.offset, ro, excited, measured, good_k, still, max_offset_s, x_start=fit)
-        moved = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain, fit.gain, rtol=1e-4, atol=0)
+        new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
+        done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain, 1.0, rtol=0, atol=2e-4)
         d, fit, good = dk, new, good_k
-        if moved:
+        if done:
             break
     if abs(fit.offset - off0) > 0.04:
         warnings.warn(
@@ -476,8 +519,7 @@ def calibrate(
             + ", ".join(AXIS_NAMES[j] for j in range(3) if not measured[j])
             + " (assumed 0 there)"
         )
-    cam0 = rec.camera
-    ifov = [cam0.ifov_x_rad, cam0.ifov_y_rad]
+    ifov = [cam.ifov_x_rad, cam.ifov_y_rad]
     ifov_se = [float("nan"), float("nan")]
     for k, j in enumerate((2, 1)):
         name = ("ifov_x_rad", "ifov_y_rad")[k]
@@ -486,6 +528,11 @@ def calibrate(
             ifov[k] = ifov[k] / g
             ifov_se[k] = ifov[k] * fit.se[f"gain_{AXES[j]}"] / g
             estimated.append(name)
+        elif loose[j]:
+            reasons[name] = (
+                f"{AXIS_NAMES[j]} moves too little to fix it: its gain's standard error {gain_se[j]:.2g} "
+                f"exceeds {max_gain_stderr:g} (nominal kept)"
+            )
         else:
             reasons[name] = f"{AXIS_NAMES[j]} is not excited (rotation per frame {snr[j]:.2g} x the image noise)"
     diagnostics = {
@@ -499,7 +546,7 @@ def calibrate(
         diagnostics[f"excitation_{AXES[j]}"] = float(snr[j])
         r = fit.resid[fit.used][..., j]
         diagnostics[f"residual_rms_{AXES[j]}_rad"] = float(np.sqrt(np.nanmean(r**2)))
-        diagnostics[f"rotation_rms_{AXES[j]}_rad"] = float(cam[:, j].std())
+        diagnostics[f"rotation_rms_{AXES[j]}_rad"] = float(gyro_rot[:, j].std())
     if excited[0]:
         diagnostics["roll_gain"] = float(fit.gain[0])
         diagnostics["roll_gain_stderr"] = float(fit.se["gain_x"])
@@ -539,7 +586,7 @@ def calibrate(
     scale_se = {"scale_u": float("nan"), "scale_v": float("nan")}
     evaluations: dict[str, int] = {}
     for key, axis, j, fl, target in (("scale_u", "u", 2, ug, wz), ("scale_v", "v", 1, vg, mwy)):
-        if not excited[j]:
+        if snr[j] < min_excitation:
             reasons[key] = f"{AXIS_NAMES[j]} is not excited (rotation per frame {snr[j]:.2g} x the image noise)"
             continue
         try:

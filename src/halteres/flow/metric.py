@@ -30,8 +30,9 @@ a wrong match. Pairs without texture, or with fewer than ``min_valid`` valid pix
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ from ..errors import EmptyRecordingError, ShapeError
 from ..recording import Camera, Recording
 from .emd import _pyramid_down
 
-__all__ = ["band_rows", "metric_flow", "rotation_basis", "rotation_flow"]
+__all__ = ["RotationFlow", "band_rows", "metric_flow", "rotation_basis", "rotation_flow"]
 
 FloatArray = NDArray[np.float64]
 # basis(level, H_l, W_l) -> (B, displace): B (n_params, H_l, W_l, 2) is the displacement (columns, rows)
@@ -133,7 +134,9 @@ def _gauss_newton(
             # Cauchy weights on the brightness residual (Black and Anandan 1996): pixels whose motion
             # the model does not explain (near objects' translation flow, occlusions) count less
             valid_r = np.where(w > 0, np.abs(r), np.nan).reshape(P, -1)
-            scale = 1.4826 * np.nanmedian(valid_r, axis=1)
+            with warnings.catch_warnings():  # a pair with no valid pixel has no scale: it stays NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                scale = 1.4826 * np.nanmedian(valid_r, axis=1)
             scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
             w = w / (1.0 + (r / (2.385 * scale[:, None, None])) ** 2)
         Jf = J.reshape(P, n, H * W)
@@ -174,11 +177,14 @@ def _fit_model(
     iterations: int,
     min_valid: int,
     initial: FloatArray | None = None,
+    finest: int = 0,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     T, H, W = frames.shape
     if T < 2:
         raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
     levels = _check_levels(levels, H, W)
+    if not 0 <= finest < levels:
+        raise ShapeError(f"finest_level must lie in [0, levels - 1 = {levels - 1}]; got {finest!r}")
     out = np.full((T - 1, n_params), np.nan)
     cov = np.full((T - 1, n_params, n_params), np.nan)
     rows = np.full((T - 1, n_params, H), np.nan)
@@ -191,19 +197,23 @@ def _fit_model(
             f.append(_pyramid_down(f[-1]))
             m.append(ndimage.minimum_filter(m[-1], size=(1, 5, 5), mode="nearest")[:, ::2, ::2])
         p = np.zeros((e - s, n_params)) if initial is None else np.nan_to_num(initial[s:e]).astype(float)
-        for level in range(levels - 1, -1, -1):
+        for level in range(levels - 1, finest - 1, -1):
             fl, ml = f[level], m[level]
             B, displace = basis(level, fl.shape[1], fl.shape[2], slice(s, e))
             valid = np.stack([ml[:-1], ml[1:]])
             p, c, r = _gauss_newton(fl[:-1], fl[1:], valid, B, displace, p, iterations, max(8, min_valid // 4**level))
+        if finest > 0:  # each coarse row's share goes to the fine row it sits on
+            full = np.zeros((*r.shape[:2], H))
+            full[..., np.minimum(np.arange(r.shape[2]) * 2**finest, H - 1)] = r
+            r = full
         # a fit that moves the image by more than half its size has diverged: no estimate
-        reach = np.abs(p) @ np.abs(B).reshape(B.shape[0], -1).max(axis=1)
+        reach = np.abs(p) @ np.abs(B).reshape(B.shape[0], -1).max(axis=1) * 2**finest
         lost = ~(reach <= 0.5 * min(H, W))
         p[lost] = np.nan
         c[lost] = np.nan
         out[s:e] = p
         cov[s:e] = c
-        rows[s:e] = r  # the last level is full resolution
+        rows[s:e] = r
     return out, cov, rows
 
 
@@ -303,6 +313,15 @@ def rotation_basis(camera: Camera) -> FloatArray:
     return out
 
 
+class RotationFlow(NamedTuple):
+    """What :func:`rotation_flow` measures (see there)."""
+
+    rotation: FloatArray
+    covariance: FloatArray
+    row_weights: FloatArray
+    expansion: FloatArray
+
+
 def rotation_flow(
     frames: Recording | NDArray[Any],
     camera: Camera | None = None,
@@ -315,8 +334,8 @@ def rotation_flow(
     expansion: bool = True,
     initial: FloatArray | None = None,
     prior: FloatArray | None = None,
-    row_weights: bool = False,
-) -> tuple[FloatArray, ...]:
+    finest_level: int = 0,
+) -> RotationFlow:
     """The camera's rotation between consecutive frames as the images show it.
 
     Parameters
@@ -339,22 +358,22 @@ def rotation_flow(
         A known rotation of every kept row between the two frames (rotation vectors, e.g. from a
         gyro with a rolling shutter's row times): the fit then measures what is left on top of it,
         common to all rows in a band.
-    row_weights : bool, keyword-only
-        Also return each kept row's share of the information behind each estimate.
+    finest_level : int, keyword-only
+        Stop the coarse-to-fine fit at this pyramid level (0: full resolution); large images
+        measure a rotation well enough, and much faster, a level or two up.
 
     Returns
     -------
-    rotation_rad : ndarray, shape (T - 1, bands, 3)
-        About x (roll), y (pitch), z (yaw), in rad with the camera's field of view: frame
-        ``k + 1`` was captured with the camera turned by this much from frame ``k`` (in each
-        band's rows). NaN for a pair without texture.
-    covariance : ndarray, shape (T - 1, 3 * bands, 3 * bands)
-        Its covariance (band-major, axis-minor), from the fit's residual and normal matrix: pixel
-        noise only, not the model's errors (translation flow, lens distortion).
-    weights : ndarray, shape (T - 1, bands, 3, H), with ``row_weights``
-        Each kept row's share (summing to 1 over rows) of the information behind each estimate: a
-        rotation that varies down the image (rolling shutter) is measured as this weighted mean,
-        so the rows' capture times weighted so give the estimate's time.
+    RotationFlow
+        ``rotation`` (T - 1, bands, 3): about x (roll), y (pitch), z (yaw), in rad with the
+        camera's field of view: frame ``k + 1`` was captured with the camera turned by this much
+        from frame ``k`` (in each band's rows), NaN for a pair without texture. ``covariance``
+        (T - 1, 3 bands, 3 bands), band-major: from the fit's residual and normal matrix, pixel
+        noise only, not the model's errors (translation flow, lens distortion). ``row_weights``
+        (T - 1, bands, 3, H): each kept row's share (summing to 1) of the information behind each
+        estimate; a rotation that varies down the image (rolling shutter) is measured as this
+        weighted mean. ``expansion`` (T - 1,): the fitted expansion about the principal point
+        (relative scale change across the image width; NaN without ``expansion``).
     """
     if camera is None:
         if not isinstance(frames, Recording):
@@ -424,7 +443,19 @@ def rotation_flow(
         start = np.zeros((init.shape[0], n))
         start[:, :k] = init.reshape(init.shape[0], k)
     p, cov, rows = _fit_model(
-        arr, m, basis, n, levels=levels, iterations=iterations, min_valid=min_valid, initial=start
+        arr,
+        m,
+        basis,
+        n,
+        levels=levels,
+        iterations=iterations,
+        min_valid=min_valid,
+        initial=start,
+        finest=int(finest_level),
     )
-    out = p[:, :k].reshape(-1, int(bands), 3), cov[:, :k, :k]
-    return (*out, rows[:, :k].reshape(-1, int(bands), 3, camera.height)) if row_weights else out
+    return RotationFlow(
+        rotation=p[:, :k].reshape(-1, int(bands), 3),
+        covariance=cov[:, :k, :k],
+        row_weights=rows[:, :k].reshape(-1, int(bands), 3, camera.height),
+        expansion=p[:, k] if expansion else np.full(p.shape[0], np.nan),
+    )

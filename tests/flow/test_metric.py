@@ -1,0 +1,84 @@
+"""Metric flow against images moved by known amounts (expected values are the shifts and turns
+applied, not anything the code computes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+import halteres as ht
+from halteres.errors import ShapeError
+
+# Issue 8: metric flow within 0.05 px of known shifts up to the pyramid's range.
+SHIFT_TOL_PX = 0.05
+
+
+def _texture(seed: int = 0, shape: tuple[int, int] = (260, 360), sigma: float = 2.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return ndimage.gaussian_filter(rng.standard_normal(shape), sigma) * 60 + 128
+
+
+def _fourier_shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    return np.fft.ifft2(ndimage.fourier_shift(np.fft.fft2(img), (dy, dx))).real
+
+
+@pytest.mark.parametrize("shape", [(30, 152), (120, 160)])
+@pytest.mark.parametrize(("dx", "dy"), [(0.3, -0.7), (1.25, 0.5), (-2.4, 1.1), (3.6, -2.2), (0.05, 0.02)])
+def test_metric_flow_recovers_known_subpixel_shifts(shape, dx, dy):
+    base = _texture()
+    moved = _fourier_shift(base, dx, dy)
+    H, W = shape
+    frames = np.stack([base[60 : 60 + H, 80 : 80 + W], moved[60 : 60 + H, 80 : 80 + W]]).astype(np.float32)
+    got = ht.metric_flow(frames, levels=3)
+    assert got.shape == (1, 2)
+    np.testing.assert_allclose(got[0], [dx, dy], atol=SHIFT_TOL_PX)
+
+
+def test_metric_flow_blank_pair_is_nan_and_mask_is_honoured():
+    base = _texture(1)[:40, :60].astype(np.float32)
+    blank = np.full_like(base, 100.0)
+    assert np.isnan(ht.metric_flow(np.stack([blank, blank]), levels=2)).all()
+    moved = _fourier_shift(_texture(1), 0.8, -0.4)[:40, :60].astype(np.float32)
+    frames = np.stack([base, moved])
+    spoiled = frames.copy()
+    spoiled[1, :, 45:] = 255.0  # a glare the mask removes
+    mask = np.ones(frames.shape, bool)
+    mask[:, :, 45:] = False
+    np.testing.assert_allclose(ht.metric_flow(spoiled, levels=2, mask=mask)[0], [0.8, -0.4], atol=SHIFT_TOL_PX)
+    with pytest.raises(ShapeError, match="levels"):
+        ht.metric_flow(frames, levels=9)
+
+
+def test_rotation_flow_recovers_a_known_roll():
+    # a square-pixel camera; ndimage.rotate turns the image counter-clockwise on screen (rows down),
+    # which is the image motion of a positive roll (x forward: Δcol = φ (s - cy), Δrow = -φ (c - cx))
+    base = _texture(2, (400, 400))
+    H, W = 30, 152
+    cam = ht.Camera(
+        width=W,
+        height=H,
+        ifov_x_rad=0.005,
+        ifov_y_rad=0.005,
+        sensor_rows=np.arange(H, dtype=float),
+        cx=(W - 1) / 2,
+        cy=(H - 1) / 2,
+    )
+    for angle in (0.01, 0.05):
+        rot = ndimage.rotate(base, np.rad2deg(angle), reshape=False, order=3)
+        crop = (slice(200 - H // 2, 200 - H // 2 + H), slice(200 - W // 2, 200 - W // 2 + W))
+        frames = np.stack([base[crop], rot[crop]]).astype(np.float32)
+        got = ht.rotation_flow(frames, cam, levels=3).rotation[0, 0]
+        assert got[0] == pytest.approx(angle, rel=0.01)
+        np.testing.assert_allclose(got[1:], 0.0, atol=2e-4)
+
+
+def test_rotation_flow_follows_the_simulated_yaw(bar):
+    """bar2d turns about yaw only: the images' yaw per frame is the true rotation (simulator's truth)."""
+    truth = ht.integrate_gyro(bar.gyro_time_s, bar.truth.gyro_rad_s)
+    t = bar.frame_time_s
+    true = (truth.at(t[:-1]).inv() * truth.at(t[1:])).as_rotvec()
+    got = ht.rotation_flow(bar).rotation[:, 0]
+    assert np.corrcoef(got[:, 2], true[:, 2])[0, 1] > 0.99
+    fit = float(got[:, 2] @ true[:, 2] / (true[:, 2] @ true[:, 2]))
+    assert fit == pytest.approx(1.0, abs=0.01)

@@ -1,0 +1,112 @@
+"""Self-calibration against the simulator's truth (ht.calibrate), the JSON file, and refusals.
+
+Expected values come from the simulator: the gyro model's clock offset plus its filter's group
+delay (both shift the gyro in time), the bias it added (walk included), the camera it rendered with.
+The issue's accuracy targets are measured by ``halteres bench accuracy``; these tests check that each
+estimate lands where the truth is, within a few of its own standard errors.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import halteres as ht
+from halteres.calibrate import AXIS_MAPS
+from halteres.calibrate.model import axis_map_matrix
+from halteres.errors import EmptyRecordingError, FormatError, MethodError
+
+
+@pytest.fixture(scope="module")
+def yawing():
+    gyro = ht.sim.GyroModel(time_offset_s=0.012, bias_rad_s=(0.0, 0.0, 0.02))
+    rec = ht.sim.bar2d(gyro=gyro, pixel_noise=1.0, supersample=8)
+    return rec, gyro, ht.calibrate(rec)
+
+
+def test_calibrate_recovers_offset_bias_and_fov_of_a_yawing_camera(yawing):
+    rec, gyro, cal = yawing
+    true_offset = gyro.time_offset_s + gyro.filter_delay_s()
+    assert abs(cal.time_offset_s - true_offset) < max(3 * cal.stderr.time_offset_s, 5e-4)
+    bias_err = cal.bias_rad_s[2] - rec.truth.bias_mean_rad_s[2]
+    assert abs(bias_err) < 3 * cal.stderr.bias_rad_s[2]
+    assert cal.stderr.bias_rad_s[2] < np.deg2rad(0.2)
+    assert cal.ifov_x_rad == pytest.approx(rec.camera.ifov_x_rad, rel=0.02)
+    assert {"time_offset_s", "bias_rad_s", "ifov_x_rad", "scale_u"} <= set(cal.estimated)
+
+
+def test_unexcited_axis_is_reported_not_fitted(yawing):
+    rec, _gyro, cal = yawing
+    assert "scale_v" not in cal.estimated and "not excited" in cal.reasons["scale_v"]
+    assert "ifov_y_rad" not in cal.estimated and cal.ifov_y_rad == rec.camera.ifov_y_rad
+    assert np.isnan(cal.scale_v) and np.isnan(cal.stderr.ifov_y_rad)
+    assert cal.scale_u_thesis == pytest.approx(1 / cal.scale_u)
+
+
+def test_calibration_json_round_trip(tmp_path, yawing):
+    _rec, _gyro, cal = yawing
+    path = tmp_path / "cal.json"
+    cal.save(path)
+    back = ht.Calibration.load(path)
+    assert back.time_offset_s == cal.time_offset_s
+    np.testing.assert_array_equal(back.bias_rad_s, cal.bias_rad_s)
+    assert back.estimated == cal.estimated and back.reasons == cal.reasons
+    assert np.isnan(back.scale_v) and back.fits["u"].scale == cal.fits["u"].scale
+    data = json.loads(path.read_text())
+    data["version"] = 99
+    path.write_text(json.dumps(data))
+    with pytest.raises(FormatError, match="version"):
+        ht.Calibration.load(path)
+    path.write_text("{not json")
+    with pytest.raises(FormatError, match="not JSON"):
+        ht.Calibration.load(path)
+    del data["version"]
+    path.write_text(json.dumps({**data, "version": 1, "bias_rad_s": [1, 2]}))
+    with pytest.raises(FormatError, match="bias_rad_s"):
+        ht.Calibration.load(path)
+
+
+def test_derotation_with_the_calibration_removes_the_image_motion(yawing):
+    rec, _gyro, cal = yawing
+    before = ht.analysis.global_motion(rec)
+    der = ht.derotate(rec, calibration=cal)
+    after = ht.analysis.global_motion(der)
+    red = ht.analysis.motion_reduction(before, after)
+    assert red.ratio[0] > 5  # issue 8: a 5x cut of the global image motion
+    # explicit values override the calibration's
+    with pytest.warns(RuntimeWarning, match="outside the gyro's span"):  # bar2d's gyro starts 12 ms in
+        der0 = ht.derotate(rec, calibration=cal, time_offset_s=0.0, bias_rad_s=np.zeros(3))
+    assert der0.mask is not None and not der0.mask[0].any() and der0.mask[1].any()
+    assert "offset 0.000 ms" in der0.meta["calibrated"]
+
+
+@pytest.fixture(scope="module")
+def walking():
+    return ht.sim.translation(duration_s=1.5, seed=3)
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_axis_map_search_finds_a_permuted_gyro(walking, k):
+    spec = AXIS_MAPS[np.random.default_rng(k).integers(1, len(AXIS_MAPS))]
+    M = axis_map_matrix(spec)
+    # the recording's gyro channels are a permutation of the camera axes: camera = M @ raw
+    raw = walking.replace(gyro_rad_s=walking.gyro_rad_s @ M, meta={**walking.meta, "axis_map": "unknown"}, truth=None)
+    cal = ht.calibrate(raw, outer=0)
+    assert cal.axis_map == spec
+    assert cal.diagnostics["axis_map_margin"] > 0.3
+    assert "axis_map" in cal.estimated
+
+
+def test_still_or_uncovered_recordings_are_refused(bar):
+    still = ht.sim.bar2d(yaw_amplitude_deg=0.0, duration_s=1.0)
+    with pytest.raises(EmptyRecordingError, match="excites no axis"):
+        ht.calibrate(still)
+    late = bar.replace(gyro_time_s=bar.gyro_time_s + 100.0)
+    with pytest.raises(EmptyRecordingError, match="no overlap"):
+        ht.calibrate(late)
+    with pytest.raises(MethodError, match="axis_map"):
+        ht.calibrate(bar, axis_map="x,y,z")
+    with pytest.raises(TypeError, match="Recording"):
+        ht.calibrate(bar.frames)  # type: ignore[arg-type]
