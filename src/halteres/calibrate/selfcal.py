@@ -206,11 +206,19 @@ def _coarse(
 
 
 def _whiteners(cov: FloatArray, model_var: FloatArray) -> FloatArray:
-    """Per-pair whitening matrices W with W^T W = (cov + diag(model_var))^-1, (P, n, n)."""
-    C = cov + np.diag(model_var)[None]
-    L = np.linalg.cholesky(C)
-    eye = np.broadcast_to(np.eye(C.shape[1]), C.shape)
-    return np.asarray(np.linalg.solve(L, eye))  # L^-1
+    """Per-pair whitening matrices W with W^T W = (cov + diag(model_var))^-1, (P, n, n).
+
+    A pair whose covariance is not a covariance (NaN, not positive definite) gets zero weight."""
+    C = np.nan_to_num(cov) + np.diag(model_var)[None]
+    C = 0.5 * (C + np.transpose(C, (0, 2, 1)))
+    n = C.shape[1]
+    out = np.zeros_like(C)
+    w, V = np.linalg.eigh(C)
+    ok = np.isfinite(cov).all(axis=(1, 2)) & (w.min(axis=1) > 1e-12 * np.maximum(w.max(axis=1), 1e-300))
+    # W = diag(w^-1/2) V^T
+    out[ok] = (V[ok] / np.sqrt(w[ok])[:, None, :]).transpose(0, 2, 1)
+    del n
+    return out
 
 
 @dataclass
