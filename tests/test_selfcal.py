@@ -110,3 +110,16 @@ def test_still_or_uncovered_recordings_are_refused(bar):
         ht.calibrate(bar, axis_map="x,y,z")
     with pytest.raises(TypeError, match="Recording"):
         ht.calibrate(bar.frames)  # type: ignore[arg-type]
+
+
+def test_remove_rate_following_keeps_the_slow_part(bar):
+    """A signal made of a slow trend plus a multiple of the yaw rate: the trend is what is left."""
+    traj = ht.trajectory(bar)
+    t = bar.frame_time_s
+    rate = (traj.angle_at(t[1:]) - traj.angle_at(t[:-1]))[:, 2] / np.diff(t)
+    tp = 0.5 * (t[1:] + t[:-1])
+    trend = 2.0 + 0.3 * tp
+    out = ht.remove_rate_following(trend + 4.0 * rate, bar, window_frames=15)
+    np.testing.assert_allclose(out, trend, atol=1e-6)
+    with pytest.raises(ht.errors.ShapeError, match="window_frames"):
+        ht.remove_rate_following(trend, bar, window_frames=3)

@@ -8,7 +8,7 @@
 from . import errors, sim
 from .analysis import compare_flow_gyro
 from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_flow_sensor
-from .derotate import derotate, derotated_flow
+from .derotate import derotate, derotated_flow, remove_rate_following
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
 from .flow.metric import metric_flow, rotation_flow
@@ -42,6 +42,7 @@ __all__ = [
     "load",
     "metric_flow",
     "policy_gradient",
+    "remove_rate_following",
     "rotation_flow",
     "save",
     "sim",

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from .analysis import correlation, global_motion, global_motion_rms
 from .calibrate import AXIS_MAPS, Calibration, calibrate
 from .calibrate.model import axis_map_matrix, retime_rows
-from .derotate import derotate, derotated_flow
+from .derotate import derotate, derotated_flow, remove_rate_following
 from .flow.emd import emd_integrated, integrate
 from .recording import Recording
 from .sim import GyroModel, looming, translation
@@ -93,6 +93,7 @@ def looming_table(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), progress: Progres
         "+ pair reference",
         "+ self-calibration (offset, bias, FOV)",
         "+ smoothed reference",
+        "pair, self-calibrated, + lever-arm regression (15 frames)",
         "oracle: perfect gyro, no lever arm, true calibration",
     )
     per_row: dict[str, list[tuple[float, ...]]] = {n: [] for n in names}
@@ -128,13 +129,16 @@ def looming_table(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), progress: Progres
             for name, kw, c, err in runs:
                 u, _v = integrate(derotated_flow(rec, calibration=c, **kw))  # type: ignore[arg-type]
                 per_row[name].append((*_looming_measures(u, twin), *err))
+                if name == names[3]:
+                    u2 = remove_rate_following(u, rec, calibration=c, window_frames=15)
+                    per_row[names[5]].append((*_looming_measures(u2, twin), *err))
             oracle = looming(
                 platform="legged", angle_deg=angle, seed=seed, gyro=GyroModel.ideal(), camera_offset_m=(0, 0, 0)
             )
             assert oracle.truth is not None and oracle.truth.smooth is not None
             tw_o, _ = emd_integrated(oracle.truth.smooth)
             u, _v = integrate(derotated_flow(oracle, method="exact", reference="pair"))
-            per_row[names[5]].append((*_looming_measures(u, tw_o), 0.0, 0.0, 0.0))
+            per_row[names[6]].append((*_looming_measures(u, tw_o), 0.0, 0.0, 0.0))
     rows = []
     for name in names:
         vals = np.array(per_row[name], dtype=float).reshape(-1, 7)

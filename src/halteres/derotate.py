@@ -44,7 +44,7 @@ from .flow.emd import FlowArray, emd_flow, emd_pairs
 from .motion import Trajectory, trajectory
 from .recording import Camera, Recording
 
-__all__ = ["Method", "Reference", "derotate", "derotated_flow", "warp_rows"]
+__all__ = ["Method", "Reference", "derotate", "derotated_flow", "remove_rate_following", "warp_rows"]
 
 Method = Literal["exact", "thesis"]
 Reference = Literal["pair", "sequence", "smoothed"]
@@ -163,7 +163,8 @@ def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.b
     A frame the gyro does not cover (after a time offset, the gyro may start a little after the
     first frame) is masked out entirely, with a warning: no flow is made up for it.
     """
-    t0, t1 = float(traj.time_s[0]), float(traj.time_s[-1])
+    tol = float(np.median(np.diff(traj.time_s)))  # as Trajectory: one sample beyond the ends
+    t0, t1 = float(traj.time_s[0]) - tol, float(traj.time_s[-1]) + tol
     rt = rec.row_time_s
     covered: NDArray[np.bool_] = np.asarray((rt.min(axis=1) >= t0) & (rt.max(axis=1) <= t1))
     if not covered.any():
@@ -178,7 +179,7 @@ def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.b
             RuntimeWarning,
             stacklevel=3,
         )
-    return np.clip(rt, t0, t1), covered
+    return np.clip(rt, t0 + tol, t1 - tol), covered
 
 
 def _calibrated(
@@ -308,3 +309,56 @@ def derotate(
     meta: dict[str, Any] = dict(rec.meta)
     meta["derotated"] = f"{method}/{reference}"
     return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)
+
+
+def remove_rate_following(
+    values: FloatArray,
+    rec: Recording,
+    *,
+    calibration: Calibration | None = None,
+    window_frames: int = 15,
+) -> FloatArray:
+    """Regress out of a per-pair signal (e.g. derotated ``u_int``) what follows the gyro's rates.
+
+    The camera's lever arm about the gyro makes it translate by ``w x r`` as the body oscillates: a
+    flow whose size depends on the unknown depth but which oscillates with the gait, while looming
+    is slow. Over a sliding window of ``window_frames`` pairs, ``values`` is fitted by a constant, a
+    linear trend and the three body rates (each pair's mean rate from the gyro, on the calibrated
+    clock and axes); the rate terms at each pair are subtracted. What is left is the slow part, and
+    anything that does not follow the rates. Residual rotation the derotation missed goes too.
+
+    Parameters
+    ----------
+    values : ndarray, shape (T - 1,)
+    rec : Recording
+    calibration : Calibration, optional, keyword-only
+    window_frames : int, keyword-only
+        At least 7 (five coefficients and some to spare).
+
+    Returns
+    -------
+    ndarray, shape (T - 1,)
+        NaN where ``values`` is NaN.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.shape != (rec.n_frames - 1,):
+        raise ShapeError(f"values must have shape ({rec.n_frames - 1},) for this recording; got {v.shape}")
+    if isinstance(window_frames, bool) or not isinstance(window_frames, int) or window_frames < 7:
+        raise ShapeError(f"window_frames must be an integer of at least 7; got {window_frames!r}")
+    r, _bias, off = _calibrated(rec, calibration, None, None)
+    traj = trajectory(r, time_offset_s=off)
+    t = np.clip(r.frame_time_s, traj.time_s[0], traj.time_s[-1])
+    rate = (traj.angle_at(t[1:]) - traj.angle_at(t[:-1])) / np.diff(t)[:, None]  # (P, 3)
+    tp = 0.5 * (t[1:] + t[:-1])
+    out = np.full_like(v, np.nan)
+    half = window_frames // 2
+    for k in range(v.size):
+        lo, hi = max(0, k - half), min(v.size, k + half + 1)
+        ok = np.isfinite(v[lo:hi])
+        if not np.isfinite(v[k]) or ok.sum() < 7:
+            out[k] = v[k]
+            continue
+        X = np.column_stack([np.ones(hi - lo), tp[lo:hi] - tp[k], rate[lo:hi]])
+        coef, *_ = np.linalg.lstsq(X[ok], v[lo:hi][ok], rcond=None)
+        out[k] = v[k] - float(rate[k] @ coef[2:])
+    return out

@@ -57,6 +57,7 @@ __all__ = ["AXIS_MAPS", "calibrate"]
 FloatArray = NDArray[np.float64]
 AXES = "xyz"
 _OUTLIER = 1e9
+_GAIN_RANGE = 4.0  # how far (a factor) the fitted field of view may lie from the nominal one
 _WORK_PIXELS = 8000  # image size the rotations are measured at (a pyramid level of larger ones)
 AXIS_NAMES = ("roll (x)", "pitch (y)", "yaw (z)")
 
@@ -293,6 +294,8 @@ def _fine(
     lo[0], hi[0] = max(lo[0], -max_offset_s - 0.05), min(hi[0], max_offset_s + 0.05)
     if readout0 is not None:
         lo[1], hi[1] = 0.0, float(np.min(d.t1[:, 0] - d.t0[:, 0]))
+    gains = [k for k, name in enumerate(names) if name.startswith("gain_")]
+    lo[gains], hi[gains] = 1 / _GAIN_RANGE, _GAIN_RANGE  # a field of view within this factor of nominal
     x = x0.copy()
     res = None
     for _round in range(4):

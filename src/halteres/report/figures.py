@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from ..analysis import pair_time_s
 from ..recording import Recording
 
-__all__ = ["flow_gyro_figure", "looming_figure"]
+__all__ = ["flow_gyro_figure", "global_motion_figure", "looming_figure"]
 
 
 def _row_image(ax: Any, rec: Recording, row: int, title: str) -> None:
@@ -110,4 +110,30 @@ def looming_figure(
         axes[2].plot(tp, values, lw=1.2, marker=".", ms=3, label=label)
     axes[2].axhline(0.0, color="0.6", lw=0.6)
     axes[2].set_ylabel("u_int")
+    return _finish(fig, axes, path)
+
+
+def global_motion_figure(
+    rec: Recording,
+    series: dict[str, NDArray[np.float64]],
+    path: str | os.PathLike[str],
+    *,
+    title: str = "",
+) -> Path:
+    """The frame-to-frame global image shift (px/frame) over time, raw and after each derotation.
+
+    ``series`` maps a label to a ``(T - 1, 2)`` array from :func:`halteres.analysis.global_motion`
+    (columns, rows); the RMS of each goes into its legend entry.
+    """
+    t = pair_time_s(rec) - rec.frame_time_s[0]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
+    for label, s in series.items():
+        for i, ax in enumerate(axes):
+            rms = float(np.sqrt(np.nanmean(s[:, i] ** 2)))
+            ax.plot(t, s[:, i], lw=1.1, label=f"{label} (RMS {rms:.3f})")
+    axes[0].set_ylabel("horizontal\n(px/frame)")
+    axes[1].set_ylabel("vertical\n(px/frame)")
+    axes[1].set_xlabel("time (s)")
+    if title:
+        axes[0].set_title(title)
     return _finish(fig, axes, path)
