@@ -106,3 +106,12 @@ def test_simulate_looming_and_translation(tmp_path: Path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error:") and "angle_deg" in err and "45" in err
     assert not bad.exists()
+
+
+def test_bench_names_its_tables(capsys):
+    assert main(["bench", "precision"]) == 2
+    assert "speed" in capsys.readouterr().err
+    from halteres.bench_accuracy import AccuracyTable
+
+    md = AccuracyTable("t", ("a", "b"), [("1", "2")], note="n").markdown()
+    assert md.splitlines()[2:5] == ["| a | b |", "|---|---|", "| 1 | 2 |"]

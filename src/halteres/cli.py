@@ -834,8 +834,21 @@ def demo(
 
 @app.command()
 @handled
-def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7) -> None:
-    """Time per frame pair at 152 x 30 (EMD, derotation, OpenCV DIS / Farneback) and render speed."""
+def bench(
+    what: Annotated[str, typer.Argument(help="speed (default) or accuracy.")] = "speed",
+    repeats: Annotated[int, typer.Option(help="Repeats per timing (speed).")] = 7,
+    quick: Annotated[bool, typer.Option(help="Fewer seeds and shorter runs (accuracy; a smoke run).")] = False,
+    data: Annotated[
+        Path | None, typer.Option(help="The shared real recordings (accuracy; default ../shared/data).")
+    ] = None,
+) -> None:
+    """Speed: time per frame pair at 152 x 30 (EMD, derotation, OpenCV DIS / Farneback) and render speed.
+    Accuracy: calibration and derotation against the simulator's truth and on real recordings."""
+    if what == "accuracy":
+        _bench_accuracy(quick=quick, data=data)
+        return
+    if what != "speed":
+        raise MethodError(f"bench takes 'speed' or 'accuracy'; got {what!r}")
     from .bench import run_bench, run_render_bench
 
     with progress() as p:
@@ -860,6 +873,23 @@ def bench(repeats: Annotated[int, typer.Option(help="Repeats per timing.")] = 7)
     for q in render_rows:
         rt.add_row(q.name, str(q.rays_per_pixel), f"{q.fps:.0f}", f"{q.iqr_fps:.0f}")
     console.print(rt)
+
+
+def _bench_accuracy(*, quick: bool, data: Path | None) -> None:
+    from .bench_accuracy import run_accuracy
+
+    with progress() as p:
+        task = p.add_task("accuracy", total=None)
+        tables = run_accuracy(quick=quick, data=data, progress=lambda m: p.update(task, description=m))
+    for t in tables:
+        table = Table(title=t.title)
+        for c in t.columns:
+            table.add_column(c)
+        for r in t.rows:
+            table.add_row(*r)
+        console.print(table)
+        if t.note:
+            console.print(t.note)
 
 
 def main(argv: list[str] | None = None) -> int:
