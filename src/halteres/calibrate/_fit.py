@@ -1,0 +1,212 @@
+"""The fits of the self-calibration: the coarse time-offset and axis-map search and the fine
+least-squares fit of every parameter (see :mod:`halteres.calibrate.selfcal`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize
+
+from ._gyro import AXES, _Data, _gyro_rotation, _matrix, _row_rotation
+
+FloatArray = NDArray[np.float64]
+_GAIN_RANGE = 4.0  # how far (a factor) the fitted field of view may lie from the nominal one
+
+
+def _coarse(
+    d: _Data,
+    maps: tuple[str, ...],
+    max_offset_s: float,
+    step_s: float,
+    good: NDArray[np.bool_],
+    readout_s: float | None,
+) -> tuple[list[tuple[float, str, float]], FloatArray]:
+    """Score every (map, offset) by the correlation of measured and predicted rotations.
+
+    Returns [(score, map, offset)] sorted best first, and the offsets tried."""
+    n = math.floor(max_offset_s / step_s)
+    offsets = step_s * np.arange(-n, n + 1)
+    m = np.nanmean(d.rot, axis=1)  # (P, 3) band means
+    scores = np.full((len(maps), offsets.size), -np.inf)
+    Ms = np.stack([_matrix(s) for s in maps])  # (K, 3, 3)
+    wrow = d.weights.mean(axis=(1, 2))  # (P, H): one row weighting for every axis and band
+    for i, off in enumerate(offsets):
+        dA, _dt, covered = _row_rotation(d, float(off), readout_s)
+        sel = good & covered
+        if sel.sum() < 8:
+            continue
+        p = np.einsum("ph,phj->pj", wrow, dA)[sel]  # (n, 3) raw channels
+        mm = m[sel] - m[sel].mean(axis=0)
+        pc = p - p.mean(axis=0)
+        # correlation of measured axis i with raw channel k, then each map picks signed entries
+        num = mm.T @ pc  # (3, 3)
+        den = np.sqrt(np.outer((mm * mm).sum(axis=0), (pc * pc).sum(axis=0)))
+        C = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+        signed = np.einsum("kij,ij->ki", Ms, C)  # (K, 3): sign(map) * corr for each camera axis
+        scores[:, i] = (np.sign(signed) * signed**2).sum(axis=1)
+    best_per_map = scores.max(axis=1)
+    order = np.argsort(-best_per_map)
+    out = [(float(best_per_map[k]), str(maps[k]), float(offsets[int(np.argmax(scores[k]))])) for k in order]
+    return out, np.asarray(offsets, dtype=float)
+
+
+def _whiteners(cov: FloatArray, model_var: FloatArray) -> FloatArray:
+    """Per-pair whitening matrices W with W^T W = (cov + diag(model_var))^-1, (P, n, n).
+
+    A pair whose covariance is not a covariance (NaN, not positive definite) gets zero weight."""
+    C = np.nan_to_num(cov) + np.diag(model_var)[None]
+    C = 0.5 * (C + np.transpose(C, (0, 2, 1)))
+    n = C.shape[1]
+    out = np.zeros_like(C)
+    w, V = np.linalg.eigh(C)
+    ok = np.isfinite(cov).all(axis=(1, 2)) & (w.min(axis=1) > 1e-12 * np.maximum(w.max(axis=1), 1e-300))
+    # W = diag(w^-1/2) V^T
+    out[ok] = (V[ok] / np.sqrt(w[ok])[:, None, :]).transpose(0, 2, 1)
+    del n
+    return out
+
+
+@dataclass
+class _Fit:
+    offset: float
+    readout: float | None
+    bias: FloatArray
+    gain: FloatArray
+    foe: FloatArray
+    se: dict[str, Any]
+    resid: FloatArray  # (P, B, 3) measured - predicted, raw units
+    used: NDArray[np.bool_]
+    cost: float
+    nfev: int
+
+
+def _fine(
+    d: _Data,
+    M: FloatArray,
+    offset0: float,
+    readout0: float | None,
+    fit_gain: NDArray[np.bool_],
+    fit_bias: NDArray[np.bool_],
+    good: NDArray[np.bool_],
+    still: tuple[FloatArray, FloatArray] | None,
+    max_offset_s: float,
+    x_start: _Fit | None = None,
+) -> _Fit:
+    B = d.rot.shape[1]
+    names = ["offset"] + (["readout"] if readout0 is not None else [])
+    names += [f"bias_{AXES[j]}" for j in range(3) if fit_bias[j]] + [f"gain_{AXES[j]}" for j in range(3) if fit_gain[j]]
+    # the focus of expansion off the principal point: a translation that moves with the looming
+    expansion = np.nan_to_num(d.expansion)
+    expansion = np.where(good, expansion - expansion[good].mean(), 0.0)  # its mean would be a bias
+    fit_foe = np.array([False, True, True]) & bool(np.std(expansion[good]) > 0)
+    names += [f"foe_{AXES[j]}" for j in range(3) if fit_foe[j]]
+    x0 = np.array(
+        [offset0]
+        + ([readout0] if readout0 is not None else [])
+        + ([0.0] * int(fit_bias.sum()) if x_start is None else list(x_start.bias[fit_bias]))
+        + ([1.0] * int(fit_gain.sum()) if x_start is None else list(x_start.gain[fit_gain]))
+        + ([0.0] * int(fit_foe.sum()) if x_start is None else list(x_start.foe[fit_foe]))
+    )
+
+    def unpack(x: FloatArray) -> tuple[float, float | None, FloatArray, FloatArray, FloatArray]:
+        i = 1
+        ro = None
+        if readout0 is not None:
+            ro = float(x[1])
+            i = 2
+        bias = np.zeros(3)
+        bias[fit_bias] = x[i : i + int(fit_bias.sum())]
+        i += int(fit_bias.sum())
+        gain = np.ones(3)
+        gain[fit_gain] = x[i : i + int(fit_gain.sum())]
+        i += int(fit_gain.sum())
+        foe = np.zeros(3)
+        foe[fit_foe] = x[i:]
+        return float(x[0]), ro, bias, gain, foe
+
+    def predict(x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        off, ro, bias, gain, foe = unpack(x)
+        rot, covered = _gyro_rotation(d, off, ro, M, bias)
+        return gain * rot + foe * expansion[:, None, None], covered
+
+    meas = d.rot.reshape(d.rot.shape[0], -1)
+    model_var = np.zeros(3 * B)
+    used = good.copy()
+    lo = np.full(x0.size, -np.inf)
+    hi = np.full(x0.size, np.inf)
+    lo[0], hi[0] = offset0 - 0.05, offset0 + 0.05
+    lo[0], hi[0] = max(lo[0], -max_offset_s - 0.05), min(hi[0], max_offset_s + 0.05)
+    if readout0 is not None:
+        lo[1], hi[1] = 0.0, float(np.min(d.t1[:, 0] - d.t0[:, 0]))
+    gains = [k for k, name in enumerate(names) if name.startswith("gain_")]
+    lo[gains], hi[gains] = 1 / _GAIN_RANGE, _GAIN_RANGE  # a field of view within this factor of nominal
+    x = x0.copy()
+    res = None
+    for _round in range(2):
+        W = _whiteners(np.nan_to_num(d.cov), model_var)
+        sel = used.copy()
+
+        def residuals(xx: FloatArray, sel: NDArray[np.bool_] = sel, W: FloatArray = W) -> FloatArray:
+            pred, covered = predict(xx)
+            e = meas - pred.reshape(meas.shape)
+            e = np.where((sel & covered)[:, None], e, 0.0)
+            r = np.einsum("pij,pj->pi", W, e).ravel()
+            if still is not None:
+                bias = unpack(xx)[2]
+                r = np.concatenate([r, (still[0] - bias)[fit_bias] / still[1][fit_bias]])
+            return np.asarray(r)
+
+        res = optimize.least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", method="trf")
+        x = res.x
+        pred, covered = predict(x)
+        e = meas - pred.reshape(meas.shape)
+        sel = used & covered
+        # model error per component: what the residuals hold beyond the image noise. No pair is
+        # dropped for a large residual: the fastest turns are the most informative ones (a pan).
+        var = np.nanvar(e[sel], axis=0) - np.nanmedian(np.diagonal(d.cov[sel], axis1=1, axis2=2), axis=0)
+        new_var = np.maximum(var, 1e-12)
+        model_var = new_var
+        used = good & covered
+        if _round >= 1:  # one fit with the image noise alone, one with the model error added
+            break
+    assert res is not None
+    off, ro, bias, gain, foe = unpack(x)
+    J = res.jac
+    r = res.fun
+    dof = max(r.size - x.size, 1)
+    s2 = float(r @ r) / dof
+    try:
+        cov_x = np.linalg.inv(J.T @ J) * s2
+    except np.linalg.LinAlgError:
+        cov_x = np.full((x.size, x.size), np.inf)
+    # serial correlation of the residuals (pairs in time order): inflate the variance
+    pred, covered = predict(x)
+    e = (meas - pred.reshape(meas.shape)).reshape(d.rot.shape)
+    z = np.where(used[:, None, None], e, np.nan).mean(axis=1)  # (P, 3)
+    infl = np.ones(3)
+    for j in range(3):
+        zj = z[:, j]
+        ok = np.isfinite(zj[1:]) & np.isfinite(zj[:-1])
+        if ok.sum() > 10:
+            a, b = zj[1:][ok] - np.nanmean(zj), zj[:-1][ok] - np.nanmean(zj)
+            rho = float(a @ b / math.sqrt((a @ a) * (b @ b))) if (a @ a) > 0 and (b @ b) > 0 else 0.0
+            rho = min(max(rho, 0.0), 0.95)
+            infl[j] = (1 + rho) / (1 - rho)
+    se_x = np.sqrt(np.diag(cov_x))
+    se: dict[str, Any] = {}
+    for k, name in enumerate(names):
+        f = float(np.max(infl)) if name in ("offset", "readout") else float(infl[AXES.index(name[-1])])
+        se[name] = float(se_x[k] * math.sqrt(f))
+    return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev))
+
+
+def _prior(d: _Data, fit: _Fit, M: FloatArray) -> FloatArray:
+    """Each row's rotation between the two frames (P, H, 3) predicted by a fit, for the images' frame."""
+    dA, dt, _covered = _row_rotation(d, fit.offset, fit.readout)
+    e = np.nan_to_num(d.expansion)
+    e = e - e.mean()
+    return np.asarray(fit.gain * (dA @ M.T - fit.bias * dt[..., None]) + fit.foe * e[:, None, None])

@@ -1,0 +1,125 @@
+"""The gyro's side of the self-calibration: the images' measurements and what the gyro predicts.
+
+:func:`_measure` measures each frame pair's rotation with :func:`halteres.flow.metric.rotation_flow`;
+:func:`_gyro_rotation` integrates the gyro between the same rows' capture times, for a time offset,
+readout, axis map and bias (see :mod:`halteres.calibrate.selfcal` for the model).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+
+from ..flow.metric import band_rows, rotation_flow
+from ..recording import Recording
+from .model import nominal_readout_s
+
+FloatArray = NDArray[np.float64]
+AXES = "xyz"
+_WORK_PIXELS = 8000  # image size the rotations are measured at (a pyramid level of larger ones)
+AXIS_NAMES = ("roll (x)", "pitch (y)", "yaw (z)")
+
+
+def _axis_maps() -> tuple[str, ...]:
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            R = np.zeros((3, 3))
+            for i, (p, s) in enumerate(zip(perm, signs, strict=True)):
+                R[i, p] = s
+            if np.linalg.det(R) > 0:
+                out.append(",".join(("" if s > 0 else "-") + AXES[p] for p, s in zip(perm, signs, strict=True)))
+    return tuple(out)
+
+
+AXIS_MAPS: tuple[str, ...] = _axis_maps()  # the 24 proper signed permutations, "x,y,z" first
+
+
+def _matrix(spec: str) -> FloatArray:
+    R = np.zeros((3, 3))
+    for i, part in enumerate(spec.split(",")):
+        R[i, AXES.index(part.lstrip("-"))] = -1.0 if part.startswith("-") else 1.0
+    return R
+
+
+@dataclass
+class _Data:
+    rot: FloatArray  # (P, B, 3) measured
+    cov: FloatArray  # (P, 3B, 3B)
+    expansion: FloatArray  # (P,) measured expansion (looming)
+    weights: FloatArray  # (P, B, 3, H): each row's share of each estimate
+    t0: FloatArray  # (P, H) row times of the first frame of each pair (camera clock, as recorded)
+    t1: FloatArray  # (P, H)
+    frac: FloatArray  # (H,) each row's position in the readout, -0.5 .. 0.5
+    readout0: float
+    angle: Any  # A(t): integrated raw gyro (3,) per time, on the gyro clock
+    gyro_span: tuple[float, float]
+
+
+def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
+    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels, with two coarser levels."""
+    H, W = rec.camera.height, rec.camera.width
+    finest = max(0, math.ceil(math.log2(math.sqrt(H * W / _WORK_PIXELS))))
+    most = max(1, math.floor(math.log2(min(H, W) / 4)) + 1)  # what the image size allows
+    finest = min(finest, most - 1)
+    return min(max(levels, finest + 2), most), finest
+
+
+def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None = None) -> _Data:
+    """Measure the images' rotations; with a ``prior`` (P, H, 3) per-row rotation, what the images
+    show on top of it, returned with the prior added back (as weighed by each estimate)."""
+    lv, finest = _pyramid(rec, levels)
+    rot, cov, weights, expansion = rotation_flow(rec, bands=bands, levels=lv, prior=prior, finest_level=finest)
+    s = rec.camera.sensor_rows
+    if bands > 1:
+        # each band's estimate is the rotation at its centre row (linear in between): weigh that row
+        br = band_rows(rec.camera, bands)
+        k = np.arange(s.size, dtype=float)
+        hat = np.array([[np.interp(np.interp(b, s, k), k, (k == i).astype(float)) for i in range(s.size)] for b in br])
+        weights = np.broadcast_to(hat[None, :, None, :], weights.shape).copy()
+    weights = np.nan_to_num(weights)
+    if prior is not None:
+        rot = rot + np.einsum("pbjh,phj->pbj", weights, prior)
+    spline = CubicSpline(rec.gyro_time_s, rec.gyro_rad_s, axis=0)
+    return _Data(
+        rot=rot,
+        cov=cov,
+        expansion=expansion,
+        weights=weights,
+        t0=rec.row_time_s[:-1],
+        t1=rec.row_time_s[1:],
+        frac=(s - s.mean()) / float(s[-1] - s[0]),
+        readout0=nominal_readout_s(rec),
+        angle=spline.antiderivative(),
+        gyro_span=(float(rec.gyro_time_s[0]), float(rec.gyro_time_s[-1])),
+    )
+
+
+def _row_rotation(d: _Data, offset: float, readout_s: float | None) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Raw integrated gyro between each row's two capture times (P, H, 3), the intervals (P, H),
+    and whether the gyro covers the pair (P,)."""
+    t0, t1 = d.t0, d.t1
+    if readout_s is not None:
+        shift = (readout_s - d.readout0) * d.frac[None, :]
+        t0, t1 = t0 + shift, t1 + shift
+    a, b = t0 + offset, t1 + offset
+    covered = (a.min(axis=1) >= d.gyro_span[0]) & (b.max(axis=1) <= d.gyro_span[1])
+    dA = np.asarray(d.angle(np.clip(b, *d.gyro_span))) - np.asarray(d.angle(np.clip(a, *d.gyro_span)))
+    return dA, t1 - t0, covered
+
+
+def _gyro_rotation(
+    d: _Data, offset: float, readout_s: float | None, M: FloatArray, bias: FloatArray | None = None
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The gyro's rotation (P, B, 3) in camera axes as each image estimate weighs the rows."""
+    dA, dt, covered = _row_rotation(d, offset, readout_s)
+    cam = dA @ M.T
+    if bias is not None:
+        cam = cam - bias * dt[..., None]
+    return np.einsum("pbjh,phj->pbj", d.weights, cam), covered
