@@ -164,7 +164,7 @@ def looming_table(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), progress: Progres
             "mean err",
             "offset err (ms)",
             "bias err (deg/s)",
-            "FOV err (%)",
+            "FOV x err (%)",
         ),
         rows=rows,
         note="Targets (issue 8): corr >= 0.75 per frame and >= 0.9 over 5 frames, mean within 15%, std <= 1.3x.",
@@ -191,7 +191,7 @@ def calibration_table(
 ) -> AccuracyTable:
     """Table 2 (see the module docstring)."""
     errs: list[tuple[float, ...]] = []
-    cover: list[tuple[bool, ...]] = []
+    cover: list[tuple[float, ...]] = []
     for seed in seeds:
         if progress:
             progress(f"walking seed {seed}")
@@ -210,13 +210,20 @@ def calibration_table(
             cal.stderr.ifov_y_rad / rec.camera.ifov_y_rad,
         )
         e = (d_off, *d_bias, d_fx, d_fy)
-        cover.append(tuple(bool(abs(a) <= 2 * b) for a, b in zip(e, se, strict=True)))
+        # a field that was not estimated (no standard error) is not counted either way
+        cover.append(tuple(float(abs(a) <= 2 * b) if np.isfinite(b) else math.nan for a, b in zip(e, se, strict=True)))
     E = np.abs(np.array(errs))
     C = np.array(cover)
     labels = ("time offset (ms)", "bias x (deg/s)", "bias y (deg/s)", "bias z (deg/s)", "FOV x (%)", "FOV y (%)")
     targets = ("< 0.25", "< 0.05", "< 0.05", "< 0.05", "< 1", "< 1")
     rows = [
-        (lab, f"{np.median(E[:, i]):.3g}", f"{E[:, i].max():.3g}", f"{100 * C[:, i].mean():.0f}%", tgt)
+        (
+            lab,
+            f"{np.median(E[:, i]):.3g}",
+            f"{E[:, i].max():.3g}",
+            f"{100 * np.nanmean(C[:, i]):.0f}% of {int(np.isfinite(C[:, i]).sum())}",
+            tgt,
+        )
         for i, (lab, tgt) in enumerate(zip(labels, targets, strict=True))
     ]
     # the axis map on random proper signed permutations of the gyro
@@ -233,7 +240,9 @@ def calibration_table(
         cal = calibrate(raw, outer=0)
         right += cal.axis_map == spec
         margins.append(cal.diagnostics["axis_map_margin"])
-    rows.append(("axis map (right of 20)", f"{right}", f"min margin {min(margins):.2f}", "-", "20 of 20"))
+    rows.append(
+        (f"axis map (right of {n_maps})", f"{right}", f"min margin {min(margins):.2f}", "-", f"{n_maps} of {n_maps}")
+    )
     # readout on a rolling-shutter run whose row times are given as nominal (global)
     rs, _g = _walk(1, 3.0)
     true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))

@@ -340,22 +340,26 @@ def remove_rate_following(
     ndarray, shape (T - 1,)
         NaN where ``values`` is NaN.
     """
+    if not isinstance(rec, Recording):
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     v = np.asarray(values, dtype=float)
     if v.shape != (rec.n_frames - 1,):
         raise ShapeError(f"values must have shape ({rec.n_frames - 1},) for this recording; got {v.shape}")
-    if isinstance(window_frames, bool) or not isinstance(window_frames, int) or window_frames < 7:
+    if isinstance(window_frames, bool) or not isinstance(window_frames, int | np.integer) or window_frames < 7:
         raise ShapeError(f"window_frames must be an integer of at least 7; got {window_frames!r}")
     r, _bias, off = _calibrated(rec, calibration, None, None)
     traj = trajectory(r, time_offset_s=off)
-    t = np.clip(r.frame_time_s, traj.time_s[0], traj.time_s[-1])
-    rate = (traj.angle_at(t[1:]) - traj.angle_at(t[:-1])) / np.diff(t)[:, None]  # (P, 3)
+    rt, covered = _covered(r, traj)
+    t = rt.mean(axis=1)
+    rate = (traj.angle_at(t[1:]) - traj.angle_at(t[:-1])) / np.diff(r.frame_time_s)[:, None]  # (P, 3)
+    rate[~(covered[1:] & covered[:-1])] = np.nan  # no gyro: no rate to regress on
     tp = 0.5 * (t[1:] + t[:-1])
     out = np.full_like(v, np.nan)
     half = window_frames // 2
     for k in range(v.size):
         lo, hi = max(0, k - half), min(v.size, k + half + 1)
-        ok = np.isfinite(v[lo:hi])
-        if not np.isfinite(v[k]) or ok.sum() < 7:
+        ok = np.isfinite(v[lo:hi]) & np.isfinite(rate[lo:hi]).all(axis=1)
+        if not (np.isfinite(v[k]) and np.isfinite(rate[k]).all()) or ok.sum() < 7:
             out[k] = v[k]
             continue
         X = np.column_stack([np.ones(hi - lo), tp[lo:hi] - tp[k], rate[lo:hi]])

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize
 
+from ..errors import EmptyRecordingError
 from ._gyro import AXES, _Data, _gyro_rotation, _matrix, _row_rotation
 
 FloatArray = NDArray[np.float64]
@@ -48,6 +49,10 @@ def _coarse(
         C = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
         signed = np.einsum("kij,ij->ki", Ms, C)  # (K, 3): sign(map) * corr for each camera axis
         scores[:, i] = (np.sign(signed) * signed**2).sum(axis=1)
+    if not np.isfinite(scores).any():
+        raise EmptyRecordingError(
+            f"no time offset within +-{max_offset_s:g} s leaves 8 frame pairs covered by the gyro: nothing to calibrate"
+        )
     best_per_map = scores.max(axis=1)
     order = np.argsort(-best_per_map)
     out = [(float(best_per_map[k]), str(maps[k]), float(offsets[int(np.argmax(scores[k]))])) for k in order]
@@ -177,7 +182,8 @@ def _fine(
     off, ro, bias, gain, foe = unpack(x)
     J = res.jac
     r = res.fun
-    dof = max(r.size - x.size, 1)
+    n_res = int((used & covered).sum()) * meas.shape[1] + (int(fit_bias.sum()) if still is not None else 0)
+    dof = max(n_res - x.size, 1)  # the zeroed residuals of unused pairs are not data
     s2 = float(r @ r) / dof
     try:
         cov_x = np.linalg.inv(J.T @ J) * s2

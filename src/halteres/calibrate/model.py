@@ -81,7 +81,7 @@ class CalibrationStderr:
     lever_arm_m: FloatArray = field(default_factory=_nan3)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Calibration:
     """Camera-gyro calibration (see the module docstring for every field's convention).
 
@@ -213,8 +213,14 @@ class Calibration:
                 raise FormatError(f"calibration field {name} must be a list of 3 numbers; got {v!r}")
             return np.array([num(x, name) for x in v])
 
+        def table(name: str) -> dict[str, Any]:
+            v = d.get(name) or {}
+            if not isinstance(v, dict):
+                raise FormatError(f"calibration field {name} must be an object; got {v!r}")
+            return v
+
         try:
-            se = d.get("stderr") or {}
+            se = table("stderr")
             stderr = CalibrationStderr(
                 time_offset_s=num(se.get("time_offset_s"), "stderr.time_offset_s"),
                 bias_rad_s=vec(se.get("bias_rad_s", [None] * 3), "stderr.bias_rad_s"),
@@ -233,7 +239,7 @@ class Calibration:
                     rmse_unscaled=num(v["rmse_unscaled"], "fits.rmse_unscaled"),
                     rmse_scaled=num(v["rmse_scaled"], "fits.rmse_scaled"),
                 )
-                for k, v in (d.get("fits") or {}).items()
+                for k, v in table("fits").items()
             }
             axis_map = d.get("axis_map", "x,y,z")
             if not isinstance(axis_map, str):
@@ -251,11 +257,11 @@ class Calibration:
                 lever_arm_m=vec(d.get("lever_arm_m", [None] * 3), "lever_arm_m"),
                 stderr=stderr,
                 method=str(d.get("method", "least_squares")),
-                evaluations={str(k): int(v) for k, v in (d.get("evaluations") or {}).items()},
+                evaluations={str(k): int(num(v, "evaluations")) for k, v in table("evaluations").items()},
                 estimated=tuple(str(x) for x in d.get("estimated", ())),
-                reasons={str(k): str(v) for k, v in (d.get("reasons") or {}).items()},
+                reasons={str(k): str(v) for k, v in table("reasons").items()},
                 fits=fits,
-                diagnostics={str(k): num(v, f"diagnostics.{k}") for k, v in (d.get("diagnostics") or {}).items()},
+                diagnostics={str(k): num(v, f"diagnostics.{k}") for k, v in table("diagnostics").items()},
             )
         except KeyError as exc:
             raise FormatError(f"calibration file lacks the field {exc.args[0]!r}") from None
@@ -273,6 +279,8 @@ class Calibration:
             data = json.loads(text)
         except FileNotFoundError:
             raise FormatError(f"calibration file {str(p)!r} does not exist") from None
+        except OSError as exc:
+            raise FormatError(f"calibration file {str(p)!r} cannot be read: {exc.strerror or exc}") from None
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise FormatError(f"calibration file {str(p)!r} is not JSON: {exc}") from None
         return cls.from_dict(data)

@@ -62,6 +62,8 @@ def fit_scale(
     w = np.asarray(rate, float)
     if u.shape != w.shape or u.ndim != 1:
         raise ShapeError(f"flow and rate must be 1-D of equal length; got {u.shape} and {w.shape}")
+    finite = np.isfinite(u) & np.isfinite(w)  # pairs with no flow (NaN) carry no information
+    u, w = u[finite], w[finite]
     if u.size < 3:
         raise EmptyRecordingError(f"fit_scale needs at least 3 samples; got {u.size}")
     uu = float(u @ u)

@@ -172,7 +172,8 @@ def calibrate(
     measured = np.isfinite(noise) & (noise < 0.05)  # the images constrain this axis (< ~3 deg per frame)
     still = None
     if still_s is not None:
-        sel = (rec.gyro_time_s >= still_s[0]) & (rec.gyro_time_s <= still_s[1])
+        t_cam = rec.gyro_time_s - off0  # still_s is on the camera clock
+        sel = (t_cam >= still_s[0]) & (t_cam <= still_s[1])
         if sel.sum() < 2:
             raise EmptyRecordingError(f"still_s = {still_s!r} holds {int(sel.sum())} gyro samples; need at least 2")
         w = rec.gyro_rad_s[sel] @ M.T
@@ -200,7 +201,7 @@ def calibrate(
         if good_k.sum() < 8:
             break
         new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
-        done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain, 1.0, rtol=0, atol=2e-4)
+        done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain[1:], 1.0, rtol=0, atol=2e-4)
         d, fit, good = dk, new, good_k
         if done:
             break

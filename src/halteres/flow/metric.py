@@ -183,6 +183,9 @@ def _fit_model(
     if T < 2:
         raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
     levels = _check_levels(levels, H, W)
+    for name, value in (("iterations", iterations), ("min_valid", min_valid)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ShapeError(f"{name} must be a positive integer; got {value!r}")
     if not 0 <= finest < levels:
         raise ShapeError(f"finest_level must lie in [0, levels - 1 = {levels - 1}]; got {finest!r}")
     out = np.full((T - 1, n_params), np.nan)
@@ -210,6 +213,7 @@ def _fit_model(
         reach = np.abs(p) @ np.abs(B).reshape(B.shape[0], -1).max(axis=1) * 2**finest
         lost = ~(reach <= 0.5 * min(H, W))
         p[lost] = np.nan
+        r[lost] = np.nan
         c[lost] = np.nan
         out[s:e] = p
         cov[s:e] = c
