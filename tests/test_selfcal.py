@@ -66,6 +66,11 @@ def test_calibration_json_round_trip(tmp_path, yawing):
     path.write_text(json.dumps({**data, "version": 1, "bias_rad_s": [1, 2]}))
     with pytest.raises(FormatError, match="bias_rad_s"):
         ht.Calibration.load(path)
+    path.write_text(json.dumps({**data, "version": 1, "reasons": ["a list"]}))
+    with pytest.raises(FormatError, match="reasons"):
+        ht.Calibration.load(path)
+    with pytest.raises(FormatError, match="cannot be read"):
+        ht.Calibration.load(tmp_path)  # a folder
 
 
 def test_derotation_with_the_calibration_removes_the_image_motion(yawing):

@@ -48,6 +48,8 @@ def test_metric_flow_blank_pair_is_nan_and_mask_is_honoured():
     np.testing.assert_allclose(ht.metric_flow(spoiled, levels=2, mask=mask)[0], [0.8, -0.4], atol=SHIFT_TOL_PX)
     with pytest.raises(ShapeError, match="levels"):
         ht.metric_flow(frames, levels=9)
+    with pytest.raises(ShapeError, match="iterations"):
+        ht.metric_flow(frames, levels=2, iterations=0)
 
 
 def test_rotation_flow_recovers_a_known_roll():
