@@ -128,3 +128,13 @@ def test_remove_rate_following_keeps_the_slow_part(bar):
     np.testing.assert_allclose(out, trend, atol=1e-6)
     with pytest.raises(ht.errors.ShapeError, match="window_frames"):
         ht.remove_rate_following(trend, bar, window_frames=3)
+
+
+def test_flow_domain_compensation_leaves_little_of_a_pure_yaw(yawing):
+    """bar2d only turns: its global shift minus the gyro's predicted rotational shift is ~0."""
+    rec, _gyro, cal = yawing
+    shift = ht.metric_flow(rec)
+    left = ht.compensate_flow(rec, shift, calibration=cal)
+    ok = np.isfinite(left[:, 0])
+    assert ok.sum() > 0.9 * ok.size
+    assert np.sqrt(np.mean(left[ok, 0] ** 2)) < 0.1 * np.sqrt(np.mean(shift[ok, 0] ** 2))

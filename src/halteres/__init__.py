@@ -8,7 +8,7 @@
 from . import errors, sim
 from .analysis import compare_flow_gyro
 from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_flow_sensor
-from .derotate import derotate, derotated_flow, remove_rate_following
+from .derotate import compensate_flow, derotate, derotated_flow, remove_rate_following
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
 from .flow.metric import metric_flow, rotation_flow
@@ -31,6 +31,7 @@ __all__ = [
     "calibrate",
     "calibrate_flow_sensor",
     "compare_flow_gyro",
+    "compensate_flow",
     "derotate",
     "derotated_flow",
     "emd_flow",

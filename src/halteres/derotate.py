@@ -44,7 +44,7 @@ from .flow.emd import FlowArray, emd_flow, emd_pairs
 from .motion import Trajectory, trajectory
 from .recording import Camera, Recording
 
-__all__ = ["Method", "Reference", "derotate", "derotated_flow", "remove_rate_following", "warp_rows"]
+__all__ = ["Method", "Reference", "compensate_flow", "derotate", "derotated_flow", "remove_rate_following", "warp_rows"]
 
 Method = Literal["exact", "thesis"]
 Reference = Literal["pair", "sequence", "smoothed"]
@@ -366,3 +366,49 @@ def remove_rate_following(
         coef, *_ = np.linalg.lstsq(X[ok], v[lo:hi][ok], rcond=None)
         out[k] = v[k] - float(rate[k] @ coef[2:])
     return out
+
+
+def compensate_flow(
+    rec: Recording,
+    shift_px: FloatArray | None = None,
+    *,
+    calibration: Calibration | None = None,
+) -> FloatArray:
+    """Flow-domain compensation: the measured global shift minus the gyro's rotational shift.
+
+    A cheap alternative to warping the images: :func:`halteres.metric_flow` measures each pair's
+    global shift in pixels, and the gyro predicts the shift a pure rotation makes at the principal
+    point (yaw moves the image right by ``d_yaw / ifov_x``, pitch up by ``d_pitch / ifov_y``, in
+    kept rows). What is left is the translation's flow, plus what the calibration missed. Roll and
+    the rolling shutter are not compensated (use :func:`derotated_flow` for them).
+
+    Parameters
+    ----------
+    rec : Recording
+    shift_px : ndarray, shape (T - 1, 2), optional
+        The measured shifts (columns, kept rows); default ``metric_flow(rec)``.
+    calibration : Calibration, optional, keyword-only
+
+    Returns
+    -------
+    ndarray, shape (T - 1, 2)
+        NaN for pairs the gyro does not cover or whose shift could not be measured.
+    """
+    from .flow.metric import metric_flow
+
+    if not isinstance(rec, Recording):
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
+    rec.require_frames(2, "compensate_flow")
+    shift = metric_flow(rec) if shift_px is None else np.asarray(shift_px, dtype=float)
+    if shift.shape != (rec.n_frames - 1, 2):
+        raise ShapeError(f"shift_px must have shape ({rec.n_frames - 1}, 2); got {shift.shape}")
+    r, _bias, off = _calibrated(rec, calibration, None, None)
+    traj = trajectory(r, time_offset_s=off)
+    rt, covered = _covered(r, traj)
+    t = rt.mean(axis=1)
+    d = traj.angle_at(t[1:]) - traj.angle_at(t[:-1])  # (P, 3) rad
+    pitch_rows = float(np.mean(np.diff(r.camera.sensor_rows)))  # sensor rows per kept row
+    predicted = np.stack([d[:, 2] / r.camera.ifov_x_rad, -d[:, 1] / r.camera.ifov_y_rad / pitch_rows], axis=-1)
+    out = shift - predicted
+    out[~(covered[1:] & covered[:-1])] = np.nan
+    return np.asarray(out)
