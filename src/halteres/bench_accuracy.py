@@ -247,7 +247,7 @@ def calibration_table(
     rs, _g = _walk(1, 3.0)
     true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
     nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
-    cal = calibrate(nominal)
+    cal = calibrate(nominal, estimate_readout=True)
     ro_err = 100 * (cal.readout_s / true_ro - 1)
     rows.append(
         (

@@ -668,7 +668,7 @@ def calibrate(
         bool | None,
         typer.Option(
             "--estimate-readout/--no-estimate-readout",
-            help="Fit the rolling-shutter readout (default: when the recording's row times are nominal).",
+            help="Fit the rolling-shutter readout (default: off; on real recordings it made derotation worse).",
             show_default=False,
         ),
     ] = None,

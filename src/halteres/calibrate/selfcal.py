@@ -93,7 +93,11 @@ def calibrate(
         ``"search"`` to search the 24 proper signed permutations; default: search when
         ``rec.meta["axis_map"] == "unknown"``, else keep the recording's map.
     estimate_readout : bool, optional, keyword-only
-        Fit the rolling-shutter readout; default: when ``rec.meta["row_times"] == "nominal"``.
+        Fit the rolling-shutter readout (the rotation measured in two bands down the image). Off by
+        default: on the phone and GoPro recordings in ``../shared/data`` (whose row times are
+        nominal) it made derotation worse (global motion cut 3.2x and 0.6x instead of 3.8x and
+        4.1x), the two-band measurement being far noisier than the whole-image one. When it is off
+        and the row times are nominal, ``reasons["readout_s"]`` says so.
     bands : int, optional, keyword-only
         Rows down the image in which the rotation is measured (default 3 for a rolling shutter or
         a fitted readout, else 1).
@@ -136,7 +140,7 @@ def calibrate(
     search = (axis_map == "search") or (axis_map is None and rec.meta.get("axis_map") == "unknown")
     if axis_map not in (None, "search"):
         raise MethodError(f"axis_map must be None or 'search'; got {axis_map!r}")
-    fit_readout = rec.meta.get("row_times") == "nominal" if estimate_readout is None else bool(estimate_readout)
+    fit_readout = bool(estimate_readout)  # opt-in: see the parameter's note
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
     if fit_readout and nb < 2:
         raise MethodError(f"estimating the readout needs bands >= 2; got {nb}")
@@ -270,7 +274,11 @@ def calibrate(
         estimated.append("readout_s")
     else:
         readout = nominal_readout_s(rec)
-        reasons["readout_s"] = "the recording's row times are taken as measured"
+        reasons["readout_s"] = (
+            "the recording's row times are nominal, taken as they are (estimate_readout=True fits them)"
+            if rec.meta.get("row_times") == "nominal"
+            else "the recording's row times are taken as measured"
+        )
     reasons["lever_arm_m"] = "not estimated: the camera's translation about the gyro needs the scene's depth"
     # the EMD scales, with the gyro on the camera clock
     partial = Calibration(
