@@ -3,6 +3,7 @@ least-squares fit of every parameter (see :mod:`halteres.calibrate.selfcal`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -216,3 +217,48 @@ def _prior(d: _Data, fit: _Fit, M: FloatArray) -> FloatArray:
     e = np.nan_to_num(d.expansion)
     e = e - e.mean()
     return np.asarray(fit.gain * (dA @ M.T - fit.bias * dt[..., None]) + fit.foe * e[:, None, None])
+
+
+def _jackknife(
+    d: _Data,
+    M: FloatArray,
+    fit: _Fit,
+    fit_gain: NDArray[np.bool_],
+    fit_bias: NDArray[np.bool_],
+    good: NDArray[np.bool_],
+    still: tuple[FloatArray, FloatArray] | None,
+    max_offset_s: float,
+    blocks: int = 8,
+) -> _Fit:
+    """Standard errors no smaller than a delete-a-block jackknife's over ``blocks`` stretches of time.
+
+    The Jacobian's errors hold only what the residuals show pair by pair; a model error that drifts
+    along the run (translation flow, a walking bias) moves the estimate from one stretch to the
+    next, which the jackknife sees. Each standard error is the larger of the two.
+    """
+    idx = np.flatnonzero(good)
+    if idx.size < 4 * blocks:
+        return fit
+    parts = np.array_split(idx, blocks)
+    values: dict[str, list[float]] = {k: [] for k in fit.se}
+    for part in parts:
+        keep = good.copy()
+        keep[part] = False
+        f = _fine(d, M, fit.offset, fit.readout, fit_gain, fit_bias, keep, still, max_offset_s, x_start=fit)
+        for name in values:
+            axis = AXES.index(name[-1]) if "_" in name else 0
+            v = {
+                "offset": f.offset,
+                "readout": f.readout if f.readout is not None else math.nan,
+                "bias": f.bias[axis],
+                "gain": f.gain[axis],
+                "foe": f.foe[axis],
+            }[name.split("_")[0]]
+            values[name].append(float(v))
+    se = dict(fit.se)
+    for name, vals in values.items():
+        a = np.asarray(vals)
+        if np.isfinite(a).all():
+            jack = math.sqrt((blocks - 1) / blocks * float(((a - a.mean()) ** 2).sum()))
+            se[name] = max(float(se[name]), jack)
+    return dataclasses.replace(fit, se=se)

@@ -44,7 +44,7 @@ from ..analysis import gyro_targets
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow.emd import emd_integrated
 from ..recording import Recording
-from ._fit import _coarse, _fine, _prior
+from ._fit import _coarse, _fine, _jackknife, _prior
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _matrix, _measure
 from .model import FIELDS, Calibration, CalibrationStderr, nominal_readout_s
 from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, fit_scale
@@ -209,6 +209,7 @@ def calibrate(
         d, fit, good = dk, new, good_k
         if done:
             break
+    fit = _jackknife(d, M, fit, excited, measured, good, still, max_offset_s)
     if abs(fit.offset - off0) > 0.04:
         warnings.warn(
             f"the fine time offset {fit.offset * 1e3:.1f} ms moved far from the coarse one {off0 * 1e3:.1f} ms",
