@@ -66,13 +66,11 @@ def _whiteners(cov: FloatArray, model_var: FloatArray) -> FloatArray:
     A pair whose covariance is not a covariance (NaN, not positive definite) gets zero weight."""
     C = np.nan_to_num(cov) + np.diag(model_var)[None]
     C = 0.5 * (C + np.transpose(C, (0, 2, 1)))
-    n = C.shape[1]
     out = np.zeros_like(C)
     w, V = np.linalg.eigh(C)
     ok = np.isfinite(cov).all(axis=(1, 2)) & (w.min(axis=1) > 1e-12 * np.maximum(w.max(axis=1), 1e-300))
     # W = diag(w^-1/2) V^T
     out[ok] = (V[ok] / np.sqrt(w[ok])[:, None, :]).transpose(0, 2, 1)
-    del n
     return out
 
 

@@ -54,7 +54,6 @@ Displace = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 Basis = Callable[[int, int, int, slice], tuple[NDArray[np.float64], Displace | None]]
 _PIX_PER_CHUNK = 1_500_000  # pixels of frame pairs solved together
 _ORDER = 3
-_ROBUST = True
 
 
 def _frames_mask(frames: Recording | NDArray[Any], mask: NDArray[np.bool_] | None) -> tuple[NDArray[np.float32], Any]:
@@ -86,7 +85,7 @@ def _gauss_newton(
     p: FloatArray,
     iterations: int,
     min_valid: int,
-    robust: bool = _ROBUST,
+    robust: bool = True,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Refine parameters ``p`` (P, n) of the model ``B`` (n, H, W, 2) on one pyramid level.
 
