@@ -7,7 +7,7 @@ Conventions:
   gyro's filter delay, which shifts the gyro in time just as a clock offset does.
 - ``bias_rad_s`` is in camera axes (after ``axis_map``), subtracted from the gyro.
 - ``axis_map`` maps the recording's gyro channels to camera axes, in the readers' notation
-  (:func:`halteres.io.axis_map_matrix`): ``"x,y,z"`` keeps the recording's map.
+  (``halteres.io._common.axis_map_matrix``): ``"x,y,z"`` keeps the recording's map.
 - ``scale_u`` is in rad/s per unit of ``u_int`` (the thesis's integrated flow): ``w_z ~ scale_u * u_int``;
   ``scale_v``: ``-w_y ~ scale_v * v_int``. The thesis's Table 3.1 gives the reciprocal (``u_int`` per
   rad/s): :attr:`Calibration.scale_u_thesis`, :attr:`Calibration.scale_v_thesis`.
@@ -15,8 +15,9 @@ Conventions:
   gyro. It absorbs a gyro scale error common to yaw and pitch (the images cannot tell them apart);
   the roll gain in ``diagnostics`` measures the gyro's own scale, since roll turns the image
   about its centre whatever the field of view.
-- ``readout_s``: time from the first kept row to the last one (rolling shutter), NaN for a
-  global shutter where it was not estimated.
+- ``readout_s``: time from the first kept row to the last one (rolling shutter): the fitted one, or
+  the recording's own (0 for a global shutter) when it was not estimated; NaN in
+  :meth:`Calibration.nominal`.
 
 A field that was not estimated carries the value assumed (from the recording) and a reason in
 ``reasons``; its standard error is NaN.
