@@ -11,7 +11,8 @@ with ``A`` the integrated gyro (per axis, after the axis map), ``t[k, b]`` the c
 ``b``'s rows in frame ``k`` (the row times, re-spread to a fitted readout when the recording's are
 nominal), and ``g_j`` the image's gain on axis ``j``: 1 when the field of view is right, so that
 ``ifov_x = nominal / g_z`` (yaw) and ``ifov_y = nominal / g_y`` (pitch). The parameters are fitted
-in two steps, as in Karpenko et al. (Stanford CSTR 2011-03), who fit focal length, delay, gyro bias and readout together:
+in two steps, as in Karpenko et al. (Stanford CSTR 2011-03), who fit focal length, delay, gyro bias
+and readout together:
 
 1. **coarse**: the time offset on a grid of at most 1 ms over ``+-max_offset_s``, maximising the
    correlation of the measured and predicted rotations (and, when the axis map is unknown, over
