@@ -20,17 +20,22 @@ def bar() -> ht.Recording:
     return ht.sim.bar2d()
 
 
-def small_recording(T: int = 4, H: int = 6, W: int = 8, seed: int = 0) -> ht.Recording:
-    rng = np.random.default_rng(seed)
-    cam = ht.Camera(
+def square_camera(H: int, W: int, ifov_rad: float = 0.005) -> ht.Camera:
+    """A camera with square pixels, every sensor row kept, the principal point at the centre."""
+    return ht.Camera(
         width=W,
         height=H,
-        ifov_x_rad=0.005,
-        ifov_y_rad=0.005,
+        ifov_x_rad=ifov_rad,
+        ifov_y_rad=ifov_rad,
         sensor_rows=np.arange(H, dtype=float),
         cx=(W - 1) / 2,
         cy=(H - 1) / 2,
     )
+
+
+def small_recording(T: int = 4, H: int = 6, W: int = 8, seed: int = 0) -> ht.Recording:
+    rng = np.random.default_rng(seed)
+    cam = square_camera(H, W)
     row_t = np.arange(T)[:, None] * 0.04 + np.arange(H)[None, :] * 1e-3
     gt = np.arange(0, T * 0.04 + 0.01, 1e-3)
     return ht.Recording(

@@ -236,13 +236,12 @@ def derotated_flow(
         raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_flow")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
-    traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
-    frames = rec.frames
-    rt, covered = _covered(rec, traj)
-    t_mid = rt.mean(axis=1)
     if reference == "pair":
+        traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
+        frames = rec.frames
+        rt, covered = _covered(rec, traj)
         # Frame k and frame k + 1 both in the orientation at frame k's mean time.
-        ref = t_mid[:-1]
+        ref = rt.mean(axis=1)[:-1]
         a, va = warp_rows(frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
         b, vb = warp_rows(frames[1:], rt[1:], ref, rec.camera, traj, method=method)
         va[~covered[:-1]] = False
@@ -311,6 +310,18 @@ def derotate(
     return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)
 
 
+def _pair_turns(rec: Recording, calibration: Calibration | None) -> tuple[Recording, FloatArray, FloatArray]:
+    """The calibrated recording, the gyro's per-axis turn between each pair's mean frame times
+    (P, 3) rad (NaN where the gyro does not cover the pair), and the pairs' times (P,)."""
+    r, _bias, off = _calibrated(rec, calibration, None, None)
+    traj = trajectory(r, time_offset_s=off)
+    rt, covered = _covered(r, traj)
+    t = rt.mean(axis=1)
+    turn = traj.angle_at(t[1:]) - traj.angle_at(t[:-1])
+    turn[~(covered[1:] & covered[:-1])] = np.nan
+    return r, np.asarray(turn), np.asarray(0.5 * (t[1:] + t[:-1]))
+
+
 def remove_rate_following(
     values: FloatArray,
     rec: Recording,
@@ -347,13 +358,8 @@ def remove_rate_following(
         raise ShapeError(f"values must have shape ({rec.n_frames - 1},) for this recording; got {v.shape}")
     if isinstance(window_frames, bool) or not isinstance(window_frames, int | np.integer) or window_frames < 7:
         raise ShapeError(f"window_frames must be an integer of at least 7; got {window_frames!r}")
-    r, _bias, off = _calibrated(rec, calibration, None, None)
-    traj = trajectory(r, time_offset_s=off)
-    rt, covered = _covered(r, traj)
-    t = rt.mean(axis=1)
-    rate = (traj.angle_at(t[1:]) - traj.angle_at(t[:-1])) / np.diff(r.frame_time_s)[:, None]  # (P, 3)
-    rate[~(covered[1:] & covered[:-1])] = np.nan  # no gyro: no rate to regress on
-    tp = 0.5 * (t[1:] + t[:-1])
+    _r, turn, tp = _pair_turns(rec, calibration)
+    rate = turn / np.diff(rec.frame_time_s)[:, None]  # (P, 3); NaN where the gyro does not cover
     out = np.full_like(v, np.nan)
     half = window_frames // 2
     for k in range(v.size):
@@ -402,13 +408,7 @@ def compensate_flow(
     shift = metric_flow(rec) if shift_px is None else np.asarray(shift_px, dtype=float)
     if shift.shape != (rec.n_frames - 1, 2):
         raise ShapeError(f"shift_px must have shape ({rec.n_frames - 1}, 2); got {shift.shape}")
-    r, _bias, off = _calibrated(rec, calibration, None, None)
-    traj = trajectory(r, time_offset_s=off)
-    rt, covered = _covered(r, traj)
-    t = rt.mean(axis=1)
-    d = traj.angle_at(t[1:]) - traj.angle_at(t[:-1])  # (P, 3) rad
+    r, d, _tp = _pair_turns(rec, calibration)
     pitch_rows = float(np.mean(np.diff(r.camera.sensor_rows)))  # sensor rows per kept row
     predicted = np.stack([d[:, 2] / r.camera.ifov_x_rad, -d[:, 1] / r.camera.ifov_y_rad / pitch_rows], axis=-1)
-    out = shift - predicted
-    out[~(covered[1:] & covered[:-1])] = np.nan
-    return np.asarray(out)
+    return np.asarray(shift - predicted)

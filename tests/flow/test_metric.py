@@ -9,6 +9,7 @@ from scipy import ndimage
 
 import halteres as ht
 from halteres.errors import ShapeError
+from tests.conftest import square_camera
 
 # Issue 8: metric flow within 0.05 px of known shifts up to the pyramid's range.
 SHIFT_TOL_PX = 0.05
@@ -57,15 +58,7 @@ def test_rotation_flow_recovers_a_known_roll():
     # which is the image motion of a positive roll (x forward: Δcol = φ (s - cy), Δrow = -φ (c - cx))
     base = _texture(2, (400, 400))
     H, W = 30, 152
-    cam = ht.Camera(
-        width=W,
-        height=H,
-        ifov_x_rad=0.005,
-        ifov_y_rad=0.005,
-        sensor_rows=np.arange(H, dtype=float),
-        cx=(W - 1) / 2,
-        cy=(H - 1) / 2,
-    )
+    cam = square_camera(H, W)
     for angle in (0.01, 0.05):
         rot = ndimage.rotate(base, np.rad2deg(angle), reshape=False, order=3)
         crop = (slice(200 - H // 2, 200 - H // 2 + H), slice(200 - W // 2, 200 - W // 2 + W))

@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 from scipy import optimize
 
 from ..errors import EmptyRecordingError
-from ._gyro import AXES, _Data, _gyro_rotation, _matrix, _row_rotation
+from ._gyro import AXES, _Data, _gyro_rotation, _row_rotation
+from .model import axis_map_matrix
 
 FloatArray = NDArray[np.float64]
 _GAIN_RANGE = 4.0  # how far (a factor) the fitted field of view may lie from the nominal one
@@ -34,7 +35,7 @@ def _coarse(
     offsets = step_s * np.arange(-n, n + 1)
     m = np.nanmean(d.rot, axis=1)  # (P, 3) band means
     scores = np.full((len(maps), offsets.size), -np.inf)
-    Ms = np.stack([_matrix(s) for s in maps])  # (K, 3, 3)
+    Ms = np.stack([axis_map_matrix(s) for s in maps])  # (K, 3, 3)
     wrow = d.weights.mean(axis=(1, 2))  # (P, H): one row weighting for every axis and band
     for i, off in enumerate(offsets):
         dA, _dt, covered = _row_rotation(d, float(off), readout_s)

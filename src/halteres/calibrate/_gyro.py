@@ -18,7 +18,7 @@ from scipy.interpolate import CubicSpline
 
 from ..flow.metric import band_rows, rotation_flow
 from ..recording import Recording
-from .model import nominal_readout_s
+from .model import nominal_readout_s, readout_fraction
 
 FloatArray = NDArray[np.float64]
 AXES = "xyz"
@@ -39,13 +39,6 @@ def _axis_maps() -> tuple[str, ...]:
 
 
 AXIS_MAPS: tuple[str, ...] = _axis_maps()  # the 24 proper signed permutations, "x,y,z" first
-
-
-def _matrix(spec: str) -> FloatArray:
-    R = np.zeros((3, 3))
-    for i, part in enumerate(spec.split(",")):
-        R[i, AXES.index(part.lstrip("-"))] = -1.0 if part.startswith("-") else 1.0
-    return R
 
 
 @dataclass
@@ -94,7 +87,7 @@ def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None =
         weights=weights,
         t0=rec.row_time_s[:-1],
         t1=rec.row_time_s[1:],
-        frac=(s - s.mean()) / float(s[-1] - s[0]),
+        frac=readout_fraction(rec.camera),
         readout0=nominal_readout_s(rec),
         angle=spline.antiderivative(),
         gyro_span=(float(rec.gyro_time_s[0]), float(rec.gyro_time_s[-1])),

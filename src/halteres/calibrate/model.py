@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, ShapeError
-from ..recording import Recording
+from ..recording import Camera, Recording
 from .scale import ScaleFit
 
 __all__ = ["FIELDS", "Calibration", "CalibrationStderr", "axis_map_matrix"]
@@ -308,6 +308,12 @@ def nominal_readout_s(rec: Recording) -> float:
 
 def retime_rows(rec: Recording, readout_s: float) -> FloatArray:
     """Row times spread linearly in sensor row about each frame's mean time to ``readout_s``."""
-    s = rec.camera.sensor_rows
-    frac = (s - s.mean()) / float(s[-1] - s[0])
+    frac = readout_fraction(rec.camera)
     return np.asarray(rec.row_time_s.mean(axis=1, keepdims=True) + readout_s * frac[None, :])
+
+
+def readout_fraction(camera: Camera) -> FloatArray:
+    """Each kept row's place in the readout, (H,): -0.5 .. 0.5 from the first kept row to the last,
+    0 at the rows' mean (where a frame's mean time sits)."""
+    s = camera.sensor_rows
+    return np.asarray((s - s.mean()) / float(s[-1] - s[0]))

@@ -46,8 +46,8 @@ from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow.emd import emd_integrated
 from ..recording import Recording
 from ._fit import _coarse, _fine, _jackknife, _prior
-from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _matrix, _measure
-from .model import FIELDS, Calibration, CalibrationStderr, nominal_readout_s
+from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
+from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
 from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, fit_scale
 
 __all__ = ["AXIS_MAPS", "calibrate"]
@@ -161,7 +161,7 @@ def calibrate(
     ranked, _ = _coarse(d, maps, max_offset_s, step, good, readout_start)
     best_score, best_map, off0 = ranked[0]
     margin = best_score - ranked[1][0] if len(ranked) > 1 else float("nan")
-    M = _matrix(best_map)
+    M = axis_map_matrix(best_map)
     # excitation per camera axis: the gyro's rotation per frame against the image's noise
     rot0, covered = _gyro_rotation(d, off0, readout_start, M)
     gyro_rot = rot0[good & covered].mean(axis=1)

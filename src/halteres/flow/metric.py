@@ -39,10 +39,9 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
-from .._validate import as_array, check_finite
 from ..errors import EmptyRecordingError, ShapeError
 from ..recording import Camera, Recording
-from .emd import _pyramid_down
+from .emd import _frames_and_mask, _pyramid_down
 
 __all__ = ["RotationFlow", "band_rows", "metric_flow", "rotation_basis", "rotation_flow"]
 
@@ -54,18 +53,6 @@ Displace = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 Basis = Callable[[int, int, int, slice], tuple[NDArray[np.float64], Displace | None]]
 _PIX_PER_CHUNK = 1_500_000  # pixels of frame pairs solved together
 _ORDER = 3
-
-
-def _frames_mask(frames: Recording | NDArray[Any], mask: NDArray[np.bool_] | None) -> tuple[NDArray[np.float32], Any]:
-    if isinstance(frames, Recording):
-        return frames.frames, frames.mask if mask is None else mask
-    arr = as_array("frames", frames, ndim=3, dtype=np.float32)
-    check_finite("frames", arr)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != arr.shape:
-            raise ShapeError(f"mask must have the shape of frames {arr.shape}; got {mask.shape}")
-    return arr, mask
 
 
 def _check_levels(levels: int, H: int, W: int) -> int:
@@ -249,7 +236,7 @@ def metric_flow(
         ``[:, 0]`` columns (positive rightward), ``[:, 1]`` kept rows (positive downward): frame
         ``k + 1`` is frame ``k`` moved by this much. NaN for a pair without texture.
     """
-    arr, m = _frames_mask(frames, mask)
+    arr, m = _frames_and_mask(frames, mask)
 
     def basis(level: int, H: int, W: int, _pairs: slice) -> tuple[FloatArray, None]:
         B = np.zeros((2, H, W, 2))
@@ -382,7 +369,7 @@ def rotation_flow(
         if not isinstance(frames, Recording):
             raise ShapeError("rotation_flow needs a camera when frames is an array")
         camera = frames.camera
-    arr, m = _frames_mask(frames, mask)
+    arr, m = _frames_and_mask(frames, mask)
     if arr.shape[1:] != (camera.height, camera.width):
         raise ShapeError(f"frames are {arr.shape[1:]} pixels but the camera is {(camera.height, camera.width)}")
     if isinstance(bands, bool) or not isinstance(bands, int | np.integer) or not 1 <= bands <= camera.height // 2:
