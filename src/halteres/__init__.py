@@ -11,7 +11,8 @@ from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_
 from .derotate import compensate_flow, derotate, derotated_flow, remove_rate_following
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
-from .flow.metric import metric_flow, rotation_flow
+from .flow.metric import metric_flow
+from .flow.rotation import rotation_flow
 from .io import load, save
 from .motion import integrate_gyro, trajectory
 from .optim import policy_gradient

@@ -1,6 +1,6 @@
 """The gyro's side of the self-calibration: the images' measurements and what the gyro predicts.
 
-:func:`_measure` measures each frame pair's rotation with :func:`halteres.flow.metric.rotation_flow`;
+:func:`_measure` measures each frame pair's rotation with :func:`halteres.flow.rotation.rotation_flow`;
 :func:`_gyro_rotation` integrates the gyro between the same rows' capture times, for a time offset,
 readout, axis map and bias (see :mod:`halteres.calibrate.selfcal` for the model).
 """
@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from ..flow.metric import band_rows, rotation_flow
+from ..flow.rotation import band_rows, rotation_flow
 from ..recording import Recording
 from .model import nominal_readout_s, readout_fraction
 

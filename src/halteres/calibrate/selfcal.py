@@ -1,6 +1,6 @@
 """Self-calibration of a camera against its gyro from ordinary motion (no target, no still period).
 
-The images are measured with :func:`halteres.flow.metric.rotation_flow`: for every frame pair, the
+The images are measured with :func:`halteres.flow.rotation.rotation_flow`: for every frame pair, the
 rotation about x, y and z that best explains the image motion under the camera's nominal pinhole
 model, in ``bands`` rows down the image (a rolling shutter sees a different rotation in each row).
 The gyro predicts the same rotations from its integrated rates::

@@ -11,7 +11,7 @@ Two models:
 
 :func:`metric_flow`
     Translation: ``B = (1, 0), (0, 1)``, the global shift in columns and kept rows.
-:func:`rotation_flow`
+:func:`halteres.flow.rotation.rotation_flow`
     The rotational flow of the camera's pinhole model: the basis fields are the image motion of a
     unit rotation about the camera's x (roll), y (pitch) and z (yaw) axes, exact to first order in
     the angle at every pixel (the ``1 + tan^2`` stretch towards the edges included), optionally
@@ -32,18 +32,18 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
-from scipy.spatial.transform import Rotation
 
 from ..errors import EmptyRecordingError, ShapeError
-from ..recording import Camera, Recording
-from .emd import _frames_and_mask, _pyramid_down
+from ..recording import Recording
+from ._frames import _frames_and_mask
+from .emd import _pyramid_down
 
-__all__ = ["RotationFlow", "band_rows", "metric_flow", "rotation_basis", "rotation_flow"]
+__all__ = ["Basis", "Displace", "metric_flow"]
 
 FloatArray = NDArray[np.float64]
 # basis(level, H_l, W_l) -> (B, displace): B (n_params, H_l, W_l, 2) is the displacement (columns, rows)
@@ -244,208 +244,3 @@ def metric_flow(
         return B, None
 
     return _fit_model(arr, m, basis, 2, levels=levels, iterations=iterations, min_valid=min_valid)[0]
-
-
-def _row_index(sensor_rows: FloatArray, srows: FloatArray) -> FloatArray:
-    """Kept-row index of sensor rows, linear between kept rows and extrapolated beyond them."""
-    k = np.interp(srows, sensor_rows, np.arange(sensor_rows.size, dtype=float))
-    lo, hi = sensor_rows[0], sensor_rows[-1]
-    k = np.where(srows < lo, (srows - lo) / (sensor_rows[1] - lo), k)
-    return np.asarray(np.where(srows > hi, sensor_rows.size - 1 + (srows - hi) / (hi - sensor_rows[-2]), k))
-
-
-def _hats(srows: FloatArray, bands: int) -> FloatArray:
-    """Weights (bands, H) over sensor rows that interpolate linearly between the band centres
-    (:func:`band_rows`) and extrapolate beyond the outer ones."""
-    if bands == 1:
-        return np.ones((1, srows.size))
-    c = _centres(srows, bands)
-    seg = np.clip(np.searchsorted(c, srows, side="right") - 1, 0, bands - 2)
-    f = (srows - c[seg]) / (c[seg + 1] - c[seg])
-    out = np.zeros((bands, srows.size))
-    cols = np.arange(srows.size)
-    out[seg, cols] = 1 - f
-    out[seg + 1, cols] = f
-    return out
-
-
-def _centres(srows: FloatArray, bands: int) -> FloatArray:
-    lo, hi = float(srows[0]), float(srows[-1])
-    return lo + (hi - lo) * (np.arange(bands) + 0.5) / bands
-
-
-def band_rows(camera: Camera, bands: int) -> FloatArray:
-    """Sensor row of each band's centre, shape (bands,): the centres of ``bands`` equal strips of
-    the image, where :func:`rotation_flow`'s per-band rotations hold (the rotation is linear in
-    the row between them and beyond)."""
-    return _centres(camera.sensor_rows, bands)
-
-
-def rotation_basis(camera: Camera) -> FloatArray:
-    """Image motion of a unit rotation of the camera, shape (3, H, W, 2), in (columns, kept rows).
-
-    Entry ``j`` is the displacement of each pixel when the camera turns by a small angle about its
-    axis ``j`` (x roll, y pitch, z yaw), per radian, from the pinhole model: a direction
-    ``d = (1, Y, Z)`` is seen after the turn along ``d + d x e_j``.
-    """
-    cols = np.arange(camera.width, dtype=float)[None, :]
-    srows = camera.sensor_rows[:, None]
-    a, b = camera.ifov_x_rad, camera.ifov_y_rad
-    Y = -(cols - camera.cx) * a + 0 * srows
-    Z = -(srows - camera.cy) * b + 0 * cols
-    # d x e_j for j = x, y, z, as (dx, dy, dz)
-    dd = [(0.0 * Y, Z, -Y), (-Z, 0.0 * Y, 1.0 + 0.0 * Y), (Y, -1.0 + 0.0 * Y, 0.0 * Y)]
-    row_pitch = np.gradient(camera.sensor_rows)[:, None]  # sensor rows per kept row
-    out = np.empty((3, camera.height, camera.width, 2))
-    for j, (ddx, ddy, ddz) in enumerate(dd):
-        out[j, ..., 0] = -(ddy - Y * ddx) / a
-        out[j, ..., 1] = -(ddz - Z * ddx) / b / row_pitch
-    return out
-
-
-class RotationFlow(NamedTuple):
-    """What :func:`rotation_flow` measures (see there)."""
-
-    rotation: FloatArray
-    covariance: FloatArray
-    row_weights: FloatArray
-    expansion: FloatArray
-
-
-def rotation_flow(
-    frames: Recording | NDArray[Any],
-    camera: Camera | None = None,
-    *,
-    bands: int = 1,
-    levels: int = 3,
-    mask: NDArray[np.bool_] | None = None,
-    iterations: int = 10,
-    min_valid: int = 64,
-    expansion: bool = True,
-    initial: FloatArray | None = None,
-    prior: FloatArray | None = None,
-    finest_level: int = 0,
-) -> RotationFlow:
-    """The camera's rotation between consecutive frames as the images show it.
-
-    Parameters
-    ----------
-    frames : ndarray, shape (T, H, W), or Recording (whose camera is then the default)
-    camera : Camera, optional
-        The pinhole model whose rotational flow is fitted.
-    bands : int, keyword-only
-        The rotation varies linearly down the image between ``bands`` equally spaced rows
-        (:func:`band_rows`); use more than 1 for a rolling shutter.
-    levels, mask, iterations, min_valid
-        As :func:`metric_flow`.
-    expansion : bool, keyword-only
-        Also fit an expansion about the principal point (looming), so that it does not leak into
-        the rotation.
-    initial : ndarray, shape (T - 1, bands, 3), optional, keyword-only
-        A first guess (for example the gyro's rotation): the fit starts there, so that large
-        rotations stay within the pyramid's range. The result is still the images' own estimate.
-    prior : ndarray, shape (T - 1, H, 3), optional, keyword-only
-        A known rotation of every kept row between the two frames (rotation vectors, e.g. from a
-        gyro with a rolling shutter's row times): the fit then measures what is left on top of it,
-        common to all rows in a band.
-    finest_level : int, keyword-only
-        Stop the coarse-to-fine fit at this pyramid level (0: full resolution); large images
-        measure a rotation well enough, and much faster, a level or two up.
-
-    Returns
-    -------
-    RotationFlow
-        ``rotation`` (T - 1, bands, 3): about x (roll), y (pitch), z (yaw), in rad with the
-        camera's field of view: frame ``k + 1`` was captured with the camera turned by this much
-        from frame ``k`` (in each band's rows), NaN for a pair without texture. ``covariance``
-        (T - 1, 3 bands, 3 bands), band-major: from the fit's residual and normal matrix, pixel
-        noise only, not the model's errors (translation flow, lens distortion). ``row_weights``
-        (T - 1, bands, 3, H): each kept row's share (summing to 1) of the information behind each
-        estimate; a rotation that varies down the image (rolling shutter) is measured as this
-        weighted mean. ``expansion`` (T - 1,): the fitted expansion about the principal point
-        (relative scale change across the image width; NaN without ``expansion``).
-    """
-    if camera is None:
-        if not isinstance(frames, Recording):
-            raise ShapeError("rotation_flow needs a camera when frames is an array")
-        camera = frames.camera
-    arr, m = _frames_and_mask(frames, mask)
-    if arr.shape[1:] != (camera.height, camera.width):
-        raise ShapeError(f"frames are {arr.shape[1:]} pixels but the camera is {(camera.height, camera.width)}")
-    if isinstance(bands, bool) or not isinstance(bands, int | np.integer) or not 1 <= bands <= camera.height // 2:
-        raise ShapeError(f"bands must be an integer in [1, {camera.height // 2}]; got {bands!r}")
-    full = rotation_basis(camera)
-    hats = _hats(camera.sensor_rows, int(bands))
-    basis_full = (hats[:, None, :, None, None] * full[None]).reshape(-1, camera.height, camera.width, 2)
-    if expansion:
-        rr, cc = np.meshgrid(camera.sensor_rows, np.arange(camera.width, dtype=float), indexing="ij")
-        rp = np.gradient(camera.sensor_rows)[:, None]
-        ex = np.stack([(cc - camera.cx) / camera.width, (rr - camera.cy) / rp / camera.width], axis=-1)
-        basis_full = np.concatenate([basis_full, ex[None]])
-    n = basis_full.shape[0]
-    H, W = camera.height, camera.width
-    srow_all = camera.sensor_rows
-    cache: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
-    nb3 = 3 * hats.shape[0]
-    pri = None
-    if prior is not None:
-        pri = np.asarray(prior, dtype=float)
-        if pri.shape != (arr.shape[0] - 1, H, 3) or not np.isfinite(pri).all():
-            raise ShapeError(f"prior must be finite with shape {(arr.shape[0] - 1, H, 3)}; got {pri.shape}")
-
-    def basis(level: int, Hl: int, Wl: int, pairs: slice) -> tuple[FloatArray, Displace]:
-        if level not in cache:
-            # a coarse pixel (J, I) sits on fine pixel (2**l J, 2**l I); displacements in coarse pixels
-            sc = 2**level
-            jj = np.minimum(np.arange(Hl) * sc, H - 1)
-            ii = np.minimum(np.arange(Wl) * sc, W - 1).astype(float)
-            B = basis_full[:, jj][:, :, ii.astype(int)] / sc
-            rays = camera.rays(ii[None, :], srow_all[jj][:, None])  # (Hl, Wl, 3)
-            cache[level] = (B, rays, hats[:, jj], jj.astype(float), ii)
-        B, rays, hl, jj, ii = cache[level]
-        sc = 2**level
-        Rp = None
-        if pri is not None:
-            pr = pri[pairs][:, jj.astype(int)]
-            Rp = Rotation.from_rotvec(pr.reshape(-1, 3)).as_matrix().reshape(*pr.shape[:2], 3, 3)
-
-        def displace(p: FloatArray) -> FloatArray:
-            phi = np.einsum("pbj,bh->phj", p[:, :nb3].reshape(p.shape[0], -1, 3), hl)
-            R = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix().reshape(*phi.shape[:2], 3, 3)
-            if Rp is not None:
-                R = Rp @ R  # the prior's turn, then the fitted one
-            d = np.matmul(rays[None], R)  # R^T d, row by row: the direction seen after the turn
-            cols, srows, _front = camera.project(d)
-            krow = _row_index(srow_all, srows)
-            D = np.stack([(cols - ii[None, None, :]) / sc, (krow - jj[None, :, None]) / sc], axis=-1)
-            if p.shape[1] > nb3:
-                D += np.einsum("pn,nhwc->phwc", p[:, nb3:], B[nb3:])
-            return np.asarray(D)
-
-        return B, displace
-
-    k = 3 * int(bands)
-    start = None
-    if initial is not None:
-        init = np.asarray(initial, dtype=float)
-        if init.shape != (arr.shape[0] - 1, int(bands), 3):
-            raise ShapeError(f"initial must have shape {(arr.shape[0] - 1, int(bands), 3)}; got {init.shape}")
-        start = np.zeros((init.shape[0], n))
-        start[:, :k] = init.reshape(init.shape[0], k)
-    p, cov, rows = _fit_model(
-        arr,
-        m,
-        basis,
-        n,
-        levels=levels,
-        iterations=iterations,
-        min_valid=min_valid,
-        initial=start,
-        finest=int(finest_level),
-    )
-    return RotationFlow(
-        rotation=p[:, :k].reshape(-1, int(bands), 3),
-        covariance=cov[:, :k, :k],
-        row_weights=rows[:, :k].reshape(-1, int(bands), 3, camera.height),
-        expansion=p[:, k] if expansion else np.full(p.shape[0], np.nan),
-    )
