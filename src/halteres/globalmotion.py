@@ -1,0 +1,407 @@
+"""Global image motion: the frame-to-frame shift of the whole image, measured on the images alone
+by windowed phase correlation (reached as ``halteres.analysis.global_motion``), to judge how much
+of the image motion a derotation removed without trusting the gyro that drove it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ._validate import as_array, check_finite, check_positive, check_shape
+from .errors import EmptyRecordingError, ShapeError, check_choice
+from .recording import Recording
+
+__all__ = ["MotionReduction", "global_motion", "global_motion_rms", "motion_reduction"]
+
+FloatArray = NDArray[np.float64]
+
+MotionWindow = Literal["hann", "none"]
+MOTION_WINDOWS: tuple[MotionWindow, ...] = ("hann", "none")
+_MIN_FRAME_PX = 8  # fewer rows or columns leave too few frequencies for a peak and its sidelobes
+_PSR_EXCLUDE_PX = 4  # radius about the peak left out of the sidelobe statistics
+_FILL_SIGMA_PX = 2.0  # normalised-convolution fill of invalid pixels (only feeds the sub-pixel warp)
+_CONVERGED_PX = 1e-3  # refinement stops once a step moves the estimate less than this
+
+
+def _motion_inputs(
+    frames: Recording | NDArray[Any], mask: NDArray[np.bool_] | None
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Frames as float64 (T, H, W) and the valid-pixel mask (all True without one)."""
+    if isinstance(frames, Recording):
+        arr = np.asarray(frames.frames, dtype=np.float64)
+        mask = frames.mask if mask is None else mask
+    else:
+        arr = as_array("frames", frames, ndim=3)
+        check_finite("frames", arr)
+    T, H, W = arr.shape
+    if T < 2:
+        raise EmptyRecordingError(f"frames must hold at least 2 frames to measure motion; got shape {arr.shape}")
+    if H < _MIN_FRAME_PX or W < _MIN_FRAME_PX:
+        raise ShapeError(
+            f"frames must be at least {_MIN_FRAME_PX} x {_MIN_FRAME_PX} pixels (rows x columns); got shape {arr.shape}"
+        )
+    if mask is None:
+        return arr, np.ones(arr.shape, dtype=bool)
+    m = np.asarray(mask)
+    if m.dtype != np.bool_:
+        raise ShapeError(f"mask must be boolean; got dtype {m.dtype}")
+    check_shape("mask", m, arr.shape)
+    return arr, m
+
+
+def _fill_invalid(img: FloatArray, valid: NDArray[np.bool_]) -> FloatArray:
+    """``img`` with invalid pixels replaced by a normalised-convolution fill of the valid ones
+    (their mean far from any valid pixel), so that an interpolating warp sees no false edge."""
+    if valid.all() or not valid.any():
+        return img
+    num = ndimage.gaussian_filter(np.where(valid, img, 0.0), _FILL_SIGMA_PX, mode="nearest")
+    den = ndimage.gaussian_filter(valid.astype(np.float64), _FILL_SIGMA_PX, mode="nearest")
+    far = den < 1e-3
+    fill = np.where(far, img[valid].mean(), num / np.where(far, 1.0, den))
+    return np.asarray(np.where(valid, img, fill))
+
+
+def _weight(valid: NDArray[np.bool_], window: FloatArray, taper_px: float) -> FloatArray:
+    """The window times a raised-cosine taper that rises from 0 at the invalid pixels to 1 at
+    ``taper_px`` from them: masked regions fade out instead of ending in an edge."""
+    if valid.all():
+        return window
+    d = ndimage.distance_transform_edt(valid)
+    return np.asarray(window * (0.5 - 0.5 * np.cos(np.pi * np.clip(d / taper_px, 0.0, 1.0))))
+
+
+def _cross_power(a: FloatArray, b: FloatArray, weight: FloatArray, regularization: float) -> NDArray[Any] | None:
+    """Normalised cross-power spectrum of the weighted, mean-removed frames, shape (H, W);
+    None where either frame has no contrast under the weight."""
+    sw = float(weight.sum())
+    if not sw > 0:
+        return None
+    spectra = []
+    for img in (a, b):
+        mean = float((weight * img).sum()) / sw
+        dev = img - mean
+        if not float(np.sqrt((weight * dev * dev).sum() / sw)) > 1e-9 * max(1.0, abs(mean)):
+            return None
+        spectra.append(np.fft.fft2(dev * weight))
+    X = spectra[1] * np.conj(spectra[0])
+    mag = np.abs(X)
+    den = mag + regularization * float(mag.mean())
+    R = np.divide(X, den, out=np.zeros_like(X), where=den > 0)
+    H, W = R.shape
+    if H % 2 == 0:  # the Nyquist terms have no sign: they would skew the sub-pixel fit
+        R[H // 2, :] = 0.0
+    if W % 2 == 0:
+        R[:, W // 2] = 0.0
+    return R
+
+
+def _parabola(v: FloatArray, j: int) -> float:
+    """Offset of the vertex of the parabola through ``v[j-1 : j+2]`` from ``j`` (0 at an edge)."""
+    if not 0 < j < v.size - 1:
+        return 0.0
+    lo, mid, hi = float(v[j - 1]), float(v[j]), float(v[j + 1])
+    curv = lo - 2.0 * mid + hi
+    if not curv < 0 or abs(lo - hi) <= 1e-12 * abs(mid):  # flat, or symmetric to rounding
+        return 0.0
+    return float(np.clip(0.5 * (lo - hi) / curv, -0.5, 0.5))
+
+
+def _upsampled_peak(R: NDArray[Any], y0: float, x0: float, upsample: int) -> tuple[float, float]:
+    """Peak of the correlation surface within 1.5 px of (y0, x0): the inverse DFT of ``R``
+    evaluated on a grid ``1 / upsample`` px fine (Guizar-Sicairos et al. 2008), then a parabola."""
+    H, W = R.shape
+    n = 2 * int(np.ceil(1.5 * upsample)) + 1
+    offs = (np.arange(n) - n // 2) / upsample
+    ys, xs = y0 + offs, x0 + offs
+    Ey = np.exp(2j * np.pi * np.outer(ys, np.fft.fftfreq(H)))
+    Ex = np.exp(2j * np.pi * np.outer(np.fft.fftfreq(W), xs))
+    # einsum, not @: these products are small, and BLAS threads cost ten times more on a busy machine
+    c = np.real(np.einsum("nh,hm->nm", Ey, np.einsum("hw,wm->hm", R, Ex)))
+    j, i = np.unravel_index(int(np.argmax(c)), c.shape)
+    return (
+        float(ys[j]) + _parabola(c[:, i], int(j)) / upsample,
+        float(xs[i]) + _parabola(c[j, :], int(i)) / upsample,
+    )
+
+
+def _integer_peak(R: NDArray[Any]) -> tuple[int, int, float]:
+    """Signed integer shift (dy, dx) of the correlation peak and its peak-to-sidelobe ratio."""
+    c = np.real(np.fft.ifft2(R))
+    H, W = c.shape
+    iy, ix = np.unravel_index(int(np.argmax(c)), c.shape)
+    side = np.ones(c.shape, dtype=bool)
+    ry = np.arange(-min(_PSR_EXCLUDE_PX, H // 4), min(_PSR_EXCLUDE_PX, H // 4) + 1)
+    rx = np.arange(-min(_PSR_EXCLUDE_PX, W // 4), min(_PSR_EXCLUDE_PX, W // 4) + 1)
+    side[np.ix_((iy + ry) % H, (ix + rx) % W)] = False
+    rest = c[side]
+    sd = float(rest.std())
+    psr = (float(c[iy, ix]) - float(rest.mean())) / sd if sd > 0 else 0.0
+    return (int(iy) if iy <= H // 2 else int(iy) - H), (int(ix) if ix <= W // 2 else int(ix) - W), psr
+
+
+def _pair_shift(
+    a: FloatArray,
+    b: FloatArray,
+    valid_a: NDArray[np.bool_],
+    valid_b: NDArray[np.bool_],
+    window: FloatArray,
+    *,
+    upsample: int,
+    regularization: float,
+    refine: int,
+    min_valid: float,
+    min_psr: float,
+    taper_px: float,
+) -> tuple[float, float]:
+    """(dx, dy) of frame ``b`` against frame ``a``; NaN where too little is valid or the peak is weak."""
+    nan = (float("nan"), float("nan"))
+    joint = valid_a & valid_b
+    if joint.mean() < min_valid:
+        return nan
+    R = _cross_power(a, b, _weight(joint, window, taper_px), regularization)
+    if R is None:
+        return nan
+    iy, ix, psr = _integer_peak(R)
+    if not psr >= min_psr:
+        return nan
+    dy, dx = _upsampled_peak(R, iy, ix, upsample)
+    # The window stays put while the image moves under it, which pulls the peak toward zero shift.
+    # Warping b back by the estimate and measuring the residual removes that bias.
+    for _ in range(refine):
+        if dy == 0.0 and dx == 0.0:
+            break
+        bw = ndimage.shift(b, (-dy, -dx), order=3, mode="nearest")
+        vw = ndimage.shift(valid_b.astype(np.float64), (-dy, -dx), order=1, mode="constant", cval=0.0) > 0.999
+        joint = valid_a & vw
+        if joint.mean() < min_valid:
+            return nan
+        Rw = _cross_power(a, bw, _weight(joint, window, taper_px), regularization)
+        if Rw is None:
+            break
+        ry, rx, _ = _integer_peak(Rw)
+        ddy, ddx = _upsampled_peak(Rw, ry, rx, upsample)
+        dy, dx = dy + ddy, dx + ddx
+        if max(abs(ddy), abs(ddx)) < _CONVERGED_PX:
+            break
+    return dx, dy
+
+
+def global_motion(
+    frames: Recording | NDArray[Any],
+    *,
+    mask: NDArray[np.bool_] | None = None,
+    window: MotionWindow = "hann",
+    upsample: int = 20,
+    regularization: float = 1.0,
+    refine: int = 2,
+    min_valid: float = 0.1,
+    min_psr: float = 12.0,
+    taper_px: float = 4.0,
+) -> FloatArray:
+    """Frame-to-frame global image shift, measured on the images by windowed phase correlation.
+
+    For each pair of consecutive frames: invalid pixels (``mask`` False in either frame) are left
+    out, the window is multiplied by a taper that fades from those pixels over ``taper_px``, both
+    frames are mean-removed and weighted, and the peak of the inverse transform of their normalised
+    cross-power spectrum gives the integer shift. A DFT upsampled ``upsample`` times about that peak
+    and a parabola through its top give the sub-pixel shift; ``refine`` times, the second frame is
+    warped back by the estimate (cubic spline) and the residual shift added, which removes the bias
+    a fixed window puts on a moving image.
+
+    Convention: ``dx`` is positive when the image content moves right (toward higher column
+    indices) from frame ``k`` to ``k + 1``, ``dy`` when it moves down (toward higher row indices):
+    frame ``k + 1`` at ``(y, x)`` shows what frame ``k`` showed at ``(y - dy, x - dx)``. A yaw
+    to the left (positive ``w_z``) therefore gives a positive ``dx``, about
+    ``w_z / fps / camera.ifov_x_rad``. Units are pixels of the frame grid per frame: ``dy``
+    counts kept rows, so on the thesis board (every 4th sensor row kept) one unit of ``dy`` is
+    four sensor rows.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (T, H, W), or Recording
+        At least 2 frames of at least 8 x 8 pixels; a Recording's ``frames`` and ``mask``.
+    mask : ndarray of bool, shape (T, H, W), optional
+        False where a pixel holds no measurement; by default the Recording's, or all valid.
+    window : "hann" or "none"
+        Apodisation; "none" is only sensible for periodic images.
+    upsample : int
+        Sub-pixel grid of the peak search, in steps per pixel (the parabola refines further).
+    regularization : float
+        The cross-power spectrum ``X`` is divided by ``|X| + regularization * mean|X|``. 0 gives
+        pure phase correlation, which is exact on noise-free broadband images but lets noise in
+        the weak high frequencies of smooth images scatter the peak (errors of 0.3 to 1.5 px on a
+        30 x 152 texture smoothed over 2 to 3 px, against under 0.05 px at the default).
+    refine : int
+        Maximum number of warp-and-remeasure steps (0: none).
+    min_valid : float
+        Smallest fraction of pixels valid in both frames of a pair; below it the pair is NaN.
+    min_psr : float
+        Smallest peak-to-sidelobe ratio of the correlation surface (peak minus the sidelobes'
+        mean, over their standard deviation, with up to 4 px about the peak left out). Measured:
+        unrelated frames of noise or smooth texture stay under 9 on 30 x 152 and 120 x 160
+        images (300 pairs each), consecutive frames of the simulator's looming, translation and
+        bar2d runs on the thesis board score 19 to 55, shifted textures 30 to several hundred.
+        Images only 16 px on a side let unrelated smooth frames reach 16: raise it there.
+    taper_px : float
+        Width of the fade from invalid pixels.
+
+    Returns
+    -------
+    shifts : ndarray, shape (T-1, 2)
+        ``(dx, dy)`` in pixels per frame for each pair. NaN (both) where fewer than
+        ``min_valid`` of the pixels are valid in both frames, where a frame has no contrast, or
+        where the peak is not significant: never a plausible number in their place.
+
+    Raises
+    ------
+    ShapeError
+        ``frames`` is not 3-D or smaller than 8 x 8, ``mask`` is not boolean of the frames' shape,
+        or a tuning value is out of range.
+    NonFiniteError
+        ``frames`` holds NaN or infinity (mask the pixels instead).
+    EmptyRecordingError
+        Fewer than 2 frames.
+    MethodError
+        An unknown ``window``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import ndimage
+    >>> from halteres.analysis import global_motion
+    >>> img = ndimage.gaussian_filter(np.random.default_rng(0).normal(size=(80, 100)), 1.5)
+    >>> frames = np.stack([img, ndimage.shift(img, (0.5, -1.25), mode="wrap")])
+    >>> np.round(global_motion(frames), 2)
+    array([[-1.25,  0.5 ]])
+    """
+    arr, valid = _motion_inputs(frames, mask)
+    check_choice("window", window, MOTION_WINDOWS)
+    if isinstance(upsample, bool) or int(upsample) != upsample or upsample < 1:
+        raise ShapeError(f"upsample must be a positive integer; got {upsample!r}")
+    if isinstance(refine, bool) or int(refine) != refine or refine < 0:
+        raise ShapeError(f"refine must be a non-negative integer; got {refine!r}")
+    regularization = check_positive("regularization", regularization, allow_zero=True)
+    min_psr = check_positive("min_psr", min_psr, allow_zero=True)
+    taper_px = check_positive("taper_px", taper_px)
+    min_valid = check_positive("min_valid", min_valid, allow_zero=True)
+    if min_valid > 1:
+        raise ShapeError(f"min_valid must lie in 0..1; got {min_valid!r}")
+    T, H, W = arr.shape
+    win = np.outer(np.hanning(H), np.hanning(W)) if window == "hann" else np.ones((H, W))
+    filled = np.stack([_fill_invalid(arr[k], valid[k]) for k in range(T)])
+    out = np.empty((T - 1, 2))
+    for k in range(T - 1):
+        out[k] = _pair_shift(
+            filled[k],
+            filled[k + 1],
+            valid[k],
+            valid[k + 1],
+            win,
+            upsample=int(upsample),
+            regularization=regularization,
+            refine=int(refine),
+            min_valid=min_valid,
+            min_psr=min_psr,
+            taper_px=taper_px,
+        )
+    return out
+
+
+def global_motion_rms(shifts: FloatArray) -> tuple[float, float]:
+    """RMS of the global shifts about zero, per axis, ignoring NaN pairs.
+
+    Parameters
+    ----------
+    shifts : ndarray, shape (P, 2)
+        ``(dx, dy)`` per pair, as :func:`global_motion` returns.
+
+    Returns
+    -------
+    rms_x, rms_y : float
+        In pixels per frame; NaN for an axis without a finite value.
+    """
+    s = as_array("shifts", shifts, ndim=2)
+    check_shape("shifts", s, (None, 2))
+    out = []
+    for j in range(2):
+        v = s[np.isfinite(s[:, j]), j]
+        out.append(float(np.sqrt(np.mean(v * v))) if v.size else float("nan"))
+    return out[0], out[1]
+
+
+def _ratio(num: float, den: float) -> float:
+    if np.isnan(num) or np.isnan(den):
+        return float("nan")
+    if den == 0:
+        return float("nan") if num == 0 else float("inf")
+    return num / den
+
+
+@dataclass(frozen=True)
+class MotionReduction:
+    """RMS global image motion before and after a correction (e.g. derotation), per axis.
+
+    Attributes
+    ----------
+    rms_before_px, rms_after_px : (float, float)
+        ``(x, y)`` RMS shift in pixels per frame, over the pairs finite in both inputs.
+    n_pairs : int
+        How many pairs that was.
+    """
+
+    rms_before_px: tuple[float, float]
+    rms_after_px: tuple[float, float]
+    n_pairs: int
+
+    @property
+    def ratio(self) -> tuple[float, float]:
+        """RMS before over RMS after, per axis (inf when nothing is left)."""
+        return (
+            _ratio(self.rms_before_px[0], self.rms_after_px[0]),
+            _ratio(self.rms_before_px[1], self.rms_after_px[1]),
+        )
+
+    @property
+    def removed(self) -> tuple[float, float]:
+        """Fraction of the RMS motion removed, ``1 - after / before``, per axis (negative if it grew)."""
+        return (
+            1.0 - _ratio(self.rms_after_px[0], self.rms_before_px[0]),
+            1.0 - _ratio(self.rms_after_px[1], self.rms_before_px[1]),
+        )
+
+    @property
+    def removed_total(self) -> float:
+        """Fraction of the RMS shift magnitude ``sqrt(rms_x**2 + rms_y**2)`` removed."""
+        return 1.0 - _ratio(float(np.hypot(*self.rms_after_px)), float(np.hypot(*self.rms_before_px)))
+
+
+def motion_reduction(before: FloatArray, after: FloatArray) -> MotionReduction:
+    """Compare the global motion of the same frame pairs before and after a correction.
+
+    Only pairs finite in both ``before`` and ``after`` count, so a pair that could be measured
+    on one side only does not tilt the comparison.
+
+    Parameters
+    ----------
+    before, after : ndarray, shape (P, 2)
+        :func:`global_motion` of the raw and of the corrected frames.
+
+    Returns
+    -------
+    MotionReduction
+        ``removed_total`` is what "derotation removed X% of the global image motion" reports.
+    """
+    b = as_array("before", before, ndim=2)
+    a = as_array("after", after, ndim=2)
+    check_shape("before", b, (None, 2))
+    check_shape("after", a, (b.shape[0], 2))
+    keep = np.isfinite(b).all(axis=1) & np.isfinite(a).all(axis=1)
+    return MotionReduction(
+        rms_before_px=global_motion_rms(b[keep]),
+        rms_after_px=global_motion_rms(a[keep]),
+        n_pairs=int(keep.sum()),
+    )
