@@ -1,10 +1,8 @@
-"""The data model: :class:`Camera`, :class:`Pose`, :class:`Truth` and :class:`Recording`.
+"""The data model: :class:`Recording` (frames, row times, gyro, camera), :class:`Pose` and :class:`Truth`.
 
-Convention: the camera frame has x forward along the optical axis (roll), y to the left (pitch)
-and z up (yaw), right-handed. In the image the column index grows to the right and the row index
-grows downward. A pixel at column ``c`` of a kept row recorded from sensor row ``s`` looks along
-``(1, -(c - cx) * ifov_x_rad, -(s - cy) * ifov_y_rad)`` (pinhole), so a positive yaw (turning left)
-moves the scene to the right in the image and a positive pitch (nose down) moves it up.
+The camera model lives in :mod:`halteres.camera` and the flow-sensor log in
+:mod:`halteres.flowsensor`; both are re-exported here (``from halteres.recording import Camera``).
+The axis and image conventions are stated once, in :mod:`halteres.camera`.
 """
 
 from __future__ import annotations
@@ -17,7 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._validate import as_array, check_finite, check_increasing, check_shape
+from .camera import Camera
 from .errors import EmptyRecordingError, ShapeError
+from .flowsensor import FlowSensorLog
 
 __all__ = ["Camera", "FlowSensorLog", "Pose", "Recording", "Truth"]
 
@@ -26,109 +26,6 @@ FloatArray = NDArray[np.float64]
 
 def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
-
-
-@dataclass(frozen=True, eq=False)
-class Camera:
-    """Geometry of the kept pixels.
-
-    Parameters
-    ----------
-    width, height : int
-        Pixels per kept row and number of kept rows.
-    ifov_x_rad, ifov_y_rad : float
-        Angular size of one pixel along a row and of one *sensor* row at the image centre.
-    sensor_rows : ndarray, shape (height,)
-        Physical sensor row of each kept row, strictly increasing (thesis board: 0, 4, ..., 116).
-    cx : float
-        Principal point along a row, in pixels of the kept row (column 0 is the first kept column).
-    cy : float
-        Principal point in sensor rows.
-    R_cam_gyro : ndarray, shape (3, 3)
-        Rotation taking gyro axes to camera axes.
-    """
-
-    width: int
-    height: int
-    ifov_x_rad: float
-    ifov_y_rad: float
-    sensor_rows: FloatArray
-    cx: float
-    cy: float
-    R_cam_gyro: FloatArray = field(default_factory=lambda: np.eye(3))
-
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 2:
-                raise ShapeError(f"Camera.{name} must be an integer of at least 2; got {value!r}")
-            _set(self, name, int(value))
-        for name in ("ifov_x_rad", "ifov_y_rad", "cx", "cy"):
-            value = float(getattr(self, name))
-            if not np.isfinite(value):
-                raise ShapeError(f"Camera.{name} must be finite; got {value!r}")
-            _set(self, name, value)
-        for name in ("ifov_x_rad", "ifov_y_rad"):
-            if not 0 < getattr(self, name) < 1:
-                raise ShapeError(f"Camera.{name} must lie in (0, 1) rad; got {getattr(self, name)!r}")
-        rows = as_array("Camera.sensor_rows", self.sensor_rows, ndim=1)
-        check_shape("Camera.sensor_rows", rows, (self.height,))
-        check_finite("Camera.sensor_rows", rows)
-        check_increasing("Camera.sensor_rows", rows)
-        rows.setflags(write=False)
-        _set(self, "sensor_rows", rows)
-        R = as_array("Camera.R_cam_gyro", self.R_cam_gyro, ndim=2)
-        check_shape("Camera.R_cam_gyro", R, (3, 3))
-        check_finite("Camera.R_cam_gyro", R)
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise ShapeError(f"Camera.R_cam_gyro must be a rotation matrix; got {R.tolist()}")
-        R.setflags(write=False)
-        _set(self, "R_cam_gyro", R)
-
-    @classmethod
-    def thesis_board(cls) -> Camera:
-        """The thesis's OV7660 board: 152 x 30 kept pixels of a 160 x 120 sensor, every 4th row."""
-        return cls(
-            width=152,
-            height=30,
-            ifov_x_rad=0.005192,
-            ifov_y_rad=0.004765,
-            sensor_rows=np.arange(0.0, 120.0, 4.0),
-            cx=75.5,
-            cy=59.5,
-        )
-
-    def rays(self, cols: FloatArray, srows: FloatArray) -> FloatArray:
-        """Unnormalised viewing directions, shape ``cols.shape + (3,)``, of pixel positions.
-
-        ``cols`` are kept-row columns and ``srows`` sensor rows (broadcast together).
-        """
-        cols, srows = np.broadcast_arrays(np.asarray(cols, float), np.asarray(srows, float))
-        out = np.empty((*cols.shape, 3))
-        out[..., 0] = 1.0
-        out[..., 1] = -(cols - self.cx) * self.ifov_x_rad
-        out[..., 2] = -(srows - self.cy) * self.ifov_y_rad
-        return out
-
-    def project(self, d: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """Pixel position (column, sensor row) of directions ``d``, shape (..., 3).
-
-        Returns the column, the sensor row, and whether the direction lies in front of the camera.
-        """
-        return self.project_xyz(d[..., 0], d[..., 1], d[..., 2])
-
-    def project_xyz(
-        self, x: FloatArray, y: FloatArray, z: FloatArray
-    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """:meth:`project` with the direction given as its three components (broadcast)."""
-        front = x > 1e-12
-        xs = np.where(front, x, 1.0)
-        cols = self.cx - y / xs / self.ifov_x_rad
-        srows = self.cy - z / xs / self.ifov_y_rad
-        return cols, srows, front
-
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,66 +210,3 @@ class Recording:
     def require_frames(self, n: int, what: str) -> None:
         if self.n_frames < n:
             raise EmptyRecordingError(f"{what} needs at least {n} frames; the recording has {self.n_frames}")
-
-
-@dataclass(frozen=True, eq=False)
-class FlowSensorLog:
-    """An optical-flow sensor's log (PX4Flow-style): integrated flow and gyro per interval, plus
-    the vehicle's gyro. All vectors in body axes x forward, y left, z up.
-
-    Convention: a right-handed rotation about a body axis produces positive flow about that
-    axis (PX4's ``sensor_optical_flow`` rule), so for a pure rotation ``flow_rad == delta_angle_rad``
-    on a perfectly scaled sensor.
-
-    Attributes
-    ----------
-    gyro_time_s : ndarray, shape (N,)
-    gyro_rad_s : ndarray, shape (N, 3)
-        The vehicle's gyro.
-    flow_time_s : ndarray, shape (M,)
-        End of each integration interval.
-    integration_s : ndarray, shape (M,)
-        Length of each interval.
-    flow_rad : ndarray, shape (M, 2)
-        Flow integrated over the interval about body x and y.
-    delta_angle_rad : ndarray, shape (M, 3)
-        The sensor's own gyro integrated over the interval (NaN where the sensor has none).
-    quality : ndarray, shape (M,)
-        0 (bad) .. 255 (best).
-    meta : dict
-    """
-
-    gyro_time_s: FloatArray
-    gyro_rad_s: FloatArray
-    flow_time_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    integration_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    flow_rad: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
-    delta_angle_rad: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
-    quality: FloatArray = field(default_factory=lambda: np.zeros(0))
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        gt = as_array("gyro_time_s", self.gyro_time_s, ndim=1)
-        g = as_array("gyro_rad_s", self.gyro_rad_s, ndim=2)
-        check_shape("gyro_rad_s", g, (gt.size, 3))
-        check_finite("gyro_time_s", gt)
-        check_finite("gyro_rad_s", g)
-        check_increasing("gyro_time_s", gt)
-        ft = as_array("flow_time_s", self.flow_time_s, ndim=1)
-        M = ft.size
-        arrays = {
-            "integration_s": (as_array("integration_s", self.integration_s, ndim=1), (M,)),
-            "flow_rad": (as_array("flow_rad", self.flow_rad, ndim=2), (M, 2)),
-            "delta_angle_rad": (as_array("delta_angle_rad", self.delta_angle_rad, ndim=2), (M, 3)),
-            "quality": (as_array("quality", self.quality, ndim=1), (M,)),
-        }
-        check_finite("flow_time_s", ft)
-        check_increasing("flow_time_s", ft)
-        for name, (arr, shape) in arrays.items():
-            check_shape(name, arr, shape)
-            if name != "delta_angle_rad":
-                check_finite(name, arr)
-            _set(self, name, arr)
-        _set(self, "gyro_time_s", gt)
-        _set(self, "gyro_rad_s", g)
-        _set(self, "flow_time_s", ft)
