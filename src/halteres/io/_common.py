@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
@@ -11,7 +13,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import FormatError, MethodError, ShapeError, TimestampError
+from ..errors import FormatError, HalteresError, MethodError, ShapeError, TimestampError
 from ..recording import Camera
 
 FloatArray = NDArray[np.float64]
@@ -92,21 +94,114 @@ def unwrap_u32(ticks: NDArray[np.integer], name: str, *, max_step: int = 1 << 31
 
 
 def publish(tmp: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
-    """Give a finished temporary file the usual permissions (mkstemp makes it 0600) and rename it."""
+    """Give a finished temporary file the usual permissions (mkstemp makes it 0600), flush it to
+    disk, rename it into place and flush the folder (so a power cut leaves the old file or the new)."""
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
     os.replace(tmp, path)
+    with contextlib.suppress(OSError):  # not every file system lets a folder be opened (Windows)
+        dfd = os.open(Path(path).parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+_STALE_S = 60.0  # a temporary file without a live writer, untouched this long, is a leftover
+
+
+def _temp_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+def clean_stale_temps(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files that killed writes to ``path`` left behind; return them.
+
+    Temporary names are ``.NAME.PID.XXXX.tmp``: one is removed when process ``PID`` is gone (on
+    this machine), or, for names without a PID (older halteres), when untouched for a minute.
+    """
+    path = Path(path)
+    folder = path.parent
+    prefix = _temp_prefix(path)
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    now = time.time()
+    for entry in entries:
+        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+            continue
+        middle = entry.name[len(prefix) : -len(".tmp")]
+        pid_text = middle.split(".", 1)[0]
+        try:
+            if "." in middle and pid_text.isdigit():
+                pid = int(pid_text)
+                if pid == os.getpid() or _alive(pid):
+                    continue
+            elif now - entry.stat(follow_symlinks=False).st_mtime < _STALE_S:
+                continue
+            if not entry.is_file(follow_symlinks=False):
+                continue
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+        except OSError:
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # someone else's live process (or a platform without signals): keep its file
+    return True
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file next to ``path`` and rename it into place."""
+    """Call ``write(tmp)`` on a temporary file next to ``path`` and rename it into place.
+
+    Leftovers of killed writes to the same path are removed first (:func:`clean_stale_temps`);
+    the file is flushed to disk before the rename. Errors name ``path``, never the temporary file:
+    an :class:`OSError` comes back as one with the same ``errno`` and ``path`` in its message.
+
+    Raises
+    ------
+    FormatError
+        ``path`` is a folder, or its folder does not exist.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    if path.is_dir():
+        raise FormatError(f"output {str(path)!r} is a folder; give a file name")
+    folder = path.parent
+    if not folder.is_dir():
+        raise FormatError(f"output {str(path)!r}: its folder {str(folder)!r} does not exist")
+    clean_stale_temps(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f"{_temp_prefix(path)}{os.getpid()}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot write {str(path)!r}: {exc.strerror}") from exc
     os.close(fd)
     try:
         write(Path(tmp))
         publish(tmp, path)
+    except HalteresError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if tmp in str(exc):
+            raise type(exc)(str(exc).replace(tmp, str(path))) from exc
+        raise
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        reason = exc.strerror or str(exc).replace(tmp, str(path))
+        raise OSError(exc.errno, f"cannot write {str(path)!r}: {reason}") from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

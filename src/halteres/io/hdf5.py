@@ -1,7 +1,9 @@
 """The canonical file: one recording per HDF5 file, schema ``halteres.recording`` version 1.
 
 The layout is written down in ``docs/format.md``. Writes are atomic: the file is written under a
-temporary name in the target folder and renamed into place only when complete.
+temporary name in the target folder and renamed into place only when complete. Reads treat the
+file as untrusted: :mod:`._h5guard` checks its structure first (in a child process with a time
+limit), and :mod:`._h5read` reads it.
 """
 
 from __future__ import annotations
@@ -18,8 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
-from ..recording import Camera, FlowSensorLog, Pose, Recording, Truth
+from ..recording import Camera, FlowSensorLog, Pose, Recording
+from . import _h5guard
 from ._common import atomic_write
+from ._h5guard import check_file, h5_errors
+from ._h5read import dataset, read, read_meta, read_recording
 
 if TYPE_CHECKING:
     from ._source import Source
@@ -170,8 +175,9 @@ def save_source(
 
 def n_frames(path: str | os.PathLike[str]) -> int:
     """Number of frames in a recording file, without reading them."""
-    with _check_file(Path(path)) as f:
-        return int(f["frames"].shape[0])
+    p = Path(path)
+    with _check_file(p)[0] as f:
+        return int(dataset(f, "frames", p).shape[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,38 +196,44 @@ class Header:
     has_mask: bool
 
 
+def _frame_shape(f: h5py.File, path: Path) -> tuple[int, int, int]:
+    shape = dataset(f, "frames", path).shape
+    if shape is None or len(shape) != 3:
+        raise FormatError(f"file {str(path)!r}: frames must have shape (T, H, W); got {shape}")
+    return int(shape[0]), int(shape[1]), int(shape[2])
+
+
 def load_header(path: str | os.PathLike[str]) -> Header:
     """Everything but the frames (and the truth's contents), without reading the frames."""
-    with _check_file(Path(path)) as f:
-        try:
-            head = _read_recording(f, frames=slice(0, 1), with_truth=False)
-            return Header(
-                n_frames=int(f["frames"].shape[0]),
-                shape=(int(f["frames"].shape[1]), int(f["frames"].shape[2])),
-                row_time_s=f["row_time_s"][()],
-                gyro_time_s=head.gyro_time_s,
-                gyro_rad_s=head.gyro_rad_s,
-                camera=head.camera,
-                meta=head.meta,
-                pose=head.pose,
-                has_truth="truth" in f,
-                has_mask="mask" in f,
-            )
-        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
-            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
+    p = Path(path)
+    f, sizes = _check_file(p)
+    with f:
+        _check_memory(p, sizes, frames_fraction=0.0)
+        T, H, W = _frame_shape(f, p)
+        head = read_recording(f, p, frames=slice(0, 1), with_truth=False)
+        with h5_errors(p):
+            names = set(f)
+        return Header(
+            n_frames=T,
+            shape=(H, W),
+            row_time_s=read(f, "row_time_s", p),
+            gyro_time_s=head.gyro_time_s,
+            gyro_rad_s=head.gyro_rad_s,
+            camera=head.camera,
+            meta=head.meta,
+            pose=head.pose,
+            has_truth="truth" in names,
+            has_mask="mask" in names,
+        )
 
 
 def file_schema(path: str | os.PathLike[str]) -> str:
     """The ``schema`` attribute of a halteres HDF5 file (recording or flow log)."""
     p = Path(path)
-    if not p.is_file():
-        raise FormatError(f"path {str(p)!r} is not a file")
-    try:
-        with h5py.File(p, "r") as f:
-            schema = f.attrs.get("schema")
-    except OSError as exc:
-        raise FormatError(f"path {str(p)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
-    return schema.decode() if isinstance(schema, bytes) else str(schema)
+    f, _ = _check_file(p, schema=None)
+    with f, h5_errors(p):
+        schema = f.attrs.get("schema")
+    return schema.decode(errors="replace") if isinstance(schema, bytes) else str(schema)
 
 
 def save_flowlog(log: FlowSensorLog, path: str | os.PathLike[str]) -> Path:
@@ -240,12 +252,16 @@ def save_flowlog(log: FlowSensorLog, path: str | os.PathLike[str]) -> Path:
 
 def load_flowlog(path: str | os.PathLike[str]) -> FlowSensorLog:
     """Read a file written by :func:`save_flowlog`."""
-    with _check_file(Path(path), schema=FLOWLOG_SCHEMA) as f:
-        try:
-            kw = {name: f[name][()] for name in _FLOWLOG_FIELDS}
-            return FlowSensorLog(**kw, meta=json.loads(f.attrs.get("meta", "{}")))
-        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
-            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
+    p = Path(path)
+    f, sizes = _check_file(p, schema=FLOWLOG_SCHEMA)
+    with f:
+        _check_memory(p, sizes, frames_fraction=1.0)
+        kw = {name: read(f, name, p) for name in _FLOWLOG_FIELDS}
+        meta = read_meta(f, p)
+    try:
+        return FlowSensorLog(**kw, meta=meta)
+    except HalteresError as exc:
+        raise type(exc)(f"file {str(p)!r}: {exc}") from exc
 
 
 def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Recording]:
@@ -253,101 +269,103 @@ def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Rec
 
     Every consecutive frame pair lies in exactly one piece, so per-pair results (EMD flow,
     derotation with the ``pair`` reference) concatenate to those of the whole recording. Each
-    piece carries the whole gyro and no truth.
+    piece carries the whole gyro and no truth. The file is checked like :func:`load`'s.
     """
-    f = _check_file(Path(path))
-    with f as g:
-        head = _read_recording(g, frames=slice(0, 1), with_truth=False)
-        T = int(g["frames"].shape[0])
+    p = Path(path)
+    f, sizes = _check_file(p)
+    with f:
+        T, _, _ = _frame_shape(f, p)
         step = max(1, int(chunk))
+        _check_memory(p, sizes, frames_fraction=min(1.0, (step + 1) / max(T, 1)))
+        head = read_recording(f, p, frames=slice(0, 1), with_truth=False)
+        with h5_errors(p):
+            has_mask = "mask" in f
         for a in range(0, max(T - 1, 1), step):
             b = min(T, a + step + 1)
-            yield head.replace(
-                frames=g["frames"][a:b],
-                row_time_s=g["row_time_s"][a:b],
-                mask=g["mask"][a:b] if "mask" in g else None,
-            )
+            sel = slice(a, b)
+            try:
+                piece = head.replace(
+                    frames=read(f, "frames", p, sel),
+                    row_time_s=read(f, "row_time_s", p, sel),
+                    mask=read(f, "mask", p, sel) if has_mask else None,
+                )
+            except FormatError:
+                raise
+            except HalteresError as exc:
+                raise type(exc)(f"file {str(p)!r}, frames {a}..{b - 1}: {exc}") from exc
+            yield piece
 
 
-def _check_file(path: Path, *, schema: str = SCHEMA) -> h5py.File:
+def _check_file(path: Path, *, schema: str | None = SCHEMA) -> tuple[h5py.File, dict[str, int]]:
+    """Open ``path`` after its structure check (:func:`~._h5guard.check_file`); check the schema.
+
+    Returns the open file and each dataset's declared size in bytes.
+    """
     if not path.is_file():
         raise FormatError(f"path {str(path)!r} is not a file")
-    try:
+    with open(path, "rb") as fh:
+        sig = fh.read(8)
+    if sig != b"\x89HDF\r\n\x1a\n":  # a file with a user block keeps the signature at 512, 1024, ...
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            found = False
+            at = 512
+            while at + 8 <= size and not found:
+                fh.seek(at)
+                found = fh.read(8) == b"\x89HDF\r\n\x1a\n"
+                at *= 2
+        if not found:
+            raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (no HDF5 signature)")
+    sizes = check_file(path)
+    with h5_errors(path, "is not a readable HDF5 file (truncated?)"):
         f = h5py.File(path, "r")
-    except OSError as exc:
-        raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (truncated?): {exc}") from exc
-    want = schema
-    got = f.attrs.get("schema")
-    if isinstance(got, bytes):
-        got = got.decode()
-    if got != want:
+    try:
+        if schema is not None:
+            with h5_errors(path):
+                got = f.attrs.get("schema")
+                version = f.attrs.get("version")
+            if isinstance(got, bytes):
+                got = got.decode(errors="replace")
+            if got != schema:
+                raise FormatError(f"file {str(path)!r} has schema {got!r}, expected {schema!r}")
+            if isinstance(version, np.generic):
+                version = version.item()
+            if not isinstance(version, int) or version > VERSION or version < 1:
+                raise FormatError(
+                    f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}"
+                )
+    except BaseException:
         f.close()
-        raise FormatError(f"file {str(path)!r} has schema {got!r}, expected {want!r}")
-    version = f.attrs.get("version")
-    if isinstance(version, np.generic):
-        version = version.item()
-    if not isinstance(version, int) or version > VERSION or version < 1:
-        f.close()
-        raise FormatError(f"file {str(path)!r} has schema version {version!r}; this halteres reads 1..{VERSION}")
-    return f
+        raise
+    return f, sizes
+
+
+def _check_memory(path: Path, sizes: dict[str, int], *, frames_fraction: float) -> None:
+    """Refuse a read that would allocate more than :data:`~._h5guard.MAX_READ_BYTES`."""
+    big = ("/frames", "/mask")
+    need = sum(v * (frames_fraction if k in big else 1.0) for k, v in sizes.items())
+    if need > _h5guard.MAX_READ_BYTES:
+        raise FormatError(
+            f"file {str(path)!r} would need {need / 2**30:.1f} GiB to read, over the limit of "
+            f"{_h5guard.MAX_READ_BYTES / 2**30:.1f} GiB (halteres.io._h5guard.MAX_READ_BYTES); "
+            "read it in pieces with iter_pairs"
+        )
 
 
 def load(path: str | os.PathLike[str]) -> Recording:
     """Read a recording written by :func:`save`.
 
+    The file is treated as untrusted: see :mod:`halteres.io._h5guard` for what is refused.
+
     Raises
     ------
     FormatError
-        The file is missing, truncated, not HDF5, not a halteres recording, or of a newer version.
+        The file is missing, truncated, not HDF5, not a halteres recording, of a newer version,
+        damaged, or refused by the structure check (links out of the file, virtual or external
+        storage, unknown filters, sizes the file cannot hold, over the memory limit).
     """
-    path = Path(path)
-    with _check_file(path) as f:
-        try:
-            return _read_recording(f)
-        except (KeyError, OSError, TypeError, json.JSONDecodeError) as exc:
-            raise FormatError(f"file {str(path)!r} is damaged or incomplete: {exc}") from exc
-
-
-def _read_recording(g: h5py.Group, *, frames: slice | None = None, with_truth: bool = True) -> Recording:
-    cam = g["camera"]
-    camera = Camera(
-        width=int(cam.attrs["width"]),
-        height=int(cam.attrs["height"]),
-        ifov_x_rad=float(cam.attrs["ifov_x_rad"]),
-        ifov_y_rad=float(cam.attrs["ifov_y_rad"]),
-        sensor_rows=cam["sensor_rows"][()],
-        cx=float(cam.attrs["cx"]),
-        cy=float(cam.attrs["cy"]),
-        R_cam_gyro=cam["R_cam_gyro"][()],
-    )
-    pose = None
-    if "pose" in g:
-        p = g["pose"]
-        pose = Pose(p["time_s"][()], p["position_m"][()], p["orientation_wxyz"][()])
-    truth = None
-    if with_truth and "truth" in g:
-        tr = g["truth"]
-        kw: dict[str, Any] = {}
-        for name in ("gyro_rad_s", "bias_rad_s", "bias_mean_rad_s"):
-            if name in tr:
-                kw[name] = tr[name][()]
-        for name in ("time_offset_s", "scale"):
-            if name in tr.attrs:
-                kw[name] = float(tr.attrs[name])
-        kw["extra"] = {k: v[()] for k, v in tr["extra"].items()} if "extra" in tr else {}
-        if "smooth" in tr:
-            kw["smooth"] = _read_recording(tr["smooth"])
-        truth = Truth(**kw)
-    meta_raw = g.attrs.get("meta", "{}")
-    sel = slice(None) if frames is None else frames
-    return Recording(
-        frames=g["frames"][sel],
-        row_time_s=g["row_time_s"][sel],
-        gyro_time_s=g["gyro"]["time_s"][()],
-        gyro_rad_s=g["gyro"]["rate_rad_s"][()],
-        camera=camera,
-        pose=pose,
-        truth=truth,
-        meta=json.loads(meta_raw),
-        mask=g["mask"][sel] if "mask" in g else None,
-    )
+    p = Path(path)
+    f, sizes = _check_file(p)
+    with f:
+        _check_memory(p, sizes, frames_fraction=1.0)
+        return read_recording(f, p)
