@@ -184,3 +184,44 @@ def test_row_times_are_nominal_only_with_a_readout(tmp_path):
     folder, _ = make_folder(tmp_path)
     assert read(folder, readout_s=0.02).meta["row_times"] == "nominal"  # a figure given: calibrate fits it
     assert "row_times" not in read(folder).meta  # a global shutter, as declared
+
+
+def test_sixteen_bit_png_folder_is_scaled_not_saturated(tmp_path):
+    # 16-bit grey PNGs written by PIL with values spread over 0..65535; the expected frames are the
+    # stored values / 257 (65535 -> 255: the 8-bit scale the algorithms assume), independent of our decoder.
+    folder, _ = make_folder(tmp_path)
+    rng = np.random.default_rng(1)
+    values = rng.integers(0, 65536, size=(6, 40, 60), dtype=np.uint16)
+    values[0, 0, :2] = (0, 65535)
+    for k in range(6):
+        Image.fromarray(values[k]).save(folder / "img" / f"frame_{k + 10:04d}.png")
+    with Image.open(folder / "img" / "frame_0010.png") as im:
+        assert im.mode.startswith("I")  # the file really holds 16 bits
+    rec = read(folder)
+    np.testing.assert_allclose(rec.frames, values.astype(np.float64) / 257.0, rtol=0, atol=1e-4)
+    assert rec.frames[0, 0, 0] == 0.0 and rec.frames[0, 0, 1] == pytest.approx(255.0)
+    assert (rec.frames >= 254.5).mean() < 0.01  # not saturated (the 8-bit conversion clipped 99.6%)
+
+
+def test_damaged_header_and_tiny_resize_are_our_errors(tmp_path):
+    import struct
+    import zlib
+
+    folder, _ = make_folder(tmp_path)
+    body = b"\x00" * 5  # an IHDR chunk of 5 bytes instead of 13: PIL raises ValueError "Truncated IHDR"
+    png = b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 5) + b"IHDR" + body + struct.pack(">I", zlib.crc32(b"IHDR" + body))
+    (folder / "img" / "frame_0013.png").write_bytes(png)
+    with pytest.raises(FormatError, match=r"frame_0013.png.* does not decode: Truncated IHDR"):
+        read(folder)
+    (folder / "img" / "frame_0010.png").write_bytes(png)  # the first image, whose header sets the size
+    with pytest.raises(FormatError, match=r"frame_0010.png.* does not decode"):
+        read(folder)
+    folder2, _ = make_folder(tmp_path / "b")
+    with pytest.raises(ShapeError, match=r"resize 0.01 makes the 60 x 40 images 1 x 0 pixels"):
+        read(folder2, resize=0.01)
+    with pytest.raises(ShapeError, match="resize must be a factor"):
+        read(folder2, resize=1e-9 - 1)
+    with pytest.raises(TypeError, match="resize must be a number"):
+        read(folder2, resize="0.5")
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        read_frames(folder2, no_such_option=1)  # an explicit signature, no **kwargs pass-through

@@ -1,6 +1,7 @@
 """An image folder, a frame-timestamp file and a gyro table (the commonest home-made log).
 
-Images (JPEG or PNG, converted to grey with ITU-R 601 luma) are matched to timestamp lines either
+Images (JPEG or PNG, 8 or 16 bits, decoded by :mod:`._images`: colour to ITU-R 601 luma, 16 bits scaled
+to 0..255) are matched to timestamp lines either
 by the number in their file name (``index="number"``: ``frame-0042.jpg`` is line 42, counting
 from 0) or by order (``index="order"``), shifted by ``index_offset``: image ``k`` (its number, or
 its place in the sorted list) is line ``k + index_offset``. The camera model comes from intrinsics
@@ -19,8 +20,9 @@ import os
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +31,7 @@ from .._validate import check_increasing
 from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError, check_choice
 from ..recording import Camera, Recording
 from ._common import axis_map_meta, image_camera, pinhole, rate_scale, reader_axis_map, time_scale
+from ._images import FramePipeline, check_readout, decode_file, image_size
 from ._source import Chunk, Source
 from ._table import read_table
 
@@ -100,42 +103,25 @@ class FrameSource:
     resize: float | None
     full_size: tuple[int, int]  # (width, height) of the images as stored
 
+    @cached_property
+    def pipeline(self) -> FramePipeline:
+        """The size check, crop and resize every image goes through."""
+        return FramePipeline(self.full_size, crop=self.crop, resize=self.resize, size_source="the first image")
+
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width) of the frames after crop and resize."""
-        w, h = self.full_size
-        if self.crop is not None:
-            w, h = self.crop[2], self.crop[3]
-        if self.resize is not None:
-            w, h = max(2, round(w * self.resize)), max(2, round(h * self.resize))
-        return h, w
+        return self.pipeline.shape
 
     def frame(self, k: int) -> NDArray[np.float32]:
-        from PIL import Image, UnidentifiedImageError
-
+        """Frame ``k``, shape (H, W), grey float32 0..255 (16-bit images scaled, see :mod:`._images`)."""
         p = self.paths[k]
-        try:
-            with Image.open(p) as im:
-                im.load()
-                if im.size != self.full_size:
-                    raise FormatError(
-                        f"image {p.name!r} is {im.size[0]} x {im.size[1]}; the first was "
-                        f"{self.full_size[0]} x {self.full_size[1]}"
-                    )
-                g = im.convert("L")
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise FormatError(f"image {str(p)!r} does not decode: {exc}") from None
-        if self.crop is not None:
-            x0, y0, cw, ch = self.crop
-            g = g.crop((x0, y0, x0 + cw, y0 + ch))
-        if self.resize is not None:
-            h, w = self.shape
-            g = g.convert("F").resize((w, h), resample=Image.Resampling.BOX)  # float: no rounding
-        return np.asarray(g, dtype=np.float32)
+        return self.pipeline.apply(decode_file(p), f"image {p.name!r}")[0]
 
     def chunks(self, size: int = 64) -> Iterator[NDArray[np.float32]]:
+        pipe = self.pipeline
         for a in range(0, len(self.paths), size):
-            yield np.stack([self.frame(k) for k in range(a, min(a + size, len(self.paths)))])
+            yield pipe.files(self.paths[a : a + size])[0]
 
 
 def _camera_for(
@@ -148,9 +134,44 @@ def _camera_for(
     return image_camera((fx, fy, cx, cy), source.full_size, source.shape, R_cam_gyro, crop=source.crop), note
 
 
-def read_frames(folder: str | os.PathLike[str] | None = None, **kwargs: Any) -> Recording:
+def read_frames(
+    folder: str | os.PathLike[str] | None = None,
+    *,
+    images: str | Sequence[str | os.PathLike[str]] | None = None,
+    frame_times: str | os.PathLike[str] = "framestamp.txt",
+    gyro: str | os.PathLike[str] = "gyro.txt",
+    gyro_columns: str = "t,wx,wy,wz",
+    time_unit: str = "s",
+    gyro_time_unit: str | None = None,
+    rate_unit: str = "rad/s",
+    axis_map: str = "x,y,z",
+    K: NDArray[np.float64] | Sequence[Sequence[float]] | None = None,
+    fov_deg: tuple[float, float] | None = None,
+    readout_s: float = 0.0,
+    crop: tuple[int, int, int, int] | None = None,
+    resize: float | None = None,
+    index: Index = "number",
+    index_offset: int = 0,
+) -> Recording:
     """:func:`open_frames`, then every image decoded into memory (same arguments)."""
-    return open_frames(folder, **kwargs).load()
+    return open_frames(
+        folder,
+        images=images,
+        frame_times=frame_times,
+        gyro=gyro,
+        gyro_columns=gyro_columns,
+        time_unit=time_unit,
+        gyro_time_unit=gyro_time_unit,
+        rate_unit=rate_unit,
+        axis_map=axis_map,
+        K=K,
+        fov_deg=fov_deg,
+        readout_s=readout_s,
+        crop=crop,
+        resize=resize,
+        index=index,
+        index_offset=index_offset,
+    ).load()
 
 
 def open_frames(
@@ -253,23 +274,10 @@ def open_frames(
             f"the gyro covers {g_t[0]:.6f} .. {g_t[-1]:.6f} s but the frames {t_frame[0]:.6f} .. {t_frame[-1]:.6f} s: "
             "no overlap (a different clock or time unit?)"
         )
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(paths[0]) as im0:
-            full = (int(im0.size[0]), int(im0.size[1]))
-    except (UnidentifiedImageError, OSError) as exc:
-        raise FormatError(f"image {str(paths[0])!r} does not decode: {exc}") from None
-    if crop is not None:
-        x0, y0, cw, ch = (int(v) for v in crop)
-        if x0 < 0 or y0 < 0 or cw < 2 or ch < 2 or x0 + cw > full[0] or y0 + ch > full[1]:
-            raise ShapeError(f"crop {crop!r} does not fit in the {full[0]} x {full[1]} images")
-        crop = (x0, y0, cw, ch)
-    if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
-        raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
-    if not (np.isfinite(readout_s) and 0 <= readout_s <= np.min(np.diff(t_frame), initial=np.inf) + 1e-9):
-        raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
-    source = FrameSource(tuple(paths), crop, resize, full)
+    full = image_size(paths[0])
+    readout_s = check_readout(readout_s, t_frame)
+    pipe = FramePipeline(full, crop=crop, resize=resize)  # checks them against the first image's size
+    source = FrameSource(tuple(paths), pipe.crop, pipe.resize, full)
     cam, note = _camera_for(
         source, None if K is None else np.asarray(K, dtype=float), fov_deg, reader_axis_map(axis_map)
     )
