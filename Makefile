@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= demo_out
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint clean chromium
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,8 +25,15 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 
-test: lint
+test: lint chromium
 	$(BIN)/python -m pytest -q
+
+# Debian's chromium renders the HTML report in its test (tests/report); where apt is missing the test skips
+chromium:
+	@command -v chromium >/dev/null 2>&1 || ! command -v apt-get >/dev/null 2>&1 || \
+		{ SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo -n); $$SUDO apt-get install -y -q chromium || \
+		  { $$SUDO apt-get update -q && $$SUDO apt-get install -y -q chromium; }; } || \
+		echo "chromium could not be installed: the report's browser test will skip"
 
 bench: $(VENV)/.installed-test
 	$(BIN)/halteres bench
