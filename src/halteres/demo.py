@@ -1,5 +1,6 @@
 """The built-in experiment (``halteres demo``): the thesis's 2D bar simulation end to end, then a
-legged and a dolly looming run in the 3D arena with their before/after table (Tables 4.1, 4.2)."""
+legged and a dolly looming run in the 3D arena with their before/after table (Tables 4.1, 4.2), and
+those tables as the command prints them."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from rich.table import Table
 
 from .analysis import compare_flow_gyro
 from .calibrate import calibrate
@@ -16,7 +18,7 @@ from .flow.emd import emd_flow, integrate
 from .report.figures import flow_gyro_figure, looming_figure
 from .sim import bar2d, looming
 
-__all__ = ["DemoResult", "run_demo"]
+__all__ = ["DemoResult", "demo_tables", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -146,3 +148,18 @@ def run_demo(out_dir: Path, *, step: Callable[[str], None] = lambda _s: None) ->
     lines += ["| " + " | ".join(r[c] for c in LOOMING_COLUMNS) + " |" for r in loom_rows]
     table.write_text("\n".join(lines) + "\n")
     return DemoResult(rows=rows, looming_rows=loom_rows, figures=figs, table_path=table)
+
+
+def demo_tables(res: DemoResult) -> list[Table]:
+    """The bar2d table and the looming table of a demo run, as ``halteres demo`` prints them."""
+    table = Table(title="bar2d: yaw 3 Hz, 1 deg; 152 x 30 px at 25 Hz; gyro 1 kHz")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for r in res.rows:
+        table.add_row(r["quantity"], r["value"])
+    loom = Table(title="looming in the 3D arena, mean +- std (cf. thesis Tables 4.1 and 4.2)")
+    for c in LOOMING_COLUMNS:
+        loom.add_column(c, justify="left" if c == "platform" else "right")
+    for r in res.looming_rows:
+        loom.add_row(*(r[c] for c in LOOMING_COLUMNS))
+    return [table, loom]

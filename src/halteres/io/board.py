@@ -46,6 +46,7 @@ BOARD_DTYPE = np.dtype(
     ]
 )
 Incomplete = Literal["drop", "fill"]
+INCOMPLETE_CHOICES: tuple[Incomplete, ...] = ("drop", "fill")
 _MAX_ROW_LAG_US = 1_000_000  # a row is logged within a second of its capture
 
 

@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import numpy as np
 import typer
 
-from ._cli_common import choice_option, console, handled, progress
-from .errors import ShapeError
-from .io._common import RATE_UNITS, TIME_UNITS
-from .io.frames import INDEX_CHOICES
+from ..io._common import RATE_UNITS, TIME_UNITS
+from ..io.board import INCOMPLETE_CHOICES
+from ..io.frames import INDEX_CHOICES
+from ._app import import_app
+from ._common import console, handled, progress
+from ._options import choice_option, numbers
 
 if TYPE_CHECKING:
-    from .io.frames import Index
-
-import_app = typer.Typer(no_args_is_help=True, help="Turn a log into a halteres recording (HDF5).")
+    from ..io.board import Incomplete
+    from ..io.frames import Index
 
 OutOpt = Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")]
 AxisOpt = Annotated[
@@ -31,11 +31,6 @@ ResizeOpt = Annotated[float | None, typer.Option(help="Scale the frames by this 
 ChunkOpt = Annotated[int, typer.Option(help="Frames decoded at a time (memory).")]
 
 
-class IncompleteChoice(str, Enum):
-    drop = "drop"
-    fill = "fill"
-
-
 # the library's own choices, checked by a parser (not enums declared again here)
 TIME_CHOICES: tuple[str, ...] = tuple(TIME_UNITS)
 RATE_CHOICES: tuple[str, ...] = tuple(RATE_UNITS)
@@ -44,17 +39,12 @@ RATE_CHOICES: tuple[str, ...] = tuple(RATE_UNITS)
 def _K(text: str | None) -> np.ndarray | None:
     if text is None:
         return None
-    try:
-        v = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise ShapeError(f"--K must be 'fx,fy,cx,cy'; got {text!r}") from None
-    if len(v) != 4:
-        raise ShapeError(f"--K must be 'fx,fy,cx,cy' (4 numbers); got {text!r}")
+    v = numbers(text, 4, "--K", "fx,fy,cx,cy (pixels)")
     return np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
 
 
 def _write_source(source: Any, out: Path, chunk: int, what: str) -> None:
-    from .io.hdf5 import save_source
+    from ..io.hdf5 import save_source
 
     with progress(bar=True) as p:
         task = p.add_task(f"importing {what}", total=source.n_frames)
@@ -78,17 +68,19 @@ def import_board(
         tuple[float, float, float] | None, typer.Option(help="Gyro calibration X Y Z in LSB (the board's).")
     ] = None,
     axis_map: AxisOpt = None,
-    incomplete: Annotated[IncompleteChoice, typer.Option(help="Incomplete frames: drop, or fill and mask.")] = (
-        IncompleteChoice.drop
-    ),
+    incomplete: Annotated[
+        str, choice_option(INCOMPLETE_CHOICES, "Incomplete frames: drop, or fill and mask.")
+    ] = "drop",
 ) -> None:
     """The thesis board's on-board log."""
-    from .io import save
-    from .io.board import read_board
+    from ..io import save
+    from ..io.board import read_board
 
     with progress() as p:
         p.add_task("reading the dump", total=None)
-        rec = read_board(src, gyro_offsets_lsb=gyro_offsets, axis_map=axis_map or "x,y,z", incomplete=incomplete.value)
+        rec = read_board(
+            src, gyro_offsets_lsb=gyro_offsets, axis_map=axis_map or "x,y,z", incomplete=cast("Incomplete", incomplete)
+        )
         save(rec, out)
     _report(out, rec.n_frames, rec.frames.shape[1:], rec.meta)
 
@@ -122,7 +114,7 @@ def import_frames(
     chunk: ChunkOpt = 32,
 ) -> None:
     """An image folder with a frame-timestamp file and a gyro table."""
-    from .io.frames import open_frames
+    from ..io.frames import open_frames
 
     source = open_frames(
         src,
@@ -157,7 +149,7 @@ def import_euroc(
     chunk: ChunkOpt = 32,
 ) -> None:
     """An EuRoC (ASL) dataset folder."""
-    from .io.euroc import open_euroc
+    from ..io.euroc import open_euroc
 
     _write_source(open_euroc(src, cam=cam, imu=imu, undistort=undistort, resize=resize), out, chunk, "EuRoC")
 
@@ -173,7 +165,7 @@ def import_tumvi(
     chunk: ChunkOpt = 32,
 ) -> None:
     """A TUM-VI dataset in its DSO layout."""
-    from .io.euroc import open_tumvi
+    from ..io.euroc import open_tumvi
 
     _write_source(open_tumvi(src, cam=cam, undistort=undistort, resize=resize), out, chunk, "TUM-VI")
 
@@ -192,7 +184,7 @@ def import_rosbag(
     chunk: ChunkOpt = 32,
 ) -> None:
     """A ROS 1 or ROS 2 bag with sensor_msgs/Image (or CompressedImage) and sensor_msgs/Imu."""
-    from .io.rosbag import open_rosbag
+    from ..io.rosbag import open_rosbag
 
     source = open_rosbag(
         src,
@@ -220,7 +212,7 @@ def import_telemetry(
     chunk: ChunkOpt = 16,
 ) -> None:
     """A camera that logs its own gyro, read with telemetry-parser; frames decoded with PyAV."""
-    from .io.telemetry import open_telemetry
+    from ..io.telemetry import open_telemetry
 
     source = open_telemetry(src, gyro=gyro, fov_deg=fov, K=_K(K), readout_s=readout_s, axis_map=axis_map, resize=resize)
     _write_source(source, out, chunk, "video")
@@ -235,8 +227,8 @@ def import_ulog(
     flow_topic: Annotated[str | None, typer.Option(help="sensor_optical_flow or optical_flow.")] = None,
 ) -> None:
     """A PX4 log: the gyro and any optical-flow sensor, as a flow-sensor log (no frames)."""
-    from .io.hdf5 import save_flowlog
-    from .io.ulog import read_ulog
+    from ..io.hdf5 import save_flowlog
+    from ..io.ulog import read_ulog
 
     log = read_ulog(src, gyro_topic=gyro_topic, flow_topic=flow_topic)
     save_flowlog(log, out)

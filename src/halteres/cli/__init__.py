@@ -1,0 +1,38 @@
+"""The ``halteres`` command (typer): a thin layer over the library's functions, one module per group.
+
+Layout
+------
+``_app``
+    The typer applications: ``app`` (top level), ``simulate_app``, ``import_app``, ``bench_app``.
+``_main``
+    :func:`main` / :func:`run`: runs ``app`` and turns every failure into one ``error:`` line.
+``simulate``, ``info``, ``processing`` (flow, derotate, calibrate), ``imports``, ``bench``, ``demo``
+    The commands, one module per group.
+``_common``, ``_options``, ``_calibration``, ``_check``, ``_tables``
+    What the command modules share: terminal output and the bad-input handler; option parsing and
+    validation; the derotating commands' calibration, motion check, and calibration tables.
+
+Adding a command
+----------------
+Create ``src/halteres/cli/<name>.py`` with a docstring saying its one job, import the application
+it joins and decorate the command, then add ONE import line for the module below (the import
+registers the command)::
+
+    from ._app import app            # or bench_app, simulate_app, import_app
+    from ._common import handled
+
+    @app.command()
+    @handled                         # halteres.errors and OSError -> one ``error:`` line, exit 2
+    def report(...) -> None: ...
+
+Keep the work in a library function; the command module parses options and prints. Option values
+are checked with the validators of ``_options`` so that every command applies the same rules.
+"""
+
+from __future__ import annotations
+
+from . import bench, demo, imports, info, processing, simulate  # noqa: F401  (each registers its commands)
+from ._app import app
+from ._main import main, run
+
+__all__ = ["app", "main", "run"]

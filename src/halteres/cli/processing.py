@@ -1,0 +1,316 @@
+"""``halteres flow|derotate|calibrate PATH``: the processing commands, thin over the library's
+``emd_flow``, ``derotated_flow``, ``derotate`` and ``calibrate`` (calibration and motion check
+from ``_calibration`` and ``_check``)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, cast
+
+import numpy as np
+import typer
+
+from ..calibrate import SCALE_METHODS
+from ..derotate import METHODS, REFERENCES
+from ..errors import HalteresError, MethodError
+from ..io._common import atomic_write
+from ._app import app
+from ._calibration import (
+    CalibrationOpt,
+    CheckOpt,
+    FitFramesOpt,
+    FovOpt,
+    GyroBiasOpt,
+    NoCalibrateOpt,
+    TimeOffsetOpt,
+    calibration_for,
+    covered_range,
+    fit_calibration,
+    fit_warnings,
+    frames_range,
+)
+from ._check import check_blocks, check_label, report_motion
+from ._common import console, handled, progress, say, warn, warnings_as_lines
+from ._options import choice, choice_option
+from ._tables import calibration_table, fit_table, flow_sensor_table
+
+if TYPE_CHECKING:
+    from ..derotate import Method, Reference
+
+# The choices are the library's own tuples, checked by a parser, not enums declared again here.
+DEROTATE_CHOICES: tuple[str, ...] = ("none", *METHODS)
+DEROTATE_REFERENCES: tuple[str, ...] = tuple(r for r in REFERENCES if r != "pair")  # derotate(): whole frames
+AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
+
+
+@app.command()
+@handled
+def flow(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
+    derotate: Annotated[
+        str,
+        choice_option(DEROTATE_CHOICES, "Derotation before the EMD."),
+    ] = "none",
+    reference: Annotated[
+        str,
+        choice_option(REFERENCES, "Orientation the pairs are expressed in."),
+    ] = "pair",
+    levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
+    calibration: CalibrationOpt = None,
+    no_calibrate: NoCalibrateOpt = False,
+    time_offset_s: TimeOffsetOpt = None,
+    gyro_bias: GyroBiasOpt = None,
+    fov: FovOpt = None,
+    check_frames: CheckOpt = 100,
+    fit_frames: FitFramesOpt = None,
+) -> None:
+    """Integrated EMD flow of every frame pair, written as CSV.
+
+    With derotation, the camera is first calibrated against its gyro (time offset, bias, field of
+    view; one line says what came out), unless --calibration or --no-calibrate says otherwise;
+    --time-offset-s, --gyro-bias and --fov override single values. Afterwards the global image
+    motion is measured on --check-frames frames (runs spread over the recording), raw and
+    derotated, with a warning when derotation removes little of it. Frames that the gyro does not
+    cover once the time offset moves it get NaN flow, with a warning. With no derotation or the
+    ``pair`` reference, the recording is read and processed a few frames at a time, so a file
+    larger than memory works (calibration and check read up to 1 GiB of frames); other references
+    load it whole.
+    """
+    from ..derotate import derotate as derotate_frames
+    from ..derotate import derotated_flow
+    from ..flow.emd import emd_flow, integrate, integrate_halves
+    from ..io import load
+    from ..io.hdf5 import iter_pairs, load_header
+
+    h = load_header(path)
+    if h.n_frames < 2:
+        raise HalteresError(f"flow needs at least 2 frames; the recording has {h.n_frames}")
+    H, W = h.shape
+    cal = None
+    head = None
+    if derotate == "none":
+        given = [o for o, v in (("--calibration", calibration), ("--time-offset-s", time_offset_s)) if v is not None]
+        given += [o for o, v in (("--gyro-bias", gyro_bias), ("--fov", fov)) if v is not None]
+        if given or no_calibrate:
+            raise MethodError(f"{', '.join(given or ['--no-calibrate'])} applies only with --derotate exact or thesis")
+    else:
+        if derotate == "thesis" and reference == "smoothed":
+            raise MethodError("reference 'smoothed' needs --derotate exact (the thesis method has no orientation path)")
+        cal, head = calibration_for(
+            path,
+            h.n_frames,
+            H * W * 4,
+            check_frames,
+            calibration=calibration,
+            no_calibrate=no_calibrate,
+            time_offset_s=time_offset_s,
+            gyro_bias=gyro_bias,
+            fov=fov,
+            fit_frames=fit_frames,
+        )
+    lo, hi = (0, h.n_frames) if cal is None else covered_range(h.row_time_s, h.camera, h.gyro_time_s, cal)
+    per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
+    chunk = max(2, (256 << 20) // per_frame)
+    pieces = iter_pairs(path, chunk=chunk) if derotate == "none" or reference == "pair" else [load(path)]
+    cols = np.full((4, h.n_frames - 1), np.nan)  # u, v, left u, right u per pair; NaN outside the gyro
+    with progress(bar=True) as p, warnings_as_lines("flow" if cal is None else "derotation"):
+        task = p.add_task(f"EMD flow (derotate={derotate})", total=h.n_frames - 1)
+        a = 0  # the piece's first frame in the recording
+        for rec in pieces:
+            i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
+            if j - i >= 2:
+                part = frames_range(rec, i, j)
+                if cal is None:
+                    f = emd_flow(part, levels=levels)
+                else:
+                    f = derotated_flow(
+                        part,
+                        method=cast("Method", derotate),
+                        reference=cast("Reference", reference),
+                        levels=levels,
+                        calibration=cal,
+                    )
+                (ul, _), (ur, _) = integrate_halves(f)
+                cols[:, a + i : a + j - 1] = (*integrate(f), ul, ur)
+                del f
+            p.advance(task, rec.n_frames - 1)
+            a += rec.n_frames - 1
+    u, v, ul, ur = cols
+    ft = h.row_time_s.mean(axis=1)
+    t = 0.5 * (ft[:-1] + ft[1:])
+    wz = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 2])
+    wy = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 1])
+    _atomic_csv(
+        out,
+        ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
+        np.column_stack([t, u, v, ul, ur, wz, wy]),
+    )
+    console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {np.nanstd(u):.3f}, std v_int {np.nanstd(v):.3f}")
+    if cal is not None and head is not None and check_frames > 0:
+        # "pair" warps each pair to its own orientation; whole frames are compared in the run's start's
+        ref = "sequence" if reference == "pair" else reference
+        blocks = check_blocks(lo, min(hi, head.n_frames), check_frames)
+        if blocks[0][1] - blocks[0][0] < 2:
+            warn("the global image motion was not measured: fewer than 2 of the frames read lie inside the gyro")
+            return
+        pairs = []
+        with progress() as p, warnings_as_lines("motion check"):
+            p.add_task("derotating for the motion check", total=None)
+            for a, b in blocks:
+                raw = frames_range(head, a, b)
+                der = derotate_frames(raw, method=cast("Method", derotate), reference=cast("Any", ref), calibration=cal)
+                pairs.append((raw, der))
+        report_motion(pairs, check_label(blocks, h.n_frames, f"{derotate}/{ref} derotation"))
+
+
+def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            w.writerows([[f"{x:.9g}" for x in row] for row in data])
+
+    atomic_write(out, write)
+
+
+@app.command()
+@handled
+def calibrate(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording (or a flow-sensor log).")],
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the calibration here (JSON).")] = None,
+    method: Annotated[
+        str,
+        choice_option(SCALE_METHODS, "How the EMD scales are fitted."),
+    ] = "least_squares",
+    still: Annotated[
+        tuple[float, float] | None,
+        typer.Option(help="A still interval START STOP (s, camera clock): extra information on the gyro bias."),
+    ] = None,
+    axis_map: Annotated[
+        str | None,
+        typer.Option(
+            parser=choice(AXIS_MAP_CHOICES),
+            metavar="search",
+            help="Search the 24 signed axis permutations (default: when the recording's map is unknown).",
+        ),
+    ] = None,
+    estimate_readout: Annotated[
+        bool | None,
+        typer.Option(
+            "--estimate-readout/--no-estimate-readout",
+            help="Fit the rolling-shutter readout (default: off; on real recordings it made derotation worse).",
+            show_default=False,
+        ),
+    ] = None,
+) -> None:
+    """Calibrate the camera against its gyro from the recording's own motion.
+
+    Prints every field (time offset, gyro bias, field of view, EMD scales in both conventions, axis
+    map, readout, lever arm) with its standard error, or why it was not estimated, and writes it
+    with -o. On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
+    ArduPilot's in-flight calibrator does.
+    """
+    from ..io import load
+    from ..io.hdf5 import FLOWLOG_SCHEMA, file_schema
+
+    if file_schema(path) == FLOWLOG_SCHEMA:
+        given = [o for o, v in (("-o", out), ("--still", still), ("--axis-map", axis_map)) if v is not None]
+        given += [o for o, v in (("--estimate-readout", estimate_readout),) if v is not None]
+        given += ["--method"] if method != "least_squares" else []
+        if given:
+            raise MethodError(f"{', '.join(given)} applies to camera recordings, not to a flow-sensor log")
+        _calibrate_flow_sensor(path)
+        return
+    rec = load(path)
+    cal = fit_calibration(rec, method=method, still_s=still, axis_map=axis_map, estimate_readout=estimate_readout)
+    table, notes = calibration_table(cal, rec.camera, f"calibration of {path} (scales: {cal.method})")
+    console.print(table)
+    for line in notes:
+        say(line)
+    fit = fit_table(cal)
+    if fit is not None:
+        console.print(fit)
+    for text in fit_warnings(cal):
+        warn(text)
+    if out is not None:
+        cal.save(out)
+        say(f"wrote {out}")
+
+
+def _calibrate_flow_sensor(path: Path) -> None:
+    from ..calibrate import calibrate_flow_sensor
+    from ..io.hdf5 import load_flowlog
+
+    cal = calibrate_flow_sensor(load_flowlog(path))
+    console.print(flow_sensor_table(cal, f"flow-sensor calibration of {path} (body rate from the {cal.rate_source})"))
+
+
+@app.command("derotate")
+@handled
+def derotate_cmd(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    method: Annotated[
+        str,
+        choice_option(METHODS, "Derotation method."),
+    ] = "exact",
+    reference: Annotated[
+        str,
+        choice_option(DEROTATE_REFERENCES, "Orientation the frames are expressed in."),
+    ] = "sequence",
+    calibration: CalibrationOpt = None,
+    no_calibrate: NoCalibrateOpt = False,
+    time_offset_s: TimeOffsetOpt = None,
+    gyro_bias: GyroBiasOpt = None,
+    fov: FovOpt = None,
+    check_frames: CheckOpt = 100,
+    fit_frames: FitFramesOpt = None,
+) -> None:
+    """Write a recording with stabilised frames (invalid pixels masked).
+
+    Calibrates first, as ``halteres flow`` does (same options), then reports how much of the global
+    image motion the derotation removed on --check-frames frames (runs spread over the recording).
+    """
+    from ..derotate import derotate as run
+    from ..io import load, save
+    from ..io.hdf5 import load_header
+
+    if method == "thesis" and reference == "smoothed":
+        raise MethodError("reference 'smoothed' needs --method exact (the thesis method has no orientation path)")
+    h = load_header(path)
+    H, W = h.shape
+    cal, head = calibration_for(
+        path,
+        h.n_frames,
+        H * W * 4,
+        0,
+        calibration=calibration,
+        no_calibrate=no_calibrate,
+        time_offset_s=time_offset_s,
+        gyro_bias=gyro_bias,
+        fov=fov,
+        fit_frames=fit_frames,
+    )
+    rec = head if head.n_frames == h.n_frames else load(path)
+    lo, hi = covered_range(rec.row_time_s, rec.camera, rec.gyro_time_s, cal)
+    with progress() as p, warnings_as_lines("derotation"):
+        p.add_task(f"derotating ({method})", total=None)
+        der = run(
+            frames_range(rec, lo, hi), method=cast("Method", method), reference=cast("Any", reference), calibration=cal
+        )
+        if (lo, hi) != (0, rec.n_frames):  # frames outside the gyro: kept, blank and masked
+            frames = np.zeros_like(rec.frames)
+            mask = np.zeros(rec.frames.shape, dtype=bool)
+            frames[lo:hi] = der.frames
+            mask[lo:hi] = True if der.mask is None else der.mask
+            meta = {**der.meta, "derotated_frames": f"{lo}..{hi - 1} of {rec.n_frames} (the rest outside the gyro)"}
+            der = der.replace(frames=frames, mask=mask, row_time_s=rec.row_time_s, meta=meta)
+        save(der, out)
+    valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
+    console.print(f"wrote {out}: {der.n_frames} frames, {valid:.1f}% valid pixels")
+    if check_frames > 0:
+        blocks = check_blocks(lo, hi, check_frames)
+        pairs = [(frames_range(rec, a, b), frames_range(der, a, b)) for a, b in blocks]
+        report_motion(pairs, check_label(blocks, rec.n_frames, f"{method}/{reference}"))

@@ -1,0 +1,156 @@
+"""``halteres simulate bar2d|looming|translation -o OUT``: write a simulated recording."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, cast
+
+import typer
+
+from ..sim.motion_models import TERRAINS
+from ..sim.scenarios import PLATFORMS
+from ._app import simulate_app
+from ._common import console, handled, progress
+from ._options import choice_option
+
+if TYPE_CHECKING:
+    from ..sim.motion_models import Terrain
+    from ..sim.scenarios import Platform
+
+
+@simulate_app.command("bar2d")
+@handled
+def simulate_bar2d(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    duration_s: Annotated[float, typer.Option(help="Video length in s.")] = 4.0,
+    yaw_freq_hz: Annotated[float, typer.Option(help="Yaw oscillation frequency.")] = 3.0,
+    yaw_amplitude_deg: Annotated[float, typer.Option(help="Yaw oscillation amplitude.")] = 1.0,
+    pixel_noise: Annotated[float, typer.Option(help="Pixel noise std (intensity).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+) -> None:
+    """The thesis's 2D simulation: a white bar 50 cm away, camera yawing sinusoidally."""
+    from ..io import save
+    from ..sim import bar2d
+
+    with progress() as p:
+        p.add_task("rendering bar2d", total=None)
+        rec = bar2d(
+            duration_s=duration_s,
+            yaw_freq_hz=yaw_freq_hz,
+            yaw_amplitude_deg=yaw_amplitude_deg,
+            pixel_noise=pixel_noise,
+            seed=seed,
+        )
+        save(rec, out)
+    console.print(f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}")
+
+
+def _gyro_model(bias: tuple[float, float, float] | None, time_offset_s: float, ideal: bool) -> Any:
+    from ..sim import GyroModel
+
+    base = GyroModel.ideal() if ideal else GyroModel()
+    changes: dict[str, Any] = {"time_offset_s": time_offset_s}
+    if bias is not None:
+        changes["bias_rad_s"] = bias
+    return GyroModel(**{**base.__dict__, **changes})
+
+
+def _write_simulated(name: str, out: Path, make: Callable[[], Any]) -> None:
+    from ..io import save
+
+    with progress() as p:
+        p.add_task(f"rendering {name} (and its smooth twin)", total=None)
+        rec = make()
+        save(rec, out)
+    console.print(
+        f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}, "
+        f"{rec.duration_s:.2f} s, yaw gyro std {rec.gyro_rad_s[:, 2].std():.3f} rad/s"
+    )
+
+
+PlatformOpt = Annotated[str, choice_option(PLATFORMS, "legged (VelociRoACH) or dolly.")]
+StrideOpt = Annotated[float, typer.Option(help="Legged robot's stride frequency (1..25 Hz).")]
+TerrainOpt = Annotated[str, choice_option(TERRAINS, "Legged robot's terrain.")]
+SpeedOpt = Annotated[float | None, typer.Option(help="Forward speed in m/s (default: the platform's).")]
+SuperOpt = Annotated[int, typer.Option(help="Rays per pixel along each axis.")]
+BiasOpt = Annotated[
+    tuple[float, float, float] | None, typer.Option(help="Gyro bias X Y Z in rad/s (default: ITG-3200 model's).")
+]
+OffsetOpt = Annotated[float, typer.Option(help="Gyro clock minus camera clock, s.")]
+IdealOpt = Annotated[bool, typer.Option(help="A perfect gyro (no noise, bias, filter or quantisation).")]
+SeedOpt = Annotated[int, typer.Option(help="Random seed.")]
+
+
+@simulate_app.command("looming")
+@handled
+def simulate_looming(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    platform: PlatformOpt = "legged",
+    angle_deg: Annotated[float, typer.Option(help="Approach angle (-90: head-on; thesis -51..-142).")] = -130.0,
+    start_distance_m: Annotated[float, typer.Option(help="Start distance to the checkerboard.")] = 0.4,
+    end_distance_m: Annotated[float, typer.Option(help="Stop at this distance.")] = 0.1,
+    speed_m_s: SpeedOpt = None,
+    stride_hz: StrideOpt = 5.0,
+    terrain: TerrainOpt = "tile",
+    supersample: SuperOpt = 4,
+    gyro_bias: BiasOpt = None,
+    time_offset_s: OffsetOpt = 0.0,
+    ideal_gyro: IdealOpt = False,
+    seed: SeedOpt = 0,
+) -> None:
+    """Approach the checkerboard wall of the thesis arena (Tables 4.1, 4.2)."""
+    from ..sim import looming
+
+    _write_simulated(
+        "looming",
+        out,
+        lambda: looming(
+            platform=cast("Platform", platform),
+            angle_deg=angle_deg,
+            start_distance_m=start_distance_m,
+            end_distance_m=end_distance_m,
+            speed_m_s=speed_m_s,
+            stride_hz=stride_hz,
+            terrain=cast("Terrain", terrain),
+            supersample=supersample,
+            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            seed=seed,
+        ),
+    )
+
+
+@simulate_app.command("translation")
+@handled
+def simulate_translation(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    platform: PlatformOpt = "legged",
+    heading_deg: Annotated[float, typer.Option(help="Direction of travel (90: away from the board).")] = 90.0,
+    duration_s: Annotated[float, typer.Option(help="Length of the run in s.")] = 3.0,
+    speed_m_s: SpeedOpt = None,
+    stride_hz: StrideOpt = 5.0,
+    terrain: TerrainOpt = "tile",
+    supersample: SuperOpt = 4,
+    gyro_bias: BiasOpt = None,
+    time_offset_s: OffsetOpt = 0.0,
+    ideal_gyro: IdealOpt = False,
+    seed: SeedOpt = 0,
+) -> None:
+    """Move across the arena toward the distant laboratory background (section 4.4)."""
+    from ..sim import translation
+
+    _write_simulated(
+        "translation",
+        out,
+        lambda: translation(
+            platform=cast("Platform", platform),
+            heading_deg=heading_deg,
+            duration_s=duration_s,
+            speed_m_s=speed_m_s,
+            stride_hz=stride_hz,
+            terrain=cast("Terrain", terrain),
+            supersample=supersample,
+            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            seed=seed,
+        ),
+    )
