@@ -1,0 +1,378 @@
+/* halteres fixed-point on-board core (see ht_fixed.h for the API and the Q formats).
+ *
+ * No signed overflow, no shift of a negative number, no out-of-range conversion: signed right
+ * shifts go through asr64 (floor division by a power of two, well defined for every value), and
+ * uint32 differences become signed through s32. The Python model halteres.fixed mirrors every
+ * operation here; change both together. */
+#include "ht_fixed.h"
+
+#if defined(__GNUC__)
+#define HT_FX_NOINLINE __attribute__((noinline)) /* stage boundaries the instruction counter sees */
+#else
+#define HT_FX_NOINLINE
+#endif
+
+enum { SLOT_EMPTY = 0, SLOT_RECEIVING, SLOT_COMPLETE, SLOT_READY, SLOT_BAD };
+#define ONE_Q30 1073741824
+#define FRAME_BYTES (HT_FX_W * HT_FX_H)
+#define LIM_POS 536870912 /* 2^29: a row offset beyond this is off the image anyway */
+
+typedef struct {
+    int32_t a0, ac, b0, bc; /* source column and kept row, Q16: a0 + col * ac, b0 + col * bc */
+    int32_t lo, hi;         /* columns whose source lies inside the frame (empty when lo > hi) */
+} row_map;
+
+typedef struct {
+    int64_t u_half[2], v_half[2];
+    uint64_t u_sq, v_sq;
+    uint32_t n_u, n_v;
+} emd_acc;
+
+static int32_t s32(uint32_t x) { return x <= 0x7FFFFFFFu ? (int32_t)x : -(int32_t)(~x) - 1; }
+static int64_t asr64(int64_t x, int s) { return x >= 0 ? x >> s : ~((~x) >> s); }
+static int32_t fdiv32(int32_t a, int32_t b) {
+    int32_t q = a / b;
+    if (a % b != 0 && ((a < 0) != (b < 0))) q -= 1;
+    return q;
+}
+static int32_t clamp_pos(int64_t x) { return (int32_t)(x > LIM_POS ? LIM_POS : x < -LIM_POS ? -LIM_POS : x); }
+static int32_t imax(int32_t a, int32_t b) { return a > b ? a : b; }
+static int32_t imin(int32_t a, int32_t b) { return a < b ? a : b; }
+static int64_t mul_q30(int64_t a, int64_t b) { return asr64(a * b, 30); }
+
+void ht_fx_sincos(uint32_t bam, int32_t *s_q16, int32_t *c_q16) {
+    /* Nearest quadrant, then Taylor series to x^8 on |x| <= pi/4 (error < 4e-7). */
+    uint32_t q = (bam + 0x20000000u) >> 30;
+    int32_t rem = s32(bam - (q << 30));                          /* [-2^29, 2^29) */
+    int32_t x = (int32_t)asr64((int64_t)rem * 1686629713, 30);   /* rad Q30 (pi/2 in Q30) */
+    int32_t x2 = (int32_t)mul_q30(x, x);
+    int32_t t = ONE_Q30 - x2 / 42;
+    t = ONE_Q30 - (int32_t)mul_q30(x2, t) / 20;
+    t = ONE_Q30 - (int32_t)mul_q30(x2, t) / 6;
+    int64_t s = mul_q30(x, t);
+    int32_t c = ONE_Q30 - x2 / 56;
+    c = ONE_Q30 - (int32_t)mul_q30(x2, c) / 30;
+    c = ONE_Q30 - (int32_t)mul_q30(x2, c) / 12;
+    c = ONE_Q30 - (int32_t)mul_q30(x2, c) / 2;
+    int32_t sq = (int32_t)asr64(s + 8192, 14), cq = (int32_t)asr64((int64_t)c + 8192, 14);
+    switch (q & 3u) {
+    case 0: *s_q16 = sq; *c_q16 = cq; break;
+    case 1: *s_q16 = cq; *c_q16 = -sq; break;
+    case 2: *s_q16 = -sq; *c_q16 = -cq; break;
+    default: *s_q16 = -cq; *c_q16 = sq; break;
+    }
+}
+
+uint32_t ht_fx_isqrt64(uint64_t x) {
+    uint64_t r = 0, bit = (uint64_t)1 << 62;
+    while (bit > x) bit >>= 2;
+    while (bit) {
+        if (x >= r + bit) {
+            x -= r + bit;
+            r = (r >> 1) + bit;
+        } else {
+            r >>= 1;
+        }
+        bit >>= 2;
+    }
+    return (uint32_t)r;
+}
+
+static int cfg_ok(const ht_fx_config *c) {
+    const int32_t big = 1 << 24;
+    for (int a = 0; a < 3; a++)
+        if (c->bias_q4[a] < -(1 << 20) || c->bias_q4[a] > (1 << 20)) return 0;
+    if (c->yaw_k < -big || c->yaw_k > big || c->pitch_k < -big || c->pitch_k > big) return 0;
+    if (c->roll_k < -big || c->roll_k > big) return 0;
+    if (c->ratio_yx_q16 <= 0 || c->ratio_yx_q16 > 4 * 65536 || c->ratio_xy_q16 <= 0 || c->ratio_xy_q16 > 4 * 65536)
+        return 0;
+    if (c->pitch_q16 <= 0 || c->pitch_q16 > big || c->inv_pitch_q16 <= 0 || c->inv_pitch_q16 > 65536) return 0;
+    if (c->cx_q16 < -big || c->cx_q16 > big || c->cy_q16 < -big || c->cy_q16 > big) return 0;
+    if (c->row0_q16 < -big || c->row0_q16 > big) return 0;
+    if ((int64_t)c->pitch_q16 * HT_FX_H > big) return 0;
+    return 1;
+}
+
+int ht_fx_init(ht_fx_state *st, const ht_fx_config *cfg) {
+    uint8_t *p = (uint8_t *)st;
+    for (uint32_t i = 0; i < sizeof *st; i++) p[i] = 0;
+    if (!cfg_ok(cfg)) return HT_FX_ECONFIG;
+    st->cfg = *cfg;
+    st->cur = -1;
+    st->last_row = -1;
+    return HT_FX_OK;
+}
+
+/* Angle (AU) at time t from the gyro history: 0 done, 1 not yet (t after the newest sample),
+ * -1 never (t before the oldest kept sample). The rate is linear between samples. */
+static int angle_at(const ht_fx_state *st, uint32_t t, uint32_t au[3]) {
+    if (st->ring_n == 0) return 1;
+    uint32_t k = st->ring_head, i = 0;
+    const ht_fx_gyro_entry *e = &st->ring[k], *nx = 0;
+    int32_t d = s32(t - e->t_us);
+    if (d > 0) return 1;
+    while (d < 0) {
+        if (++i >= st->ring_n) return -1;
+        nx = e;
+        k = k ? k - 1 : HT_FX_RING - 1;
+        e = &st->ring[k];
+        d = s32(t - e->t_us);
+    }
+    if (d == 0 || !nx) {
+        for (int a = 0; a < 3; a++) au[a] = (uint32_t)(e->acc_q5[a] >> 8);
+        return 0;
+    }
+    uint32_t dt = (uint32_t)s32(nx->t_us - e->t_us); /* 1 .. HT_FX_MAX_GAP_US */
+    uint32_t w = ((uint32_t)d << 16) / dt;            /* Q16 fraction of the step */
+    for (int a = 0; a < 3; a++) {
+        int64_t inc = 2 * (int64_t)e->rate_q4[a] * d + asr64((int64_t)(nx->rate_q4[a] - e->rate_q4[a]) * d * w, 16);
+        au[a] = (uint32_t)((e->acc_q5[a] + (uint64_t)inc) >> 8);
+    }
+    return 0;
+}
+
+static void span(int32_t a0, int32_t ac, int32_t lim, int32_t *lo, int32_t *hi) {
+    int32_t l, h;
+    if (ac == 0) {
+        int in = a0 >= 0 && a0 <= lim;
+        l = in ? 0 : HT_FX_W;
+        h = in ? HT_FX_W - 1 : -1;
+    } else if (ac > 0) {
+        l = -fdiv32(a0, ac);
+        h = fdiv32(lim - a0, ac);
+    } else {
+        l = -fdiv32(a0 - lim, ac);
+        h = fdiv32(-a0, ac);
+    }
+    *lo = imax(l, 0);
+    *hi = imin(h, HT_FX_W - 1);
+}
+
+/* Thesis method for row j: shift the frame by the row's yaw and pitch, rotate it by its roll
+ * about the principal point, read row j. Angles relative to the pair's reference. */
+static HT_FX_NOINLINE void map_row(const ht_fx_config *cfg, int32_t j, const uint32_t au[3], const uint32_t ref[3],
+                                   row_map *m) {
+    int32_t d_roll = s32(au[0] - ref[0]), d_pitch = s32(au[1] - ref[1]), d_yaw = s32(au[2] - ref[2]);
+    int32_t s, c, lo_r, hi_r;
+    ht_fx_sincos((uint32_t)(uint64_t)asr64((int64_t)d_roll * cfg->roll_k, 16), &s, &c);
+    int64_t yaw = asr64((int64_t)d_yaw * cfg->yaw_k, 24);
+    int64_t pit = asr64((int64_t)d_pitch * cfg->pitch_k, 24);
+    int64_t y = (int64_t)cfg->row0_q16 + (int64_t)j * cfg->pitch_q16 - cfg->cy_q16;
+    int64_t syx = asr64((int64_t)s * cfg->ratio_yx_q16, 16);
+    int64_t sxy = asr64((int64_t)s * cfg->ratio_xy_q16, 16);
+    int64_t a0 = cfg->cx_q16 - asr64((int64_t)c * cfg->cx_q16, 16) + asr64(syx * y, 16) + yaw;
+    int64_t s0 = cfg->cy_q16 + asr64(sxy * cfg->cx_q16, 16) + asr64((int64_t)c * y, 16) - pit;
+    m->a0 = clamp_pos(a0);
+    m->ac = c;
+    m->b0 = clamp_pos(asr64((int64_t)clamp_pos(s0 - cfg->row0_q16) * cfg->inv_pitch_q16, 16));
+    m->bc = (int32_t)asr64(-sxy * cfg->inv_pitch_q16, 16);
+    span(m->a0, m->ac, (HT_FX_W - 1) * 65536, &m->lo, &m->hi);
+    span(m->b0, m->bc, (HT_FX_H - 1) * 65536, &lo_r, &hi_r);
+    m->lo = imax(m->lo, lo_r);
+    m->hi = imin(m->hi, hi_r);
+}
+
+/* Bilinear samples (Q8 weights) of frame f along the row's map, Q4 out, columns lo .. hi. */
+static HT_FX_NOINLINE void warp_row(const uint8_t *f, const row_map *m, uint16_t *out) {
+    int32_t sc = m->a0 + m->lo * m->ac, sr = m->b0 + m->lo * m->bc;
+    const int32_t ac = m->ac, bc = m->bc;
+    for (int32_t col = m->lo; col <= m->hi; col++) {
+        const uint8_t *p = f + (sr >> 16) * HT_FX_W + (sc >> 16); /* sc, sr >= 0 inside the span */
+        int32_t fc = (sc >> 8) & 255, fr = (sr >> 8) & 255;
+        int32_t top = p[0] * 256 + (p[1] - p[0]) * fc;
+        int32_t bot = p[HT_FX_W] * 256 + (p[HT_FX_W + 1] - p[HT_FX_W]) * fc;
+        out[col] = (uint16_t)((top * 256 + (bot - top) * fr + 2048) >> 12);
+        sc += ac;
+        sr += bc;
+    }
+}
+
+/* EMD entries of field row j from derotated rows a0 = a_j, a1 = a_j+1, b0, b1 (thesis section
+ * 3.1, sign as halteres.flow.emd: u > 0 rightward, v > 0 downward). */
+static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const uint16_t *b0, const uint16_t *b1,
+                                   const row_map *ma0, const row_map *ma1, const row_map *mb0, const row_map *mb1,
+                                   emd_acc *acc) {
+    int32_t ulo = imax(ma0->lo, mb0->lo), uhi = imin(ma0->hi, mb0->hi) - 1;
+    int32_t vlo = imax(imax(ma0->lo, ma1->lo), imax(mb0->lo, mb1->lo));
+    int32_t vhi = imin(imin(imin(ma0->hi, ma1->hi), imin(mb0->hi, mb1->hi)), HT_FX_W - 2);
+    for (int h = 0; h < 2; h++) {
+        int32_t lo = imax(ulo, h ? HT_FX_HALF : 0), hi = imin(uhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
+        int32_t sum = 0; /* at most 76 entries below 2^24 */
+        uint64_t sq = 0;
+        for (int32_t i = lo; i <= hi; i++) {
+            int32_t u = b0[i + 1] * a0[i] - b0[i] * a0[i + 1];
+            sum += u;
+            sq += (uint64_t)((int64_t)u * u);
+        }
+        if (hi >= lo) {
+            acc->u_half[h] += sum;
+            acc->u_sq += sq;
+            acc->n_u += (uint32_t)(hi - lo + 1);
+        }
+        lo = imax(vlo, h ? HT_FX_HALF : 0);
+        hi = imin(vhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
+        sum = 0;
+        sq = 0;
+        for (int32_t i = lo; i <= hi; i++) {
+            int32_t v = b1[i] * a0[i] - b0[i] * a1[i];
+            sum += v;
+            sq += (uint64_t)((int64_t)v * v);
+        }
+        if (hi >= lo) {
+            acc->v_half[h] += sum;
+            acc->v_sq += sq;
+            acc->n_v += (uint32_t)(hi - lo + 1);
+        }
+    }
+}
+
+static int32_t l2_q16(int64_t sum, uint64_t sq) {
+    uint32_t n = ht_fx_isqrt64(sq);
+    return n ? (int32_t)(sum * 65536 / (int64_t)n) : 0;
+}
+
+static HT_FX_NOINLINE void finish(ht_fx_state *st, uint32_t frame, const emd_acc *acc) {
+    ht_fx_result *r = &st->result;
+    r->frame = frame;
+    r->u_left = acc->u_half[0];
+    r->u_right = acc->u_half[1];
+    r->v_left = acc->v_half[0];
+    r->v_right = acc->v_half[1];
+    r->u_sum = r->u_left + r->u_right;
+    r->v_sum = r->v_left + r->v_right;
+    r->u_sq = acc->u_sq;
+    r->v_sq = acc->v_sq;
+    r->n_u = acc->n_u;
+    r->n_v = acc->n_v;
+    r->u_l2_q16 = l2_q16(r->u_sum, r->u_sq);
+    r->v_l2_q16 = l2_q16(r->v_sum, r->v_sq);
+}
+
+/* Derotate frames A and B to A's reference row by row, two rows kept, and run the EMD on them. */
+static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
+    const ht_fx_slot *A = &st->slot[ia], *B = &st->slot[ib];
+    const uint8_t *fa = st->pix + ia * FRAME_BYTES, *fb = st->pix + ib * FRAME_BYTES;
+    row_map ma[2], mb[2];
+    emd_acc acc = {{0, 0}, {0, 0}, 0, 0, 0, 0};
+    for (int32_t j = 0; j < HT_FX_H; j++) {
+        int k = j & 1;
+        map_row(&st->cfg, j, A->row_au[j], A->ref_au, &ma[k]);
+        warp_row(fa, &ma[k], st->warp[k]);
+        map_row(&st->cfg, j, B->row_au[j], A->ref_au, &mb[k]);
+        warp_row(fb, &mb[k], st->warp[2 + k]);
+        if (j > 0)
+            emd_row(st->warp[1 - k], st->warp[k], st->warp[3 - k], st->warp[2 + k], &ma[1 - k], &ma[k], &mb[1 - k],
+                    &mb[k], &acc);
+    }
+    finish(st, A->seq, &acc);
+}
+
+/* The lowest-numbered pair of adjacent ready frames not produced yet; one per call. */
+static int try_pair(ht_fx_state *st) {
+    int best = -1, best_b = -1;
+    int32_t best_d = 0;
+    for (int i = 0; i < 3; i++) {
+        if (st->slot[i].status != SLOT_READY) continue;
+        int32_t d = s32(st->slot[i].seq - st->pair_next);
+        if (d < 0 || (best >= 0 && d >= best_d)) continue;
+        for (int j = 0; j < 3; j++) {
+            if (st->slot[j].status == SLOT_READY && st->slot[j].seq == st->slot[i].seq + 1u) {
+                best = i;
+                best_b = j;
+                best_d = d;
+            }
+        }
+    }
+    if (best < 0) return HT_FX_OK;
+    process(st, best, best_b);
+    st->pair_next = st->slot[best].seq + 1u;
+    st->pairs_done++;
+    return HT_FX_RESULT;
+}
+
+static void mark_bad(ht_fx_state *st, ht_fx_slot *s) {
+    s->status = SLOT_BAD;
+    st->frames_bad++;
+}
+
+/* Row angles as the gyro covers them, then the frame's reference (its mean row time). */
+static HT_FX_NOINLINE int resolve(ht_fx_state *st) {
+    for (int i = 0; i < 3; i++) {
+        ht_fx_slot *s = &st->slot[i];
+        if (s->status != SLOT_RECEIVING && s->status != SLOT_COMPLETE) continue;
+        while (s->resolved < s->received) {
+            int r = angle_at(st, s->row_t[s->resolved], s->row_au[s->resolved]);
+            if (r > 0) break;
+            if (r < 0) {
+                mark_bad(st, s);
+                break;
+            }
+            s->resolved++;
+        }
+        if (s->status == SLOT_COMPLETE && s->resolved == HT_FX_H) {
+            uint32_t sum = 0; /* each offset < 2^24 (HT_FX_MAX_SPAN_US) */
+            for (int j = 1; j < HT_FX_H; j++) sum += s->row_t[j] - s->row_t[0];
+            int r = angle_at(st, s->row_t[0] + sum / HT_FX_H, s->ref_au);
+            if (r == 0) s->status = SLOT_READY;
+            if (r < 0) mark_bad(st, s);
+        }
+    }
+    return try_pair(st);
+}
+
+int ht_fx_gyro(ht_fx_state *st, uint32_t t_us, const int16_t raw[3]) {
+    int32_t r[3];
+    for (int a = 0; a < 3; a++) r[a] = (int32_t)raw[a] * 16 - st->cfg.bias_q4[a];
+    if (st->gyro_n > 0) {
+        int32_t dt = s32(t_us - st->last_t_us);
+        if (dt <= 0) return HT_FX_ETIME;
+        if (dt > HT_FX_MAX_GAP_US) {
+            st->ring_n = 0; /* rows inside the gap can no longer be resolved */
+        } else {
+            for (int a = 0; a < 3; a++)
+                st->acc_q5[a] += (uint64_t)((int64_t)(st->last_rate_q4[a] + r[a]) * dt);
+        }
+    }
+    st->ring_head = st->ring_n ? (st->ring_head + 1) % HT_FX_RING : 0;
+    if (st->ring_n < HT_FX_RING) st->ring_n++;
+    ht_fx_gyro_entry *e = &st->ring[st->ring_head];
+    e->t_us = t_us;
+    for (int a = 0; a < 3; a++) {
+        e->rate_q4[a] = r[a];
+        e->acc_q5[a] = st->acc_q5[a];
+        st->last_rate_q4[a] = r[a];
+    }
+    st->last_t_us = t_us;
+    if (st->gyro_n < 0xFFFFFFFFu) st->gyro_n++;
+    return resolve(st);
+}
+
+int ht_fx_row(ht_fx_state *st, int32_t row, uint32_t t_us, const uint8_t *pixels) {
+    if (row < 0 || row >= HT_FX_H) return HT_FX_EROW;
+    if (st->cur < 0 || row <= st->last_row) { /* a new frame */
+        if (st->cur >= 0 && st->slot[st->cur].status == SLOT_RECEIVING) mark_bad(st, &st->slot[st->cur]);
+        st->cur = st->cur < 0 ? 0 : (st->cur + 1) % 3;
+        ht_fx_slot *n = &st->slot[st->cur];
+        n->seq = st->seq_next++;
+        n->received = 0;
+        n->resolved = 0;
+        n->status = SLOT_RECEIVING;
+    }
+    st->last_row = row;
+    ht_fx_slot *s = &st->slot[st->cur];
+    if (s->status == SLOT_RECEIVING) {
+        if (row != s->received || (row > 0 && s32(t_us - s->row_t[row - 1]) <= 0)) {
+            mark_bad(st, s); /* a dropped row, or time going backwards */
+        } else {
+            uint8_t *dst = st->pix + st->cur * FRAME_BYTES + row * HT_FX_W;
+            for (int32_t i = 0; i < HT_FX_W; i++) dst[i] = pixels[i];
+            s->row_t[row] = t_us;
+            s->received++;
+            if (s->received == HT_FX_H) {
+                if (s32(t_us - s->row_t[0]) >= HT_FX_MAX_SPAN_US) mark_bad(st, s);
+                else s->status = SLOT_COMPLETE;
+            }
+        }
+    }
+    return resolve(st);
+}
