@@ -28,13 +28,17 @@ from scipy import ndimage
 from ._validate import as_array, check_finite, check_increasing, check_shape
 from .errors import ShapeError
 
-__all__ = ["DISTORTION_MODELS", "Camera", "DistortionModel", "Intrinsics", "UndistortMap"]
+__all__ = ["DISTORTION_MODELS", "VISION_TO_CAM", "Camera", "DistortionModel", "Intrinsics", "UndistortMap"]
 
 FloatArray = NDArray[np.float64]
 DistortionModel = Literal["none", "radtan", "rational", "equidistant"]
 DISTORTION_MODELS: tuple[str, ...] = ("none", "radtan", "rational", "equidistant")
 # how many coefficients each model takes (fewer are padded with zeros: radtan's k3 is optional)
 _N_COEFFS = {"none": (0, 0), "radtan": (4, 5), "rational": (8, 8), "equidistant": (4, 4)}
+# A vision frame (x right, y down, z forward: OpenCV, Kalibr, ROS optical frames) to halteres's camera
+# axes (x forward, y left, z up): ``v_cam = VISION_TO_CAM @ v_vision``.
+VISION_TO_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+VISION_TO_CAM.setflags(write=False)
 
 
 def _set(obj: object, name: str, value: object) -> None:
@@ -202,8 +206,9 @@ class Intrinsics:
 
     @property
     def distorts(self) -> bool:
-        """Whether the model moves any pixel (all-zero coefficients do not)."""
-        return self.model != "none" and any(self.coeffs)
+        """Whether the model moves any pixel: the equidistant model always does (its image radius is the
+        angle, not its tangent); the polynomial ones do unless every coefficient is 0."""
+        return self.model == "equidistant" or (self.model != "none" and any(self.coeffs))
 
     def distort(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Distorted normalised coordinates of ideal (pinhole) normalised coordinates (broadcast)."""

@@ -1,4 +1,4 @@
-"""EuRoC and TUM-VI folders written by the test from a simulated recording, and read back."""
+"""EuRoC folders written by the test from a simulated recording, read back; malformed and hostile ones."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import yaml
 from PIL import Image
 
 import halteres as ht
-from halteres.errors import FormatError, NonFiniteError, TimestampError
-from halteres.io.euroc import _VISION_TO_CAM, Intrinsics, read_euroc, read_tumvi
+from halteres.camera import VISION_TO_CAM, Intrinsics
+from halteres.errors import FormatError, NonFiniteError, ShapeError, TimestampError
+from halteres.io.euroc import read_euroc
 
 # EuRoC's published cam0 extrinsics (V1_01_easy sensor.yaml), IMU = body
 T_BS_CAM = [
@@ -22,16 +23,21 @@ T_BS_CAM = [
 ]
 
 
+def simulated() -> ht.Recording:
+    """A short looming run with a global shutter (EuRoC and TUM-VI have global shutters)."""
+    cam = ht.sim.CameraModel(row_period_s=0.0)
+    return ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.15, camera=cam, seed=2)
+
+
 @pytest.fixture(scope="module")
 def sim() -> ht.Recording:
-    cam = ht.sim.CameraModel(row_period_s=0.0)  # EuRoC and TUM-VI have global shutters
-    return ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.15, camera=cam, seed=2)
+    return simulated()
 
 
 def _R_cam_imu(T_bs_cam):
     R_bc = np.asarray(T_bs_cam)[:3, :3]
     u, _, vt = np.linalg.svd(R_bc)
-    return _VISION_TO_CAM @ (u @ vt).T
+    return VISION_TO_CAM @ (u @ vt).T
 
 
 def write_euroc(root: Path, rec: ht.Recording, *, dist=(0.0, 0.0, 0.0, 0.0), cut_last: bool = False) -> Path:
@@ -128,36 +134,100 @@ def test_euroc_malformed(tmp_path, sim):
         read_euroc(root_b)
 
 
-def test_tumvi_dso_layout(tmp_path, sim):
-    base = tmp_path / "dso"
-    (base / "cam0" / "images").mkdir(parents=True)
-    ns = np.rint(sim.row_time_s[:, 0] * 1e9).astype(np.int64) + 1_520_531_829_250_737_152  # exact ns names
-    for k, t in enumerate(ns):
-        Image.fromarray(np.clip(sim.frames[k], 0, 255).astype(np.uint8)).save(base / "cam0" / "images" / f"{t}.png")
-    (base / "cam0" / "times.txt").write_text("\n".join(f"{t} {t * 1e-9:.6f} 17.0" for t in ns) + "\n")
-    c = sim.camera
-    W, H = c.width, c.height
-    fx, fy = 1 / c.ifov_x_rad, 1 / (4 * c.ifov_y_rad)
-    (base / "cam0" / "camera.txt").write_text(
-        f"Pinhole {fx / W} {fy / H} {(c.cx + 0.5) / W} {(c.cy / 4 + 0.5) / H} 0\n{W} {H}\ncrop\n{W} {H}\n"
-    )
-    R = _R_cam_imu(T_BS_CAM)
-    R_ci = _VISION_TO_CAM.T @ R  # vision camera <- imu
-    T = np.eye(4)
-    T[:3, :3] = R_ci
-    (base / "camchain.yaml").write_text(yaml.safe_dump({"cam0": {"T_cam_imu": T.tolist(), "camera_model": "pinhole"}}))
-    w_imu = sim.gyro_rad_s @ R
-    g_ns = np.rint(sim.gyro_time_s * 1e9).astype(np.int64) + 1_520_531_829_250_737_152
-    (base / "imu.txt").write_text(
-        "#timestamp [ns] w_x w_y w_z a_x a_y a_z\n"
-        + "\n".join(f"{t} {w[0]:.12g} {w[1]:.12g} {w[2]:.12g} 0 0 9.81" for t, w in zip(g_ns, w_imu, strict=True))
-        + "\n"
-    )
-    rec = read_tumvi(base)
-    np.testing.assert_array_equal(rec.frames, sim.frames)
-    np.testing.assert_allclose(rec.gyro_rad_s, sim.gyro_rad_s, atol=1e-9)
-    assert rec.camera.ifov_x_rad == pytest.approx(c.ifov_x_rad)
-    assert rec.camera.cx == pytest.approx(c.cx)
-    (base / "cam0" / "times.txt").write_text("\n".join(f"{t} 0 17" for t in ns) + "\nbad line\n")
-    with pytest.raises(FormatError, match="does not start with a timestamp"):
-        read_tumvi(base)
+def _set_yaml(root: Path, **changes) -> Path:
+    path = root / "mav0" / "cam0" / "sensor.yaml"
+    text = path.read_text()
+    data = yaml.safe_load(text.split("\n", 1)[1] if text.startswith("%YAML") else text)
+    data.update(changes)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_declared_sizes_are_checked_before_allocation(tmp_path, sim):
+    import tracemalloc
+
+    root = write_euroc(tmp_path, sim)
+    _set_yaml(root, resolution=[100000, 100000])  # 10**10 pixels: 149 GiB of maps if believed
+    tracemalloc.start()
+    with pytest.raises(FormatError, match=r"resolution \[100000, 100000\] must be two integers"):
+        read_euroc(root)
+    _set_yaml(root, resolution=[8000, 8000])  # allowed as a size, but not what the images hold
+    with pytest.raises(FormatError, match=r"is 152 x 30; the calibration says 8000 x 8000"):
+        read_euroc(root)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 50e6  # refused from the headers: nothing of the declared size was allocated
+    _set_yaml(root, resolution=[152, 30], intrinsics=[0.0, 200.0, 75.5, 7.0])
+    with pytest.raises(FormatError, match=r"focal lengths must be positive; got fu = 0\.0"):
+        read_euroc(root)
+    _set_yaml(root, intrinsics=[10**400, 200.0, 75.5, 7.0])  # a YAML integer no float holds
+    with pytest.raises(FormatError, match="'intrinsics' holds a number out of range"):
+        read_euroc(root)
+    _set_yaml(root, intrinsics="fu fv cu cv")
+    with pytest.raises(FormatError, match="'intrinsics' must be a list of 4 numbers"):
+        read_euroc(root)
+    _set_yaml(root, intrinsics=[200.0, 200.0, 75.5, 7.0], distortion_coefficients={"k1": 0.1})
+    with pytest.raises(FormatError, match="'distortion_coefficients' must be a list of numbers"):
+        read_euroc(root)
+    _set_yaml(root, distortion_coefficients=[0.1, 0.0, 0.0], distortion_model="radial-tangential")
+    with pytest.raises(FormatError, match="takes 4 or 5 coefficients; distortion_coefficients has 3"):
+        read_euroc(root)
+    _set_yaml(root, distortion_coefficients=[0.0] * 4, distortion_model="kb8")
+    with pytest.raises(FormatError, match="distortion model 'kb8' is not one of"):
+        read_euroc(root)
+
+
+def test_foreign_bytes_and_names_are_our_errors(tmp_path, sim):
+    root = write_euroc(tmp_path, sim)
+    cam_yaml = root / "mav0" / "cam0" / "sensor.yaml"
+    good = cam_yaml.read_bytes()
+    cam_yaml.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(FormatError, match="is not UTF-8 text"):
+        read_euroc(root)
+    cam_yaml.write_bytes(b"a: [" * 5000)  # nests deeper than the parser's stack
+    with pytest.raises(FormatError, match=r"sensor\.yaml"):
+        read_euroc(root)
+    cam_yaml.write_bytes(good)
+    csv = root / "mav0" / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines()
+    for bad, msg in (
+        ("1403636579000000000,../../imu0/sensor.png", "not a file in"),  # would leave the image folder
+        ("\u2460403636579000000000,x.png", "is not 'timestamp_ns,filename'"),  # a digit int() refuses
+        ("9" * 25 + ",x.png", "is not 'timestamp_ns,filename'"),  # beyond int64
+    ):
+        csv.write_text("\n".join([lines[0], bad, *lines[2:]]) + "\n")
+        with pytest.raises(FormatError, match=msg):
+            read_euroc(root)
+
+
+def test_tab_before_a_comment_is_read_as_a_space(tmp_path, sim):
+    root = write_euroc(tmp_path, sim)
+    imu_yaml = root / "mav0" / "imu0" / "sensor.yaml"
+    text = imu_yaml.read_text().replace("sensor_type: imu", "sensor_type: imu\t# the IMU is the body frame")
+    text += "comment: 'a\ttab inside quotes is kept'\n"
+    imu_yaml.write_text(text)
+    with pytest.raises(yaml.YAMLError):
+        yaml.safe_load(text)  # PyYAML alone refuses it
+    ref = read_euroc(write_euroc(tmp_path / "ref", sim))
+    rec = read_euroc(root)
+    np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
+    from halteres.io.euroc import read_yaml
+
+    assert read_yaml(imu_yaml)["comment"] == "a\ttab inside quotes is kept"
+    imu_yaml.write_text("\tsensor_type: imu\n")  # a tab in the indentation stays refused
+    with pytest.raises(FormatError, match="is not valid YAML"):
+        read_euroc(root)
+
+
+def test_explicit_signature_and_resize_checks(tmp_path, sim):
+    root = write_euroc(tmp_path, sim)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        read_euroc(root, undistrot=False)
+    with pytest.raises(ShapeError, match="resize must be a factor"):
+        read_euroc(root, resize=2.0)
+    small = read_euroc(root, resize=0.5)
+    assert small.frames.shape == (sim.n_frames, 15, 76)
+    # area averaging of the stored 8-bit frames: the mean of each 2 x 2 block
+    stored = np.clip(sim.frames, 0, 255).astype(np.uint8).astype(float)
+    want = stored.reshape(sim.n_frames, 15, 2, 76, 2).mean(axis=(2, 4))
+    np.testing.assert_allclose(small.frames, want, atol=1e-3)

@@ -2,17 +2,18 @@
 
 Every reader turns vendor units and axes into halteres's conventions once, here at the edge:
 :func:`read_board` (the thesis board's dump), :func:`read_frames` / :func:`open_frames` (image
-folder + timestamps + gyro table), :func:`read_euroc` / :func:`read_tumvi`, :func:`read_rosbag`,
-:func:`open_telemetry` (cameras with embedded gyro, Gyroflow ``.gcsv``) and :func:`read_ulog`
+folder + timestamps + gyro table), :func:`read_euroc` (:mod:`.euroc`), :func:`read_tumvi` (:mod:`.tumvi`),
+:func:`read_rosbag`, :func:`open_telemetry` (cameras with embedded gyro, Gyroflow ``.gcsv``) and :func:`read_ulog`
 (PX4). The ``open_*`` readers decode frames on demand, for inputs larger than memory.
 """
 
 from .board import read_board, write_board
-from .euroc import open_euroc, open_tumvi, read_euroc, read_tumvi
+from .euroc import open_euroc, read_euroc
 from .frames import open_frames, read_frames
 from .hdf5 import SCHEMA, VERSION, load, load_flowlog, save, save_flowlog, save_source
 from .rosbag import open_rosbag, read_rosbag
 from .telemetry import open_telemetry, read_gcsv, write_gcsv
+from .tumvi import open_tumvi, read_tumvi
 from .ulog import read_ulog
 
 __all__ = [

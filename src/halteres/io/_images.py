@@ -49,6 +49,9 @@ Frame = NDArray[np.float32]
 Chunk = tuple[NDArray[np.float32], NDArray[np.bool_] | None]
 # Largest frame decoded (8192 x 8192): a bigger declared size is refused before anything is allocated.
 MAX_PIXELS = 1 << 26
+# Most pixels an encoded byte may stand for: four times deflate's ceiling of 1032:1, so a header that
+# declares more than its file could hold (a decompression bomb) is refused before decoding.
+MAX_PIXELS_PER_BYTE = 4096
 # ROS sensor_msgs/Image encodings read, with their bytes per pixel
 RAW_ENCODINGS: dict[str, int] = {
     "mono8": 1,
@@ -117,9 +120,14 @@ def check_readout(readout_s: float, frame_time_s: FloatArray) -> float:
     return r
 
 
-def _check_pixels(width: int, height: int, where: str) -> None:
+def _check_pixels(width: int, height: int, where: str, nbytes: int | None = None) -> None:
     if width < 1 or height < 1 or width * height > MAX_PIXELS:
         raise FormatError(f"{where}: an image of {width} x {height} pixels is refused (at most {MAX_PIXELS} pixels)")
+    if nbytes is not None and width * height > MAX_PIXELS_PER_BYTE * max(nbytes, 1):
+        raise FormatError(
+            f"{where}: its header declares {width} x {height} pixels, more than {nbytes} bytes can encode "
+            f"(over {MAX_PIXELS_PER_BYTE} pixels per byte)"
+        )
 
 
 def _grey(im: PILImage.Image, where: str) -> Frame:
@@ -139,7 +147,7 @@ def _grey(im: PILImage.Image, where: str) -> Frame:
     return np.asarray(im.convert("L"), dtype=np.float32)
 
 
-def _decode(source: str | Path | io.BytesIO, where: str) -> Frame:
+def _decode(source: Path | io.BytesIO, where: str) -> Frame:
     from PIL import Image
 
     errors = _pil_errors()
@@ -150,12 +158,20 @@ def _decode(source: str | Path | io.BytesIO, where: str) -> Frame:
         except errors as exc:
             raise FormatError(f"{where} does not decode: {exc}") from None
         with im:
-            _check_pixels(int(im.size[0]), int(im.size[1]), where)
+            nbytes = source.getbuffer().nbytes if isinstance(source, io.BytesIO) else _file_size(source)
+            _check_pixels(int(im.size[0]), int(im.size[1]), where, nbytes)
             try:
                 im.load()
             except errors as exc:
                 raise FormatError(f"{where} does not decode: {exc}") from None
             return _grey(im, where)
+
+
+def _file_size(path: Path) -> int | None:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return None
 
 
 def decode_file(path: str | os.PathLike[str]) -> Frame:
@@ -181,7 +197,7 @@ def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
                 size = (int(im.size[0]), int(im.size[1]))
         except errors as exc:
             raise FormatError(f"{where} does not decode: {exc}") from None
-    _check_pixels(*size, where)
+    _check_pixels(*size, where, _file_size(Path(path)))
     return size
 
 

@@ -1,130 +1,182 @@
-"""EuRoC (ASL) folders and the TUM-VI / DSO layout.
+"""EuRoC (ASL) folders, and the calibration-file parsing that TUM-VI (:mod:`.tumvi`) shares with them.
 
 EuRoC: ``mav0/cam0/data.csv`` (``#timestamp [ns],filename``) with ``cam0/data/*.png``,
 ``mav0/imu0/data.csv`` (ns, rad/s, m/s^2) and a ``sensor.yaml`` per sensor holding ``T_BS`` (sensor
-to body), ``intrinsics`` [fu, fv, cu, cv] and the distortion. The camera-gyro rotation comes from
-the two ``T_BS``: ``R_cam_imu = R_BS(cam)^T R_BS(imu)``.
-
-TUM-VI's DSO export: ``cam0/times.txt`` (``ns seconds exposure_ms``), ``cam0/images/*.png``,
-``cam0/camera.txt`` (DSO's camera file), ``imu.txt`` (ns, rad/s, m/s^2) and ``camchain.yaml``
-(Kalibr: ``T_cam_imu``, intrinsics, distortion).
+to body), ``intrinsics`` [fu, fv, cu, cv], ``resolution`` [width, height] and the distortion. The
+camera-gyro rotation comes from the two ``T_BS``: ``R_cam_imu = R_BS(cam)^T R_BS(imu)``.
 
 Images are undistorted to a pinhole camera with the same focal lengths and principal point
-(radial-tangential or equidistant models); pixels whose source falls outside the image are
-masked invalid. Both datasets have global shutters.
+(:class:`halteres.camera.Intrinsics`); pixels whose source falls outside the image are masked
+invalid. EuRoC has global shutters. Every file is untrusted: declared sizes are checked against the
+first image before anything is allocated, image names must stay inside the image folder, and YAML,
+text and number failures become :class:`~halteres.errors.FormatError` naming the file and the field.
 
 Convention: vision frames (x right, y down, z forward) are turned into halteres's camera axes
-(x forward, y left, z up) once, here, by ``_VISION_TO_CAM``.
+(x forward, y left, z up) once, here, by :data:`halteres.camera.VISION_TO_CAM`.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from .._validate import check_increasing
-from ..errors import FormatError, ShapeError
+from ..camera import VISION_TO_CAM, DistortionModel, Intrinsics
+from ..errors import FormatError
 from ..recording import Pose, Recording
 from ._common import image_camera
+from ._images import MAX_PIXELS, FramePipeline, check_resize, image_size
 from ._source import Chunk, Source
 from ._table import read_table
 
-__all__ = ["Intrinsics", "open_euroc", "open_tumvi", "read_euroc", "read_tumvi"]
+__all__ = ["Intrinsics", "open_euroc", "read_euroc"]
 
 FloatArray = NDArray[np.float64]
-_VISION_TO_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-_MODELS = {"radial-tangential": "radtan", "radtan": "radtan", "equidistant": "equidistant", "none": "none"}
+_VISION_TO_CAM = VISION_TO_CAM  # the name this module had for it
+# the calibration files' names for the distortion models of halteres.camera
+DISTORTION_NAMES = {
+    "radial-tangential": "radtan",
+    "radtan": "radtan",
+    "plumb_bob": "radtan",
+    "equidistant": "equidistant",
+    "equi": "equidistant",
+    "fisheye": "equidistant",
+    "rational_polynomial": "rational",
+    "none": "none",
+}
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels plus a distortion model (``radtan``, ``equidistant``, ``none``)."""
+def __getattr__(name: str) -> Any:
+    # open_tumvi and read_tumvi lived here before TUM-VI got its own module (which imports this one)
+    if name in ("open_tumvi", "read_tumvi"):
+        from . import tumvi
 
-    fu: float
-    fv: float
-    cu: float
-    cv: float
-    width: int
-    height: int
-    model: str = "none"
-    coeffs: tuple[float, ...] = ()
-
-    def distort(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Distorted normalised coordinates of ideal (pinhole) normalised coordinates."""
-        if self.model == "none" or (self.model == "radtan" and not any(self.coeffs)):
-            return x, y
-        if self.model == "radtan":
-            k1, k2, p1, p2 = (list(self.coeffs) + [0.0] * 4)[:4]
-            r2 = x * x + y * y
-            radial = 1 + k1 * r2 + k2 * r2 * r2
-            return (
-                x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
-            )
-        k1, k2, k3, k4 = (list(self.coeffs) + [0.0] * 4)[:4]
-        r = np.hypot(x, y)
-        theta = np.arctan(r)
-        t2 = theta * theta
-        theta_d = theta * (1 + k1 * t2 + k2 * t2**2 + k3 * t2**3 + k4 * t2**4)
-        scale = np.where(r > 1e-12, theta_d / np.where(r > 1e-12, r, 1.0), 1.0)
-        return x * scale, y * scale
-
-    @property
-    def distorts(self) -> bool:
-        return self.model == "equidistant" or (self.model == "radtan" and any(self.coeffs))
-
-    def source_map(self) -> tuple[FloatArray, FloatArray]:
-        """For every pixel of the undistorted image, where to sample the stored one (rows, cols)."""
-        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(float)
-        xd, yd = self.distort((u - self.cu) / self.fu, (v - self.cv) / self.fv)
-        return yd * self.fv + self.cv, xd * self.fu + self.cu
+        return getattr(tumvi, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _yaml(path: Path) -> dict[str, Any]:
+def _text(path: Path) -> str:
     if not path.is_file():
         raise FormatError(f"{str(path)!r} is missing")
-    text = path.read_text()
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{str(path)!r} is not UTF-8 text: {exc}") from None
+
+
+def _untab(text: str) -> str:
+    """``text`` with the tabs outside quotes and outside the indentation turned into spaces.
+
+    Kalibr writes ``camchain.yaml`` with a tab before a comment, which YAML forbids (a tab cannot
+    start a token) but which means a space to every reader; a tab inside a quoted string keeps its
+    meaning and a tab in the indentation is left for YAML to refuse (its depth is ambiguous).
+    """
+    out: list[str] = []
+    quote = ""
+    line_start = True
+    i = 0
+    while i < len(text):
+        ch = text[i]
+        if ch == "\n":
+            line_start = True
+            out.append(ch)
+        elif line_start and not quote and ch in " \t":
+            out.append(ch)  # indentation: untouched
+        else:
+            line_start = False
+            if quote == "'" and ch == "'" and text[i + 1 : i + 2] == "'":  # '' inside '...'
+                out.append("''")
+                i += 2
+                continue
+            if quote == '"' and ch == "\\":
+                out.append(text[i : i + 2])
+                i += 2
+                continue
+            if quote and ch == quote:
+                quote = ""
+            elif not quote and ch in "'\"" and (not out or out[-1] in " \t:[{,-\n"):
+                quote = ch
+            elif not quote and ch == "#":  # a comment: the rest of the line is free text
+                end = text.find("\n", i)
+                end = len(text) if end < 0 else end
+                out.append(text[i:end])
+                i = end
+                continue
+            out.append(" " if ch == "\t" and not quote else ch)
+        i += 1
+    return "".join(out)
+
+
+def _safe_load(text: str, path: Path) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except RecursionError:
+        raise FormatError(f"{str(path)!r}: the YAML nests too deeply") from None
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """A calibration YAML file as a mapping (OpenCV's ``%YAML:1.0`` line and Kalibr's tabs accepted)."""
+    text = _text(path)
     if text.startswith("%YAML:"):  # OpenCV writes "%YAML:1.0", which is not a YAML 1.1 directive
         text = text.split("\n", 1)[1] if "\n" in text else ""
     try:
-        data = yaml.safe_load(text)
+        data = _safe_load(text, path)
     except yaml.YAMLError as exc:
-        raise FormatError(f"{str(path)!r} is not valid YAML: {exc}") from None
+        if "\t" not in text:
+            raise FormatError(f"{str(path)!r} is not valid YAML: {exc}") from None
+        try:  # the same document with its tabs outside quotes and indentation read as spaces
+            data = _safe_load(_untab(text), path)
+        except yaml.YAMLError as exc2:
+            raise FormatError(f"{str(path)!r} is not valid YAML: {exc2}") from None
     if not isinstance(data, dict):
         raise FormatError(f"{str(path)!r} does not hold a YAML mapping")
     return data
 
 
-def _field(data: dict[str, Any], key: str, path: Path, n: int | None = None) -> Any:
+def field(data: dict[str, Any], key: str, path: Path) -> Any:
+    """``data[key]``, or a FormatError naming the file and the field."""
     if key not in data:
         raise FormatError(f"{str(path)!r} has no field {key!r}")
-    value = data[key]
-    if n is not None:
-        try:
-            arr = np.asarray(value, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise FormatError(f"{str(path)!r}: field {key!r} must be {n} numbers; got {value!r}") from None
-        if arr.size != n or not np.isfinite(arr).all():
-            raise FormatError(f"{str(path)!r}: field {key!r} must be {n} finite numbers; got {value!r}")
-        return arr
-    return value
+    return data[key]
 
 
-def _transform(data: dict[str, Any], key: str, path: Path) -> FloatArray:
-    value = _field(data, key, path)
+def _is_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def numbers(value: object, key: str, path: Path, n: int) -> FloatArray:
+    """``value``, a flat list of ``n`` finite numbers, as an array (nothing else is converted)."""
+    if not (isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value)):
+        raise FormatError(f"{str(path)!r}: field {key!r} must be a list of {n} numbers; got {_short(value)}")
+    try:
+        arr = np.array([float(v) for v in value])
+    except OverflowError:  # an integer too large for a float
+        raise FormatError(f"{str(path)!r}: field {key!r} holds a number out of range: {_short(value)}") from None
+    if not np.isfinite(arr).all():
+        raise FormatError(f"{str(path)!r}: field {key!r} must be {n} finite numbers; got {_short(value)}")
+    return arr
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def rotation(data: dict[str, Any], key: str, path: Path) -> FloatArray:
+    """The rotation block of the 4 x 4 transform ``data[key]`` (EuRoC's ``{cols, rows, data}`` or
+    Kalibr's nested rows), re-orthonormalised."""
+    value = field(data, key, path)
     if isinstance(value, dict):  # EuRoC: {cols: 4, rows: 4, data: [...]}
-        value = _field(value, "data", path, 16)
-    T = np.asarray(value, dtype=float).reshape(-1)
-    if T.size != 16 or not np.isfinite(T).all():
-        raise FormatError(f"{str(path)!r}: {key} must be a 4 x 4 matrix; got {value!r}")
+        value = field(value, "data", path)
+    elif isinstance(value, list) and len(value) == 4 and all(isinstance(r, list) for r in value):
+        value = [v for row in value for v in row]  # Kalibr: four rows of four
+    T = numbers(value, key, path, 16)
     R = T.reshape(4, 4)[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
         raise FormatError(f"{str(path)!r}: the rotation in {key} is not a rotation matrix: {R.tolist()}")
@@ -132,25 +184,57 @@ def _transform(data: dict[str, Any], key: str, path: Path) -> FloatArray:
     return np.asarray(u @ vt)
 
 
-def _intrinsics(data: dict[str, Any], path: Path, *, coeffs_key: str) -> Intrinsics:
-    model = str(data.get("camera_model", "pinhole"))
+def size_field(value: object, key: str, path: Path) -> tuple[int, int]:
+    """``value``, a (width, height) in pixels: two integers of at least 2, at most MAX_PIXELS in all."""
+    wh = numbers(value, key, path, 2)
+    if not all(float(v).is_integer() for v in wh) or wh.min() < 2 or wh.prod() > MAX_PIXELS:
+        raise FormatError(
+            f"{str(path)!r}: {key} {_short(value)} must be two integers of at least 2 with at most "
+            f"{MAX_PIXELS} pixels in all"
+        )
+    return int(wh[0]), int(wh[1])
+
+
+def intrinsics(
+    fu_fv_cu_cv: FloatArray, size: tuple[int, int], dist: str, coeffs: object, path: Path, *, coeffs_key: str
+) -> Intrinsics:
+    """An :class:`Intrinsics` from parsed fields, each checked with the file and field named."""
+    fu, fv, cu, cv = (float(v) for v in fu_fv_cu_cv)
+    if fu <= 0 or fv <= 0:
+        raise FormatError(f"{str(path)!r}: the focal lengths must be positive; got fu = {fu!r}, fv = {fv!r}")
+    name = DISTORTION_NAMES.get(dist.lower()) if isinstance(dist, str) else None
+    if name is None:
+        raise FormatError(f"{str(path)!r}: distortion model {dist!r} is not one of {', '.join(DISTORTION_NAMES)}")
+    if coeffs is None:
+        coeffs = []
+    if not isinstance(coeffs, list):
+        raise FormatError(f"{str(path)!r}: field {coeffs_key!r} must be a list of numbers; got {_short(coeffs)}")
+    c = tuple(numbers(coeffs, coeffs_key, path, len(coeffs))) if coeffs else ()
+    if name == "none" or (name != "equidistant" and not any(c)):
+        name, c = "none", ()  # no coefficient moves a pixel
+    want = {"radtan": (4, 5), "rational": (8, 8), "equidistant": (4, 4), "none": (0, 0)}[name]
+    if not want[0] <= len(c) <= want[1]:
+        raise FormatError(
+            f"{str(path)!r}: distortion model {dist!r} takes {' or '.join(map(str, sorted(set(want))))} "
+            f"coefficients; {coeffs_key} has {len(c)}"
+        )
+    return Intrinsics(fu, fv, cu, cv, size[0], size[1], cast("DistortionModel", name), c)
+
+
+def yaml_intrinsics(data: dict[str, Any], path: Path, *, coeffs_key: str) -> Intrinsics:
+    """A pinhole camera from EuRoC's ``sensor.yaml`` or a Kalibr ``camchain.yaml`` entry."""
+    model = data.get("camera_model", "pinhole")
     if model != "pinhole":
-        raise FormatError(f"{str(path)!r}: camera_model {model!r} is not supported (pinhole only)")
-    fu, fv, cu, cv = _field(data, "intrinsics", path, 4)
-    w, h = (int(v) for v in _field(data, "resolution", path, 2))
-    dist = str(data.get("distortion_model", "none"))
-    if dist not in _MODELS:
-        raise FormatError(f"{str(path)!r}: distortion_model {dist!r} is not one of {', '.join(_MODELS)}")
-    coeffs = tuple(float(c) for c in data.get(coeffs_key, []) or [])
-    return Intrinsics(float(fu), float(fv), float(cu), float(cv), w, h, _MODELS[dist], coeffs)
+        raise FormatError(f"{str(path)!r}: camera_model {_short(model)} is not supported (pinhole only)")
+    f = numbers(field(data, "intrinsics", path), "intrinsics", path, 4)
+    size = size_field(field(data, "resolution", path), "resolution", path)
+    return intrinsics(f, size, data.get("distortion_model", "none"), data.get(coeffs_key), path, coeffs_key=coeffs_key)
 
 
-def _data_lines(path: Path) -> list[tuple[int, str, bool]]:
+def data_lines(path: Path) -> list[tuple[int, str, bool]]:
     """(index, stripped text, whether it is a last line cut off before its newline) of the
     non-blank, non-comment lines of ``path``."""
-    if not path.is_file():
-        raise FormatError(f"{str(path)!r} is missing")
-    text = path.read_text()
+    text = _text(path)
     lines = text.split("\n")
     cut = not text.endswith("\n")
     if lines and lines[-1] == "":
@@ -163,71 +247,31 @@ def _data_lines(path: Path) -> list[tuple[int, str, bool]]:
     return out
 
 
+def is_ns(text: str) -> bool:
+    """Whether ``text`` is a timestamp in integer nanoseconds that fits an int64."""
+    return text.isascii() and text.isdigit() and len(text) <= 19 and int(text) < 2**63
+
+
 def _read_image_list(path: Path, *, folder: Path) -> tuple[NDArray[np.int64], list[Path], list[str]]:
     """``timestamp_ns,filename`` lines (EuRoC's data.csv); a cut-off last line is dropped."""
     stamps: list[int] = []
     files: list[Path] = []
     dropped: list[str] = []
-    for i, s, cut in _data_lines(path):
+    for i, s, cut in data_lines(path):
         parts = [p.strip() for p in s.split(",")]
-        ok = len(parts) == 2 and parts[0].isdigit() and parts[1].lower().endswith((".png", ".jpg", ".jpeg"))
+        ok = len(parts) == 2 and is_ns(parts[0]) and parts[1].lower().endswith((".png", ".jpg", ".jpeg"))
         if not ok:
             if cut:
                 dropped.append(f"line {i + 1}: {s[:80]!r} (cut off)")
                 continue
             raise FormatError(f"{str(path)!r}: line {i + 1} is not 'timestamp_ns,filename': {s[:80]!r}")
+        if Path(parts[1]).name != parts[1] or parts[1].startswith("."):
+            raise FormatError(f"{str(path)!r}: line {i + 1} names {parts[1]!r}, not a file in {str(folder)!r}")
         stamps.append(int(parts[0]))
         files.append(folder / parts[1])
     if not stamps:
         raise FormatError(f"{str(path)!r}: no image lines")
     return np.asarray(stamps, dtype=np.int64), files, dropped
-
-
-def _out_shape(intr: Intrinsics, resize: float | None) -> tuple[int, int]:
-    if resize is None:
-        return intr.height, intr.width
-    return max(2, round(intr.height * resize)), max(2, round(intr.width * resize))
-
-
-def _load_images(
-    files: list[Path],
-    intr: Intrinsics,
-    maps: tuple[FloatArray, FloatArray] | None,
-    valid_src: NDArray[np.bool_] | None,
-    *,
-    resize: float | None,
-) -> tuple[NDArray[np.float32], NDArray[np.bool_] | None]:
-    """Decode, undistort (``maps``: where each pixel comes from; ``valid_src``: whether that is
-    inside the image) and resize ``files``."""
-    from PIL import Image, UnidentifiedImageError
-
-    out: list[NDArray[np.float32]] = []
-    masks: list[NDArray[np.bool_]] = []
-    for f in files:
-        try:
-            with Image.open(f) as im:
-                im.load()
-                g = np.asarray(im.convert("F"), dtype=np.float32)
-                if im.mode in ("I;16", "I", "I;16B"):  # 16-bit: scale to 0..255
-                    g = g / 257.0
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise FormatError(f"image {str(f)!r} does not decode: {exc}") from None
-        if g.shape != (intr.height, intr.width):
-            raise FormatError(
-                f"image {str(f)!r} is {g.shape[1]} x {g.shape[0]}; the calibration says {intr.width} x {intr.height}"
-            )
-        m = np.ones(g.shape, dtype=bool)
-        if maps is not None and valid_src is not None:
-            g = ndimage.map_coordinates(g, maps, order=1, mode="constant", cval=0.0).astype(np.float32)
-            m = valid_src.copy()
-        if resize is not None:
-            h, w = _out_shape(intr, resize)
-            g = np.asarray(Image.fromarray(g).resize((w, h), resample=Image.Resampling.BOX), dtype=np.float32)
-            m = np.asarray(Image.fromarray(m.astype(np.float32)).resize((w, h), Image.Resampling.BOX)) > 0.999
-        out.append(g)
-        masks.append(m)
-    mask = np.stack(masks)
-    return np.stack(out), (None if mask.all() else mask)
 
 
 def _imu(path: Path) -> tuple[FloatArray, FloatArray, list[str]]:
@@ -237,7 +281,7 @@ def _imu(path: Path) -> tuple[FloatArray, FloatArray, list[str]]:
     return t, np.stack([tab["wx"], tab["wy"], tab["wz"]], axis=-1), tab.dropped
 
 
-def _assemble(
+def assemble(
     files: list[Path],
     stamps_ns: NDArray[np.int64],
     intr: Intrinsics,
@@ -249,26 +293,28 @@ def _assemble(
     meta: dict[str, Any],
     pose: Pose | None = None,
 ) -> Source:
+    """The Source of a global-shutter camera's image files with their calibration and an IMU table."""
     t_frame = stamps_ns.astype(float) * 1e-9
     check_increasing("frame time", t_frame)
     g_t, g_w, dropped = _imu(imu_path)
-    if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
-        raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
+    resize = check_resize(resize)
     missing = next((f for f in files if not f.is_file()), None)
     if missing is not None:
         raise FormatError(f"image {str(missing)!r} listed in the timestamps is missing")
-    maps = intr.source_map() if undistort and intr.distorts else None
-    valid_src = None
-    if maps is not None:
-        r, c = maps
-        valid_src = (r >= 0) & (r <= intr.height - 1) & (c >= 0) & (c <= intr.width - 1)
-    H, W = _out_shape(intr, resize)
-    R = _VISION_TO_CAM @ R_cam_imu
-    cam = image_camera((intr.fu, intr.fv, intr.cu, intr.cv), (intr.width, intr.height), (H, W), R)
+    stored = image_size(files[0])  # the header only: the declared size is checked before any allocation
+    if stored != (intr.width, intr.height):
+        raise FormatError(
+            f"image {str(files[0])!r} is {stored[0]} x {stored[1]}; the calibration says {intr.width} x {intr.height}"
+        )
+    maps = intr.undistort_map() if undistort else None
+    pipe = FramePipeline(stored, resize=resize, undistort=maps, size_source="the calibration")
+    H, W = pipe.shape
+    R = VISION_TO_CAM @ R_cam_imu
+    cam = image_camera((intr.fu, intr.fv, intr.cu, intr.cv), stored, (H, W), R)
     meta = {
         **meta,
         "distortion": intr.model if intr.distorts else "none",
-        "undistorted": bool(undistort and intr.distorts),
+        "undistorted": maps is not None,
         "imu_lines_dropped": len(dropped),
     }
     if dropped:
@@ -276,7 +322,7 @@ def _assemble(
 
     def chunks(size: int) -> Iterator[Chunk]:
         for a in range(0, len(files), size):
-            yield _load_images(files[a : a + size], intr, maps, valid_src, resize=resize)
+            yield pipe.files(files[a : a + size])
 
     return Source(
         row_time_s=np.repeat(t_frame[:, None], H, axis=1),
@@ -286,7 +332,7 @@ def _assemble(
         iter_chunks=chunks,
         pose=pose,
         meta=meta,
-        has_mask=maps is not None,
+        has_mask=pipe.has_mask,
     )
 
 
@@ -309,14 +355,16 @@ def _groundtruth(mav0: Path) -> Pose | None:
     )
 
 
-def read_euroc(root: str | os.PathLike[str], **kwargs: Any) -> Recording:
+def read_euroc(
+    root: str | os.PathLike[str],
+    *,
+    cam: str = "cam0",
+    imu: str = "imu0",
+    undistort: bool = True,
+    resize: float | None = None,
+) -> Recording:
     """:func:`open_euroc`, with every image decoded into memory (same arguments)."""
-    return open_euroc(root, **kwargs).load()
-
-
-def read_tumvi(root: str | os.PathLike[str], **kwargs: Any) -> Recording:
-    """:func:`open_tumvi`, with every image decoded into memory (same arguments)."""
-    return open_tumvi(root, **kwargs).load()
+    return open_euroc(root, cam=cam, imu=imu, undistort=undistort, resize=resize).load()
 
 
 def open_euroc(
@@ -329,6 +377,16 @@ def open_euroc(
 ) -> Source:
     """An EuRoC (ASL) folder, ``root/mav0/{cam0,imu0}`` (or ``root/{cam0,imu0}``), as a Source.
 
+    Parameters
+    ----------
+    root : path
+    cam, imu : str
+        The camera and IMU folders inside ``mav0``.
+    undistort : bool
+        Undistort to the pinhole camera of the same intrinsics (``mask`` marks pixels from outside).
+    resize : float, optional
+        Area-averaging factor in (0, 1].
+
     The body-frame ground truth (``state_groundtruth_estimate0``), when present, becomes ``pose``.
     """
     mav0 = _mav0(Path(root))
@@ -336,17 +394,17 @@ def open_euroc(
     for d in (cam_dir, imu_dir):
         if not d.is_dir():
             raise FormatError(f"EuRoC folder {str(mav0)!r} has no {d.name}/")
-    cam_yaml = _yaml(cam_dir / "sensor.yaml")
-    imu_yaml = _yaml(imu_dir / "sensor.yaml")
-    intr = _intrinsics(cam_yaml, cam_dir / "sensor.yaml", coeffs_key="distortion_coefficients")
-    R_bc = _transform(cam_yaml, "T_BS", cam_dir / "sensor.yaml")
-    R_bi = _transform(imu_yaml, "T_BS", imu_dir / "sensor.yaml")
+    cam_yaml = read_yaml(cam_dir / "sensor.yaml")
+    imu_yaml = read_yaml(imu_dir / "sensor.yaml")
+    intr = yaml_intrinsics(cam_yaml, cam_dir / "sensor.yaml", coeffs_key="distortion_coefficients")
+    R_bc = rotation(cam_yaml, "T_BS", cam_dir / "sensor.yaml")
+    R_bi = rotation(imu_yaml, "T_BS", imu_dir / "sensor.yaml")
     stamps, files, dropped = _read_image_list(cam_dir / "data.csv", folder=cam_dir / "data")
     meta: dict[str, Any] = {"source": "EuRoC", "folder": str(mav0), "camera": cam, "imu": imu}
     meta["image_lines_dropped"] = len(dropped)
     if dropped:
         meta["image_dropped"] = "; ".join(dropped)
-    return _assemble(
+    return assemble(
         files,
         stamps,
         intr,
@@ -357,85 +415,3 @@ def open_euroc(
         meta=meta,
         pose=_groundtruth(mav0),
     )
-
-
-def _dso_camera(path: Path, chain: Intrinsics | None) -> Intrinsics:
-    """DSO's camera.txt: ``Model fx fy cx cy k...`` then ``width height`` (relative units if < 1)."""
-    if not path.is_file():
-        if chain is None:
-            raise FormatError(f"{str(path)!r} is missing and camchain.yaml has no intrinsics")
-        return chain
-    lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
-    if len(lines) < 2 or len(lines[1]) != 2:
-        raise FormatError(f"{str(path)!r}: expected a model line and a 'width height' line")
-    head = lines[0]
-    names = {"equidistant": "equidistant", "radtan": "radtan", "pinhole": "none"}
-    model = names.get(head[0].lower()) if not _is_float(head[0]) else "none"
-    if model is None:
-        raise FormatError(f"{str(path)!r}: camera model {head[0]!r} is not EquiDistant, RadTan or Pinhole")
-    nums = head[1:] if not _is_float(head[0]) else head
-    try:
-        vals = [float(v) for v in nums]
-        w, h = int(lines[1][0]), int(lines[1][1])
-    except ValueError:
-        raise FormatError(f"{str(path)!r}: non-numeric intrinsics {' '.join(head)!r}") from None
-    if len(vals) < 4:
-        raise FormatError(f"{str(path)!r}: need fx fy cx cy; got {' '.join(head)!r}")
-    fx, fy, cx, cy = vals[:4]
-    if cx < 1 and cy < 1:  # DSO's rule for relative units, where cx = (cx_px + 0.5) / width
-        fx, fy, cx, cy = fx * w, fy * h, cx * w - 0.5, cy * h - 0.5
-    return Intrinsics(fx, fy, cx, cy, w, h, model, tuple(vals[4:]) if model != "none" else ())
-
-
-def _ns_column(path: Path) -> tuple[NDArray[np.int64], list[str]]:
-    """The first column of ``path`` as exact integer nanoseconds (file names are built from it)."""
-    out: list[int] = []
-    dropped: list[str] = []
-    for i, s, cut in _data_lines(path):
-        first = s.replace(",", " ").split()[0]
-        if not first.isdigit():
-            if cut:
-                dropped.append(f"line {i + 1}: {s[:80]!r} (cut off)")
-                continue
-            raise FormatError(f"{str(path)!r}: line {i + 1} does not start with a timestamp in ns: {s[:80]!r}")
-        out.append(int(first))
-    if not out:
-        raise FormatError(f"{str(path)!r}: no timestamp lines")
-    return np.asarray(out, dtype=np.int64), dropped
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
-
-
-def open_tumvi(
-    root: str | os.PathLike[str],
-    *,
-    cam: str = "cam0",
-    undistort: bool = True,
-    resize: float | None = None,
-) -> Source:
-    """TUM-VI's DSO export, ``root/{cam0/times.txt, cam0/images, imu.txt, camchain.yaml}``, as a Source."""
-    base = Path(root)
-    if not base.is_dir():
-        raise FormatError(f"TUM-VI folder {str(base)!r} is not a folder")
-    cam_dir = base / cam
-    chain_path = base / "camchain.yaml"
-    chain = _yaml(chain_path)
-    if cam not in chain or not isinstance(chain[cam], dict):
-        raise FormatError(f"{str(chain_path)!r} has no {cam!r} entry")
-    entry = chain[cam]
-    R_ci = _transform(entry, "T_cam_imu", chain_path)
-    chain_intr = _intrinsics(entry, chain_path, coeffs_key="distortion_coeffs") if "intrinsics" in entry else None
-    intr = _dso_camera(cam_dir / "camera.txt", chain_intr)
-    stamps, dropped = _ns_column(cam_dir / "times.txt")
-    files = [cam_dir / "images" / f"{int(s)}.png" for s in stamps]
-    meta: dict[str, Any] = {"source": "TUM-VI (DSO layout)", "folder": str(base), "camera": cam}
-    meta["image_lines_dropped"] = len(dropped)
-    if dropped:
-        meta["image_dropped"] = "; ".join(dropped)
-    return _assemble(files, stamps, intr, R_ci, base / "imu.txt", undistort=undistort, resize=resize, meta=meta)
