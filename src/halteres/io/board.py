@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,6 +48,8 @@ BOARD_DTYPE = np.dtype(
 Incomplete = Literal["drop", "fill"]
 INCOMPLETE_CHOICES: tuple[Incomplete, ...] = ("drop", "fill")
 _MAX_ROW_LAG_US = 1_000_000  # a row is logged within a second of its capture
+#: "fill" keeps an incomplete frame with at least this many of its 30 rows (half); fewer are dropped.
+MIN_FILL_ROWS = 15
 
 
 @dataclass(frozen=True)
@@ -63,9 +65,16 @@ class BoardReport:
     frames_kept: int
     clock_wraps: int
     trailing_erased_samples: int
+    frames_dropped: int = 0
 
     def summary(self) -> str:
-        done = "dropped" if self.incomplete == "drop" else "kept, missing rows interpolated and masked"
+        if self.incomplete == "drop":
+            done = "dropped"
+        else:
+            kept = self.frames_incomplete - self.frames_dropped
+            done = f"{kept} kept, missing rows interpolated and masked"
+            if self.frames_dropped:
+                done += f"; {self.frames_dropped} dropped, fewer than {MIN_FILL_ROWS} rows"
         return (
             f"{self.samples} samples, {self.rows} rows, {self.frames_seen} frames: "
             f"{self.frames_complete} complete, {self.frames_incomplete} incomplete ({done}); "
@@ -115,46 +124,66 @@ def _check_samples(s: NDArray[np.void], name: str) -> None:
         raise FormatError(f"{name}: row_num = {int(s['row_num'][i])} at sample {i} (must be 0, 4, ..., 116)")
 
 
+def _interp_rows(idx: NDArray[np.intp], values: NDArray[Any], H: int) -> NDArray[np.float64]:
+    """Values at rows ``0..H-1`` linearly interpolated from rows ``idx`` (increasing), held at the ends
+    (like ``np.interp``), for every column of ``values`` (len(idx), ...) at once."""
+    rows = np.arange(H)
+    hi = np.clip(np.searchsorted(idx, rows, side="left"), 1, idx.size - 1)
+    lo = hi - 1
+    w = np.clip((rows - idx[lo]) / (idx[hi] - idx[lo]), 0.0, 1.0)
+    v = values.astype(np.float64)
+    shape = (H,) + (1,) * (v.ndim - 1)
+    out: NDArray[np.float64] = v[lo] * (1 - w).reshape(shape) + v[hi] * w.reshape(shape)
+    return out
+
+
 def _frames_from_rows(
     row_num: NDArray[np.uint8], row_t: FloatArray, pixels: NDArray[np.uint8], incomplete: Incomplete
-) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_] | None, int, int, int]:
+) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_] | None, int, int, int, int]:
+    """(frames, row times, mask, frames seen, complete, incomplete, dropped).
+
+    Output arrays are allocated once, for the frames kept: "fill" keeps a frame only when it has
+    at least :data:`MIN_FILL_ROWS` rows (fewer are dropped and counted), so memory stays within
+    about ten times the dump's size however the rows are scattered.
+    """
     starts = np.flatnonzero(np.concatenate([[True], row_num[1:] <= row_num[:-1]]))
     ends = np.concatenate([starts[1:], [row_num.size]])
     H = len(ROW_NUMBERS)
-    frames, times, masks = [], [], []
-    n_complete = 0
-    for a, b in zip(starts, ends, strict=True):
-        idx = np.asarray(row_num[a:b], dtype=int) // 4
-        complete = b - a == H
-        n_complete += complete
-        if complete:
-            frames.append(pixels[a:b].astype(np.float32))
-            times.append(row_t[a:b])
-            masks.append(np.ones((H, ROW_PIXELS), dtype=bool))
-        elif incomplete == "fill" and b - a >= 2:
-            # rows present are exact; missing ones are interpolated (times linearly in row number)
-            # and masked invalid, so they never count as measurements
-            img = np.empty((H, ROW_PIXELS), dtype=np.float32)
-            rows = np.arange(H)
-            for c in range(ROW_PIXELS):
-                img[:, c] = np.interp(rows, idx, pixels[a:b, c].astype(np.float32))
-            t = np.interp(rows, idx, row_t[a:b])
-            if rows[0] < idx[0] or rows[-1] > idx[-1]:  # extrapolate times at the ends
-                slope = (row_t[b - 1] - row_t[a]) / (idx[-1] - idx[0])
-                t = row_t[a] + (rows - idx[0]) * slope
-                t[idx] = row_t[a:b]
-            m = np.zeros((H, ROW_PIXELS), dtype=bool)
-            m[idx] = True
-            frames.append(img)
-            times.append(t)
-            masks.append(m)
-    n_seen = len(starts)
-    if not frames:
+    counts = ends - starts
+    complete = counts == H
+    keep = complete | ((counts >= MIN_FILL_ROWS) if incomplete == "fill" else False)
+    n_seen, n_complete = int(starts.size), int(complete.sum())
+    n_keep = int(keep.sum())
+    n_dropped = n_seen - n_keep
+    if n_keep == 0:
         raise EmptyRecordingError(
-            f"the dump holds {n_seen} frame(s), none complete (incomplete = {incomplete!r}); nothing to read"
+            f"the dump holds {n_seen} frame(s), none complete (incomplete = {incomplete!r}"
+            + (f", {n_dropped} with fewer than {MIN_FILL_ROWS} rows dropped" if incomplete == "fill" else "")
+            + "); nothing to read"
         )
-    mask = None if incomplete == "drop" else np.stack(masks)
-    return np.stack(frames), np.stack(times), mask, n_seen, n_complete, n_seen - n_complete
+    frames = np.empty((n_keep, H, ROW_PIXELS), dtype=np.float32)
+    times = np.empty((n_keep, H))
+    mask = None if incomplete == "drop" else np.zeros((n_keep, H, ROW_PIXELS), dtype=bool)
+    k = 0
+    for a, b, whole in zip(starts[keep], ends[keep], complete[keep], strict=True):
+        if whole:
+            frames[k] = pixels[a:b]
+            times[k] = row_t[a:b]
+            if mask is not None:
+                mask[k] = True
+        else:
+            # rows present are exact; missing ones are interpolated (times linearly in row number,
+            # extrapolated at the ends) and masked invalid, so they never count as measurements
+            idx = np.asarray(row_num[a:b], dtype=np.intp) // 4
+            frames[k] = _interp_rows(idx, pixels[a:b], H)
+            slope = (row_t[b - 1] - row_t[a]) / (idx[-1] - idx[0])
+            t = _interp_rows(idx, row_t[a:b], H)
+            outside = (np.arange(H) < idx[0]) | (np.arange(H) > idx[-1])
+            t[outside] = row_t[a] + (np.arange(H)[outside] - idx[0]) * slope
+            times[k] = t
+            mask[k, idx] = True  # type: ignore[index]
+        k += 1
+    return frames, times, mask, n_seen, n_complete, n_seen - n_complete, n_dropped
 
 
 def read_board(
@@ -177,8 +206,10 @@ def read_board(
     axis_map : str
         Which gyro channel is each camera axis (see :func:`halteres.io._common.axis_map_matrix`).
     incomplete : "drop" or "fill"
-        What to do with frames that lack rows: drop them, or keep them with the missing rows
-        interpolated and marked invalid in ``mask``.
+        What to do with frames that lack rows: drop them, or keep those with at least
+        :data:`MIN_FILL_ROWS` of their 30 rows, the missing rows interpolated and marked invalid
+        in ``mask`` (the others are dropped; ``meta["board_frames_dropped"]`` counts every frame
+        dropped, and the summary says why).
     camera : Camera, optional
         Geometry; by default :meth:`Camera.thesis_board` with ``R_cam_gyro`` from ``axis_map``.
 
@@ -222,7 +253,7 @@ def read_board(
         raise FormatError(
             f"{name}: row_ts goes backwards at sample {j}: {int(row_us[i + 1])} us after {int(row_us[i])}"
         )
-    frames, row_t, mask, seen, complete, n_incomplete = _frames_from_rows(
+    frames, row_t, mask, seen, complete, n_incomplete, n_dropped = _frames_from_rows(
         s["row_num"][valid], row_us * 1e-6, s["row"][valid], incomplete
     )
     R = axis_map_matrix(axis_map)
@@ -243,6 +274,7 @@ def read_board(
         frames_kept=int(frames.shape[0]),
         clock_wraps=wraps,
         trailing_erased_samples=erased,
+        frames_dropped=n_dropped,
     )
     meta: dict[str, str | int | float | bool] = {f"board_{k}": v for k, v in report.__dict__.items()}
     meta.update(
@@ -278,33 +310,47 @@ def encode_board(
     (at most one per sample, in order). Frames must be the board's 152 x 30 rows 0, 4, ..., 116.
     ``start_us`` is added to the board clock (mod 2**32), so a test can make the clock wrap;
     ``drop_rows`` (T, H) leaves rows out, as a board that missed them.
+
+    Rows captured faster than one per sample (the simulator's 0.5 ms rows) queue up, and the
+    last ones can be logged after the recording's gyro ends: the board keeps sampling, so the
+    stream then goes on at the gyro's median period, and those extra samples repeat the last
+    gyro reading (the recording holds no later one). Read back, the gyro runs that much longer.
     """
     T, H, W = rec.frames.shape
     if (len(ROW_NUMBERS), ROW_PIXELS) != (H, W) or not np.array_equal(rec.camera.sensor_rows, ROW_NUMBERS):
         raise ShapeError(f"a board dump holds 152 x 30 frames of rows 0, 4, ..., 116; got {W} x {H}")
     t0 = float(rec.gyro_time_s[0])
     gyro_us = np.rint((rec.gyro_time_s - t0) * 1e6).astype(np.int64)
+    if not (np.diff(gyro_us) > 0).all():
+        raise ShapeError("the board stamps samples in microseconds: gyro_time_s must increase by at least 1 us")
     row_us = np.rint((rec.row_time_s - t0) * 1e6).astype(np.int64).reshape(-1)
     if not (np.diff(row_us) > 0).all():
         raise ShapeError("the board streams rows one at a time: row_time_s must increase row by row (in us)")
+    if row_us[0] < 0:
+        raise ShapeError(f"the first row is captured {-row_us[0]} us before the first gyro sample; the board logs none")
     keep = np.ones(T * H, dtype=bool) if drop_rows is None else ~np.asarray(drop_rows, dtype=bool).reshape(-1)
     rows_idx = np.flatnonzero(keep)
+    n = gyro_us.size
+    period = int(max(1, np.median(np.diff(gyro_us))))
+    # room for every row after the gyro's end: the stream continues at the gyro's period
+    after = int(max(0, row_us[-1] - gyro_us[-1]) // period) + rows_idx.size + 1
+    stamps = np.concatenate([gyro_us, gyro_us[-1] + period * np.arange(1, after + 1)])
     # the sample that logs each row: the first free one at or after its capture
     # slot[k] >= slot[k - 1] + 1: a running maximum of slot[k] - k, shifted back
-    slot = np.searchsorted(gyro_us, row_us[rows_idx], side="left")
+    slot = np.searchsorted(stamps, row_us[rows_idx], side="left")
     k = np.arange(slot.size)
     slot = np.maximum.accumulate(slot - k) + k
-    if slot.size and slot[-1] >= gyro_us.size:
-        raise ShapeError("the gyro ends before the last row could be logged; extend gyro_time_s")
+    total = max(n, int(slot[-1]) + 1 if slot.size else n)
     R = axis_map_matrix(axis_map)
     raw = np.rint(rec.gyro_rad_s @ R / LSB_RAD_S + np.asarray(gyro_offsets_lsb, dtype=float))
     if np.abs(raw).max() > 32767:
         raise ShapeError("gyro rates exceed the int16 range of the raw samples")
-    s = np.zeros(gyro_us.size, dtype=BOARD_DTYPE)
-    s["id"] = (np.arange(gyro_us.size) % 65536).astype(np.uint16)
-    s["gyro_ts"] = ((gyro_us + start_us) % (1 << 32)).astype(np.uint32)
+    s = np.zeros(total, dtype=BOARD_DTYPE)
+    s["id"] = (np.arange(total) % 65536).astype(np.uint16)
+    s["gyro_ts"] = ((stamps[:total] + start_us) % (1 << 32)).astype(np.uint32)
     s["bemf_ts"] = s["gyro_ts"]
-    s["gyro"] = raw.astype(np.int16)
+    s["gyro"][:n] = raw.astype(np.int16)
+    s["gyro"][n:] = raw[-1].astype(np.int16)
     pixels = np.clip(np.rint(rec.frames), 0, 255).astype(np.uint8).reshape(T * H, W)
     s["row_valid"][slot] = 1
     s["row_ts"][slot] = ((row_us[rows_idx] + start_us) % (1 << 32)).astype(np.uint32)
@@ -313,9 +359,19 @@ def encode_board(
     return s.tobytes()
 
 
-def write_board(rec: Recording, path: str | os.PathLike[str], **kwargs: object) -> Path:
-    """Write :func:`encode_board` output to ``path`` atomically."""
-    data = encode_board(rec, **kwargs)  # type: ignore[arg-type]
+def write_board(
+    rec: Recording,
+    path: str | os.PathLike[str],
+    *,
+    gyro_offsets_lsb: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    axis_map: str = "x,y,z",
+    start_us: int = 0,
+    drop_rows: NDArray[np.bool_] | None = None,
+) -> Path:
+    """Write :func:`encode_board` output (same arguments) to ``path`` atomically."""
+    data = encode_board(
+        rec, gyro_offsets_lsb=gyro_offsets_lsb, axis_map=axis_map, start_us=start_us, drop_rows=drop_rows
+    )
 
     def write(tmp: Path) -> None:
         tmp.write_bytes(data)
