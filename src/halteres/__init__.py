@@ -9,6 +9,7 @@ from . import errors, sim
 from .analysis import compare_flow_gyro
 from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_flow_sensor
 from .derotate import compensate_flow, derotate, derotated_flow, remove_rate_following
+from .fastpath import core_info, derotated_integrated
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
 from .flow.metric import metric_flow
@@ -33,8 +34,10 @@ __all__ = [
     "calibrate_flow_sensor",
     "compare_flow_gyro",
     "compensate_flow",
+    "core_info",
     "derotate",
     "derotated_flow",
+    "derotated_integrated",
     "emd_flow",
     "emd_integrated",
     "errors",

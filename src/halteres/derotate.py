@@ -141,6 +141,12 @@ def warp_rows(
     return _sample(frames, camera, src_c, src_s)
 
 
+def _pair_chunk(H: int, W: int) -> int:
+    """Frames (or pairs) per block of the warps: about 2**17 pixels, whose float64 temporaries
+    (about 100 bytes per pixel) stay near 13 MB whatever the recording's length."""
+    return max(1, 2**17 // (H * W))
+
+
 def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> Rotation:
     if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
         raise ShapeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
@@ -240,19 +246,27 @@ def derotated_flow(
         traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
         frames = rec.frames
         rt, covered = _covered(rec, traj)
-        # Frame k and frame k + 1 both in the orientation at frame k's mean time.
-        ref = rt.mean(axis=1)[:-1]
-        a, va = warp_rows(frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
-        b, vb = warp_rows(frames[1:], rt[1:], ref, rec.camera, traj, method=method)
-        va[~covered[:-1]] = False
-        vb[~covered[1:]] = False
-        if rec.mask is not None:
-            va &= rec.mask[:-1]
-            vb &= rec.mask[1:]
-        if levels == 1:
-            return emd_pairs(a, b, mask0=va, mask1=vb)
-        flows = [emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]])) for k in range(len(a))]
-        return np.concatenate(flows)
+        # Frame k and frame k + 1 both in the orientation at frame k's mean time; a chunk of
+        # pairs at a time, so the temporaries do not grow with the recording.
+        ref = rt.mean(axis=1)
+        T, H, W = frames.shape
+        out = np.empty((T - 1, H - 1, W - 1, 2), dtype=np.float32)
+        step = _pair_chunk(H, W)
+        for s in range(0, T - 1, step):
+            e = min(T - 1, s + step)
+            a, va = warp_rows(frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method)
+            b, vb = warp_rows(frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method)
+            va[~covered[s:e]] = False
+            vb[~covered[s + 1 : e + 1]] = False
+            if rec.mask is not None:
+                va &= rec.mask[s:e]
+                vb &= rec.mask[s + 1 : e + 1]
+            if levels == 1:
+                out[s:e] = emd_pairs(a, b, mask0=va, mask1=vb)
+            else:
+                for k in range(e - s):
+                    out[s + k] = emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]]))[0]
+        return out
     der = derotate(
         rec,
         method=method,
@@ -300,7 +314,20 @@ def derotate(
             raise ShapeError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
         ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
-    frames, valid = warp_rows(rec.frames, rt, ref_t, rec.camera, traj, method=method, ref_rotations=ref_rot)
+    frames = np.empty(rec.frames.shape, dtype=np.float32)
+    valid = np.empty(rec.frames.shape, dtype=bool)
+    step = _pair_chunk(*rec.frames.shape[1:])
+    for s in range(0, T, step):  # a chunk of frames at a time: no recording-sized temporaries
+        e = min(T, s + step)
+        frames[s:e], valid[s:e] = warp_rows(
+            rec.frames[s:e],
+            rt[s:e],
+            ref_t[s:e],
+            rec.camera,
+            traj,
+            method=method,
+            ref_rotations=None if ref_rot is None else ref_rot[s:e],
+        )
     valid[~covered] = False
     frames[~covered] = 0.0
     if rec.mask is not None:

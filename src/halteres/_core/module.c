@@ -2,6 +2,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include "emd.h"
+#include "derot.h"
 
 static int get_buf(PyObject *obj, Py_buffer *view, const char *name, const char *fmt, int writable) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -79,11 +80,148 @@ static PyObject *py_emd_integrate(PyObject *self, PyObject *args) {
     return ret;
 }
 
+/* ---- the fused derotation kernel (derot.h) ---- */
+
+#define MAXBUF 16
+typedef struct { Py_buffer b[MAXBUF]; int n; } bufset;
+
+static void release_all(bufset *s) { for (int i = 0; i < s->n; ++i) PyBuffer_Release(&s->b[i]); s->n = 0; }
+
+/* Borrow obj's buffer (format one of fmts, ndim dimensions); NULL on error (exception set). */
+static Py_buffer *take(bufset *s, PyObject *obj, const char *name, const char *fmts, int ndim, int writable) {
+    Py_buffer *v = &s->b[s->n];
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, v, flags) < 0) return NULL;
+    s->n++;
+    if (v->format == NULL || strlen(v->format) != 1 || strchr(fmts, v->format[0]) == NULL) {
+        PyErr_Format(PyExc_ValueError, "%s must have buffer format in '%s'; got '%s'", name, fmts,
+                     v->format ? v->format : "B");
+        return NULL;
+    }
+    if (v->ndim != ndim) {
+        PyErr_Format(PyExc_ValueError, "%s must have %d dimensions; got %d", name, ndim, v->ndim);
+        return NULL;
+    }
+    return v;
+}
+
+static int shape_is(Py_buffer *v, const char *name, Py_ssize_t a, Py_ssize_t b, Py_ssize_t c, Py_ssize_t d) {
+    Py_ssize_t want[4] = {a, b, c, d};
+    for (int i = 0; i < v->ndim; ++i)
+        if (v->shape[i] != want[i]) {
+            PyErr_Format(PyExc_ValueError, "%s has size %zd along axis %d; expected %zd", name, v->shape[i], i, want[i]);
+            return 0;
+        }
+    return 1;
+}
+
+static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObject *oac, ht_trajectory *tr) {
+    Py_buffer *bk = take(s, ok, "knots", "d", 1, 0);
+    if (!bk) return 0;
+    Py_ssize_t n = bk->shape[0];
+    if (n < 2) { PyErr_SetString(PyExc_ValueError, "knots must hold at least 2 times"); return 0; }
+    Py_buffer *bq = take(s, oq, "quat", "d", 2, 0);
+    if (!bq || !shape_is(bq, "quat", n, 4, 0, 0)) return 0;
+    Py_buffer *br = take(s, orc, "rate_c", "d", 3, 0);
+    if (!br || !shape_is(br, "rate_c", 4, n - 1, 3, 0)) return 0;
+    Py_buffer *ba = take(s, oac, "angle_c", "d", 3, 0);
+    if (!ba || !shape_is(ba, "angle_c", 5, n - 1, 3, 0)) return 0;
+    tr->n = (size_t)n; tr->time_s = bk->buf; tr->quat = bq->buf; tr->rate_c = br->buf; tr->angle_c = ba->buf;
+    return 1;
+}
+
+/* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
+ *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None) */
+static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
+    PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl;
+    double cx, cy, ifx, ify;
+    int method, normalize;
+    Py_ssize_t p0, p1;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
+                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl))
+        return NULL;
+    bufset s = {.n = 0};
+    PyObject *ret = NULL;
+    ht_trajectory tr;
+    Py_buffer *bf = take(&s, of, "frames", "f", 3, 0);
+    if (!bf) goto done;
+    Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
+    if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
+    const unsigned char *mask = NULL;
+    if (om != Py_None) {
+        Py_buffer *bm = take(&s, om, "mask", "?B", 3, 0);
+        if (!bm || !shape_is(bm, "mask", T, H, W, 0)) goto done;
+        mask = bm->buf;
+    }
+    Py_buffer *bc = take(&s, oc, "covered", "?B", 1, 0);
+    if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) goto done;
+    Py_buffer *brt = take(&s, ort, "row_time_s", "d", 2, 0);
+    if (!brt || !shape_is(brt, "row_time_s", T, H, 0, 0)) goto done;
+    Py_buffer *bsr = take(&s, osr, "sensor_rows", "d", 1, 0);
+    if (!bsr || !shape_is(bsr, "sensor_rows", H, 0, 0, 0)) goto done;
+    if (!fill_traj(&s, ok, oq, orc, oac, &tr)) goto done;
+    if (p0 < 0 || p1 < p0 || p1 > T - 1) {
+        PyErr_Format(PyExc_ValueError, "pairs [%zd, %zd) do not lie in [0, %zd)", p0, p1, T - 1);
+        goto done;
+    }
+    Py_ssize_t P = p1 - p0;
+    Py_buffer *bu = take(&s, ou, "u_int", "d", 1, 1);
+    if (!bu || !shape_is(bu, "u_int", P, 0, 0, 0)) goto done;
+    Py_buffer *bv = take(&s, ov, "v_int", "d", 1, 1);
+    if (!bv || !shape_is(bv, "v_int", P, 0, 0, 0)) goto done;
+    float *field = NULL;
+    if (ofl != Py_None) {
+        Py_buffer *bfl = take(&s, ofl, "field", "f", 4, 1);
+        if (!bfl || !shape_is(bfl, "field", P, H - 1, W - 1, 2)) goto done;
+        field = bfl->buf;
+    }
+    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf};
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
+                            bu->buf, bv->buf, field);
+    Py_END_ALLOW_THREADS
+    if (rc == -1) { PyErr_NoMemory(); goto done; }
+    if (rc != 0) { PyErr_Format(PyExc_ValueError, "derot_pairs: bad method %d or normalize %d", method, normalize); goto done; }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    release_all(&s);
+    return ret;
+}
+
+/* traj_matrices(knots, quat, rate_c, angle_c, t, out): out (m, 3, 3) = R(t), as the kernel computes it. */
+static PyObject *py_traj_matrices(PyObject *self, PyObject *args) {
+    PyObject *ok, *oq, *orc, *oac, *ot, *oo;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOO", &ok, &oq, &orc, &oac, &ot, &oo)) return NULL;
+    bufset s = {.n = 0};
+    PyObject *ret = NULL;
+    ht_trajectory tr;
+    if (!fill_traj(&s, ok, oq, orc, oac, &tr)) goto done;
+    Py_buffer *bt = take(&s, ot, "t", "d", 1, 0);
+    if (!bt) goto done;
+    Py_buffer *bo = take(&s, oo, "out", "d", 3, 1);
+    if (!bo || !shape_is(bo, "out", bt->shape[0], 3, 3, 0)) goto done;
+    Py_BEGIN_ALLOW_THREADS
+    ht_traj_matrices(&tr, bt->buf, (size_t)bt->shape[0], bo->buf);
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    release_all(&s);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"emd_pairs", py_emd_pairs, METH_VARARGS, "EMD field of frame pairs (see emd.h)."},
     {"emd_integrate", py_emd_integrate, METH_VARARGS, "Fused EMD and integration (see emd.h)."},
+    {"derot_pairs", py_derot_pairs, METH_VARARGS, "Fused derotation, masked EMD and integration (see derot.h)."},
+    {"traj_matrices", py_traj_matrices, METH_VARARGS, "Orientation matrices of a trajectory (see derot.h)."},
     {NULL, NULL, 0, NULL},
 };
+
 
 static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_emdcore", NULL, -1, methods};
 

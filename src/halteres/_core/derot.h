@@ -1,0 +1,67 @@
+/* Fused per-pair derotation + masked EMD + integration: portable C99, libc and libm only, no Python.
+ *
+ * For the pair of frames k, k + 1 both frames are expressed in the camera orientation at frame k's
+ * mean row time (halteres.derotated_flow's reference="pair"), row by row from the gyro trajectory:
+ *
+ *   HT_EXACT   the pinhole warp K R^T K^-1 of every kept row, with R = R(t_row)^T R(t_ref) the exact
+ *              relative rotation (orientation at the row's time by one 4th-order Magnus step from the
+ *              nearest knot's quaternion, as halteres.motion.Trajectory.at).
+ *   HT_THESIS  thesis section 4.3: shift by the row's yaw and pitch angle, rotate by its roll about
+ *              the image centre; angles are the per-axis integrated rates (Trajectory.angle_at) since
+ *              the reference time.
+ *
+ * Then each warped pair goes through the masked EMD (halteres.flow.emd's sign convention) and is
+ * integrated (halteres.flow.integrate): HT_NORM_L2 sum / L2 norm, HT_NORM_NONE the plain sum,
+ * HT_NORM_CONTRAST the contrast-normalised shift in pixels per frame. The field is written only
+ * when asked. Memory: a few frames of workspace, allocated once per call; nothing recording-sized.
+ *
+ * Arithmetic (chosen to reproduce the numpy reference, halteres.derotate.warp_rows, to rounding):
+ *   - rotations, spline evaluations and per-row matrices in double; the exact method's per-pixel
+ *     ray and projection in float32 (as numpy does), the thesis method's in double;
+ *   - bilinear weights and samples in float32; EMD entries in float32;
+ *   - sums (L2 and plain): each row's entries are accumulated in float32 over 8 interleaved partial
+ *     sums (at most ceil((W - 1) / 8) terms each), rows and pairs in double; the contrast method's
+ *     sums are accumulated in double throughout.
+ */
+#ifndef HALTERES_DEROT_H
+#define HALTERES_DEROT_H
+#include <stddef.h>
+
+enum { HT_EXACT = 0, HT_THESIS = 1 };
+enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };
+
+/* Geometry of the kept pixels (halteres.Camera). */
+typedef struct {
+    size_t width, height;       /* W, H */
+    double cx, cy;              /* principal point: column of a kept row, sensor row */
+    double ifov_x, ifov_y;      /* rad per pixel along a row, rad per sensor row */
+    const double *sensor_rows;  /* (H,), strictly increasing */
+} ht_camera;
+
+/* A gyro trajectory (halteres.motion.Trajectory): scipy PPoly layouts, C order. */
+typedef struct {
+    size_t n;                   /* knots, >= 2 */
+    const double *time_s;       /* (n,) strictly increasing */
+    const double *quat;         /* (n, 4) orientation at each knot, scalar last (x, y, z, w) */
+    const double *rate_c;       /* (4, n - 1, 3) cubic spline of the body rates, rad/s */
+    const double *angle_c;      /* (5, n - 1, 3) its antiderivative (angle since time_s[0]), rad */
+} ht_trajectory;
+
+/* Pairs p0 <= p < p1 of a recording of T frames (frames p and p + 1).
+ *   frames      (T, H, W) float32
+ *   mask        (T, H, W) bytes, nonzero = valid, or NULL (all valid)
+ *   covered     (T,) bytes, zero = frame outside the gyro's span (all its pixels invalid)
+ *   row_time_s  (T, H) capture time of each kept row on the trajectory's clock, inside its span
+ *   u_int, v_int  (p1 - p0,) outputs
+ *   field       (p1 - p0, H - 1, W - 1, 2) float32 output (u, v; NaN where an entry reads an
+ *               invalid pixel), or NULL
+ * Returns 0, or -1 if the workspace could not be allocated, -2 for bad arguments. */
+int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
+                       const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
+                       size_t p0, size_t p1, int method, int normalize,
+                       double *u_int, double *v_int, float *field);
+
+/* Orientation matrices R(t) (row-major 3 x 3, camera axes to world) at times t (m,): the
+ * trajectory query the kernel uses, exposed for tests. */
+void ht_traj_matrices(const ht_trajectory *traj, const double *t, size_t m, double *R);
+#endif

@@ -1,0 +1,197 @@
+"""The fused fast path: derotation, EMD and integration of every frame pair in one C kernel.
+
+:func:`derotated_integrated` computes what
+``ht.integrate(ht.derotated_flow(rec, method=..., reference="pair"))`` does, pair by pair in the C
+core (``src/halteres/_core/derot.c``), without building the derotated frames or the field: memory
+is the input, the output and a few frames. The numpy path (:func:`halteres.derotated_flow`) stays
+the readable reference that ``tests/test_fastpath.py`` compares against, and is what runs (after a
+warning at import) where the C core was not built. :func:`core_info` says which core is in use.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .calibrate.model import Calibration
+from .derotate import METHODS, Method, _calibrated, _covered, _pair_chunk, warp_rows
+from .errors import ShapeError, check_choice
+from .flow.emd import emd_pairs
+from .flow.integrate import _NORMALIZE, Normalize, integrate
+from .motion import Trajectory, trajectory
+from .recording import Recording
+
+__all__ = ["core_info", "derotated_integrated", "has_fused_core"]
+
+FloatArray = NDArray[np.float64]
+_METHOD_CODE = {"exact": 0, "thesis": 1}
+_NORM_CODE = {"l2": 0, "none": 1, "contrast": 2}
+NO_COMPILER_ENV = "HALTERES_NO_COMPILER"  # "1": no compiler is expected here (no warning, tests skip)
+
+_core: Any = None
+_core_error = ""
+try:
+    from . import _emdcore  # type: ignore[attr-defined]
+
+    if hasattr(_emdcore, "derot_pairs"):
+        _core = _emdcore
+    else:  # pragma: no cover - a stale build
+        _core_error = "halteres._emdcore is an old build without derot_pairs (rebuild: pip install -e .)"
+except ImportError as exc:  # pragma: no cover - only where the core was not built
+    _core_error = f"halteres._emdcore did not import ({exc})"
+if _core is None and os.environ.get(NO_COMPILER_ENV) != "1":  # pragma: no cover
+    warnings.warn(
+        f"the C core is missing: {_core_error}; numpy computes the same numbers, 20-100x slower. "
+        "Rebuild with `pip install -e .` (a compiler is required), or set HALTERES_NO_COMPILER=1 if none is expected.",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+
+
+def has_fused_core() -> bool:
+    """Whether the C core with the fused derotation kernel is in use."""
+    return _core is not None
+
+
+def core_info() -> str:
+    """Which core computes the flow: ``"C core (<path>)"`` or ``"numpy (no C core: <reason>)"``."""
+    if _core is not None:
+        return f"C core ({getattr(_core, '__file__', 'halteres._emdcore')})"
+    return f"numpy (no C core: {_core_error})"
+
+
+def _trajectory_arrays(traj: Trajectory) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Knot times, quaternions and the rate and angle splines' coefficients, as the kernel reads them."""
+    rate_c = np.ascontiguousarray(traj.rate.c, dtype=np.float64)
+    angle_c = np.ascontiguousarray(traj.angle.c, dtype=np.float64)
+    n = traj.time_s.size
+    if rate_c.shape != (4, n - 1, 3) or angle_c.shape != (5, n - 1, 3):
+        raise ShapeError(f"trajectory splines have coefficients {rate_c.shape} and {angle_c.shape}; expected cubic")
+    if not (np.array_equal(traj.rate.x, traj.time_s) and np.array_equal(traj.angle.x, traj.time_s)):
+        raise ShapeError("trajectory splines must have their knots at the gyro samples")
+    quat = np.ascontiguousarray(traj.rotations.as_quat(), dtype=np.float64)
+    return np.ascontiguousarray(traj.time_s, dtype=np.float64), quat, rate_c, angle_c
+
+
+def derotated_integrated(
+    rec: Recording,
+    *,
+    method: Method = "exact",
+    normalize: Normalize = "l2",
+    bias_rad_s: FloatArray | None = None,
+    time_offset_s: float | None = None,
+    calibration: Calibration | None = None,
+    out_flow: NDArray[np.float32] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Integrated EMD flow of derotated frame pairs, fused (the fast path; no field kept).
+
+    The same numbers as ``ht.integrate(ht.derotated_flow(rec, method=method, reference="pair",
+    ...), normalize=normalize)`` (to float32 rounding; ``tests/test_fastpath.py``): frames ``k`` and
+    ``k + 1`` are both expressed, row by row, in the orientation at frame ``k``'s mean time, the
+    masked EMD is taken and integrated. With ``normalize="contrast"`` each pair's response is
+    taken from its two derotated frames (what the EMD saw).
+
+    Parameters
+    ----------
+    rec : Recording
+    method : {"exact", "thesis"}, keyword-only
+        See :mod:`halteres.derotate`.
+    normalize : {"l2", "none", "contrast"}, keyword-only
+        See :func:`halteres.integrate`.
+    bias_rad_s, time_offset_s, calibration : keyword-only
+        As :func:`halteres.derotated_flow`.
+    out_flow : ndarray, shape (T - 1, H - 1, W - 1, 2), float32, C-contiguous, optional, keyword-only
+        If given, the field (u, v; NaN where an entry reads an invalid pixel) is written into it.
+
+    Returns
+    -------
+    u_int, v_int : ndarray, shape (T - 1,), float64
+        Dimensionless (``"l2"``), intensity squared (``"none"``) or pixels per frame (``"contrast"``).
+    """
+    check_choice("method", method, METHODS)
+    check_choice("normalize", normalize, _NORMALIZE)
+    if not isinstance(rec, Recording):
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
+    rec.require_frames(2, "derotated_integrated")
+    T, H, W = rec.frames.shape
+    if out_flow is not None:
+        if not isinstance(out_flow, np.ndarray):
+            raise TypeError(f"out_flow must be a numpy array; got {type(out_flow).__name__}")
+        want = (T - 1, H - 1, W - 1, 2)
+        if out_flow.shape != want or out_flow.dtype != np.float32 or not out_flow.flags.c_contiguous:
+            raise ShapeError(
+                f"out_flow must be a C-contiguous float32 array of shape {want}; "
+                f"got {out_flow.dtype} {out_flow.shape} (C-contiguous: {out_flow.flags.c_contiguous})"
+            )
+    rec, bias, offset = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
+    traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
+    rt, covered = _covered(rec, traj)
+    if _core is None:  # pragma: no cover - the warned-about fallback
+        return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow)
+    knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
+    cam = rec.camera
+    u = np.empty(T - 1)
+    v = np.empty(T - 1)
+    _core.derot_pairs(
+        np.ascontiguousarray(rec.frames),
+        None if rec.mask is None else np.ascontiguousarray(rec.mask),
+        np.ascontiguousarray(covered),
+        np.ascontiguousarray(rt, dtype=np.float64),
+        np.ascontiguousarray(cam.sensor_rows, dtype=np.float64),
+        cam.cx,
+        cam.cy,
+        cam.ifov_x_rad,
+        cam.ifov_y_rad,
+        knots,
+        quat,
+        rate_c,
+        angle_c,
+        _METHOD_CODE[method],
+        _NORM_CODE[normalize],
+        0,
+        T - 1,
+        u,
+        v,
+        out_flow,
+    )
+    return u, v
+
+
+def _numpy_path(
+    rec: Recording,
+    traj: Trajectory,
+    rt: FloatArray,
+    covered: NDArray[np.bool_],
+    method: Method,
+    normalize: Normalize,
+    out_flow: NDArray[np.float32] | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
+    T, H, W = rec.frames.shape
+    u = np.empty(T - 1)
+    v = np.empty(T - 1)
+    ref = rt.mean(axis=1)
+    step = _pair_chunk(H, W)
+    for s in range(0, T - 1, step):
+        e = min(T - 1, s + step)
+        a, va = warp_rows(rec.frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method)
+        b, vb = warp_rows(rec.frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method)
+        va[~covered[s:e]] = False
+        vb[~covered[s + 1 : e + 1]] = False
+        if rec.mask is not None:
+            va &= rec.mask[s:e]
+            vb &= rec.mask[s + 1 : e + 1]
+        flow = emd_pairs(a, b, mask0=va, mask1=vb)
+        if out_flow is not None:
+            out_flow[s:e] = flow
+        if normalize == "contrast":
+            for k in range(e - s):
+                pair = np.stack([a[k], b[k]])
+                u[s + k], v[s + k] = (x[0] for x in integrate(flow[k : k + 1], normalize="contrast", frames=pair))
+        else:
+            u[s:e], v[s:e] = integrate(flow, normalize=normalize)
+    return u, v
