@@ -164,8 +164,7 @@ def _frames_from_rows(
     frames = np.empty((n_keep, H, ROW_PIXELS), dtype=np.float32)
     times = np.empty((n_keep, H))
     mask = None if incomplete == "drop" else np.zeros((n_keep, H, ROW_PIXELS), dtype=bool)
-    k = 0
-    for a, b, whole in zip(starts[keep], ends[keep], complete[keep], strict=True):
+    for k, (a, b, whole) in enumerate(zip(starts[keep], ends[keep], complete[keep], strict=True)):
         if whole:
             frames[k] = pixels[a:b]
             times[k] = row_t[a:b]
@@ -182,7 +181,6 @@ def _frames_from_rows(
             t[outside] = row_t[a] + (np.arange(H)[outside] - idx[0]) * slope
             times[k] = t
             mask[k, idx] = True  # type: ignore[index]
-        k += 1
     return frames, times, mask, n_seen, n_complete, n_seen - n_complete, n_dropped
 
 
