@@ -14,7 +14,7 @@ from ..errors import ShapeError, check_choice
 from ..recording import Recording
 from ._frames import _frames_and_mask
 
-__all__ = ["integrate", "integrate_halves"]
+__all__ = ["integrate", "integrate_halves", "valid_fraction"]
 
 
 Normalize = Literal["l2", "none", "contrast"]
@@ -34,9 +34,12 @@ def integrate(
     L2 norm: ``u_int(k) = sum_ij u_ij(k) / ||U(k)||_2`` (Frobenius norm over the field), likewise
     ``v``. It is independent of the field's magnitude: it measures how coherent the field's
     direction is (at most ``sqrt(n)`` for ``n`` entries), so a tiny residual field integrates to
-    a value of order one. A field of zeros (or of nothing but invalid entries) gives 0, never NaN.
+    a value of order one. A field of valid zeros gives 0; a field with no valid (finite) entry
+    gives NaN: there is nothing to measure, and 0 would read as "no motion". How much of each
+    field was valid is :func:`valid_fraction`.
 
-    ``"none"`` returns the plain sum, which keeps the magnitude (in intensity squared).
+    ``"none"`` returns the plain sum, which keeps the magnitude (in intensity squared); NaN
+    likewise for a field with no valid entry.
 
     ``"contrast"`` is magnitude-preserving: to first order, the global image shift in pixels per
     frame. Pair ``k``'s field sum is divided by the EMD's response, over the same entries, to a
@@ -115,19 +118,49 @@ def _integrate_component(comp: NDArray[Any], l2: bool) -> NDArray[np.float64]:
         c = c.astype(np.float64)
     total = c.sum(axis=1, dtype=np.float64)
     bad = ~np.isfinite(total)
+    empty = np.zeros(total.shape, dtype=bool)
     if bad.any():  # invalid (NaN) entries: leave them out of both sums
-        clean = np.where(np.isnan(c[bad]), 0, c[bad])
+        nan = np.isnan(c[bad])
+        clean = np.where(nan, 0, c[bad])
         check_finite("flow", clean)
         c = c.copy()
         c[bad] = clean
         total[bad] = clean.sum(axis=1, dtype=np.float64)
+        empty[bad] = nan.all(axis=1)
+    if c.shape[1] == 0:
+        empty[:] = True
     if not l2:
-        return np.asarray(total, dtype=np.float64)
+        out_sum = np.asarray(total, dtype=np.float64)
+        out_sum[empty] = np.nan
+        return out_sum
     norm = np.sqrt(np.einsum("ij,ij->i", c, c).astype(np.float64))
     out: NDArray[np.float64] = np.zeros_like(total, dtype=np.float64)
     nz = norm > 0
     out[nz] = total[nz] / norm[nz]
+    out[empty] = np.nan
     return out
+
+
+def valid_fraction(flow: NDArray[Any]) -> NDArray[np.float64]:
+    """The fraction of each field's entries that are valid (both components finite).
+
+    Parameters
+    ----------
+    flow : ndarray, shape (P, H', W', 2)
+
+    Returns
+    -------
+    ndarray, shape (P,), float64
+        0 for a field with no valid entry (whose :func:`integrate` value is NaN), 1 for a whole one.
+    """
+    f = np.asarray(flow)
+    if f.ndim != 4 or f.shape[-1] != 2:
+        raise ShapeError(f"flow must have shape (P, H', W', 2); got {f.shape}")
+    n = f.shape[1] * f.shape[2]
+    if n == 0:
+        return np.zeros(f.shape[0])
+    ok = np.isfinite(f).all(axis=-1).reshape(f.shape[0], -1)
+    return np.asarray(ok.sum(axis=1) / n, dtype=np.float64)
 
 
 def _integrate_contrast(
