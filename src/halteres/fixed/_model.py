@@ -21,7 +21,7 @@ RESULT_FIELDS = (
     "frame", "u_sum", "v_sum", "u_left", "u_right", "v_left", "v_right",
     "u_sq", "v_sq", "u_l2_q16", "v_l2_q16", "n_u", "n_v",
 )  # fmt: skip
-RING = 24
+RING = 20
 MAX_GAP_US = 32767
 MAX_SPAN_US = 16777216
 LIM_POS = 1 << 29
@@ -118,6 +118,7 @@ class FixedModel:
         self.pair_next = 0
         self.cur = -1
         self.last_row = -1
+        self.maybe_pair = False
         self.frames_bad = 0
         self.pairs_done = 0
         self.result: dict[str, int] = {}
@@ -222,14 +223,18 @@ class FixedModel:
                 s.row_au[s.resolved] = au
                 s.resolved += 1
             if s.status == COMPLETE and s.resolved == self.H:
-                total = sum((s.row_t[j] - s.row_t[0]) & M32 for j in range(1, self.H)) & M32
-                r, au = self._angle_at((s.row_t[0] + total // self.H) & M32)
-                if r == 0:
-                    s.ref_au = au
-                    s.status = READY
-                if r < 0:
-                    self._bad(s)
-        return self._try_pair()
+                rt, ra = s.row_t, s.row_au
+                off = (sum((rt[j] - rt[0]) & M32 for j in range(1, self.H)) & M32) // self.H
+                j = 0
+                while j < self.H - 2 and ((rt[j + 1] - rt[0]) & M32) <= off:
+                    j += 1
+                part, dt = off - ((rt[j] - rt[0]) & M32), (rt[j + 1] - rt[j]) & M32
+                w = (part << 16) // dt
+                ref = [(ra[j][a] + ((_s32(ra[j + 1][a] - ra[j][a]) * w) >> 16)) & M32 for a in range(3)]
+                s.ref_au = (ref[0], ref[1], ref[2])
+                s.status = READY
+                self.maybe_pair = True
+        return self._try_pair() if self.maybe_pair else OK
 
     def _try_pair(self) -> int:
         best, best_b, best_d = -1, -1, 0
@@ -243,6 +248,7 @@ class FixedModel:
                 if sj.status == READY and sj.seq == (si.seq + 1) & M32:
                     best, best_b, best_d = i, j, d
         if best < 0:
+            self.maybe_pair = False
             return OK
         self._process(self.slots[best], self.slots[best_b])
         self.pair_next = (self.slots[best].seq + 1) & M32

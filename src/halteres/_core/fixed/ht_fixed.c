@@ -5,6 +5,7 @@
  * uint32 differences become signed through s32. The Python model halteres.fixed mirrors every
  * operation here; change both together. */
 #include "ht_fixed.h"
+#include <string.h> /* memcpy: the one library call (freestanding GCC code needs it anyway) */
 
 #if defined(__GNUC__)
 #define HT_FX_NOINLINE __attribute__((noinline)) /* stage boundaries the instruction counter sees */
@@ -119,14 +120,14 @@ static int angle_at(const ht_fx_state *st, uint32_t t, uint32_t au[3]) {
         d = s32(t - e->t_us);
     }
     if (d == 0 || !nx) {
-        for (int a = 0; a < 3; a++) au[a] = (uint32_t)(e->acc_q5[a] >> 8);
+        for (int a = 0; a < 3; a++) au[a] = e->au[a];
         return 0;
     }
     uint32_t dt = (uint32_t)s32(nx->t_us - e->t_us); /* 1 .. HT_FX_MAX_GAP_US */
     uint32_t w = ((uint32_t)d << 16) / dt;            /* Q16 fraction of the step */
     for (int a = 0; a < 3; a++) {
         int64_t inc = 2 * (int64_t)e->rate_q4[a] * d + asr64((int64_t)(nx->rate_q4[a] - e->rate_q4[a]) * d * w, 16);
-        au[a] = (uint32_t)((e->acc_q5[a] + (uint64_t)inc) >> 8);
+        au[a] = e->au[a] + (uint32_t)(uint64_t)asr64(inc + e->au_lo[a], 8); /* bits 8..39 of acc + inc */
     }
     return 0;
 }
@@ -267,7 +268,8 @@ static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
     finish(st, A->seq, &acc);
 }
 
-/* The lowest-numbered pair of adjacent ready frames not produced yet; one per call. */
+/* The lowest-numbered pair of adjacent ready frames not produced yet; one per call (a frame that
+ * became ready sets maybe_pair, which stays set until no pair is left). */
 static int try_pair(ht_fx_state *st) {
     int best = -1, best_b = -1;
     int32_t best_d = 0;
@@ -283,7 +285,10 @@ static int try_pair(ht_fx_state *st) {
             }
         }
     }
-    if (best < 0) return HT_FX_OK;
+    if (best < 0) {
+        st->maybe_pair = 0;
+        return HT_FX_OK;
+    }
     process(st, best, best_b);
     st->pair_next = st->slot[best].seq + 1u;
     st->pairs_done++;
@@ -295,7 +300,7 @@ static void mark_bad(ht_fx_state *st, ht_fx_slot *s) {
     st->frames_bad++;
 }
 
-/* Row angles as the gyro covers them, then the frame's reference (its mean row time). */
+/* Row angles as the gyro covers them, then the frame's reference. */
 static HT_FX_NOINLINE int resolve(ht_fx_state *st) {
     for (int i = 0; i < 3; i++) {
         ht_fx_slot *s = &st->slot[i];
@@ -310,14 +315,24 @@ static HT_FX_NOINLINE int resolve(ht_fx_state *st) {
             s->resolved++;
         }
         if (s->status == SLOT_COMPLETE && s->resolved == HT_FX_H) {
+            /* The reference: the angle at the frame's mean row time, interpolated between the two
+             * rows around it (no gyro history needed). */
             uint32_t sum = 0; /* each offset < 2^24 (HT_FX_MAX_SPAN_US) */
             for (int j = 1; j < HT_FX_H; j++) sum += s->row_t[j] - s->row_t[0];
-            int r = angle_at(st, s->row_t[0] + sum / HT_FX_H, s->ref_au);
-            if (r == 0) s->status = SLOT_READY;
-            if (r < 0) mark_bad(st, s);
+            uint32_t off = sum / HT_FX_H;
+            int j = 0;
+            while (j < HT_FX_H - 2 && s->row_t[j + 1] - s->row_t[0] <= off) j++;
+            uint32_t part = off - (s->row_t[j] - s->row_t[0]), dt = s->row_t[j + 1] - s->row_t[j];
+            uint32_t w = (uint32_t)(((uint64_t)part << 16) / dt); /* Q16, <= 1 */
+            for (int a = 0; a < 3; a++) {
+                int32_t d = s32(s->row_au[j + 1][a] - s->row_au[j][a]);
+                s->ref_au[a] = s->row_au[j][a] + (uint32_t)(uint64_t)asr64((int64_t)d * w, 16);
+            }
+            s->status = SLOT_READY;
+            st->maybe_pair = 1;
         }
     }
-    return try_pair(st);
+    return st->maybe_pair ? try_pair(st) : HT_FX_OK;
 }
 
 int ht_fx_gyro(ht_fx_state *st, uint32_t t_us, const int16_t raw[3]) {
@@ -339,7 +354,8 @@ int ht_fx_gyro(ht_fx_state *st, uint32_t t_us, const int16_t raw[3]) {
     e->t_us = t_us;
     for (int a = 0; a < 3; a++) {
         e->rate_q4[a] = r[a];
-        e->acc_q5[a] = st->acc_q5[a];
+        e->au[a] = (uint32_t)(st->acc_q5[a] >> 8);
+        e->au_lo[a] = (uint8_t)(st->acc_q5[a] & 255u);
         st->last_rate_q4[a] = r[a];
     }
     st->last_t_us = t_us;
@@ -364,8 +380,7 @@ int ht_fx_row(ht_fx_state *st, int32_t row, uint32_t t_us, const uint8_t *pixels
         if (row != s->received || (row > 0 && s32(t_us - s->row_t[row - 1]) <= 0)) {
             mark_bad(st, s); /* a dropped row, or time going backwards */
         } else {
-            uint8_t *dst = st->pix + st->cur * FRAME_BYTES + row * HT_FX_W;
-            for (int32_t i = 0; i < HT_FX_W; i++) dst[i] = pixels[i];
+            memcpy(st->pix + st->cur * FRAME_BYTES + row * HT_FX_W, pixels, HT_FX_W);
             s->row_t[row] = t_us;
             s->received++;
             if (s->received == HT_FX_H) {

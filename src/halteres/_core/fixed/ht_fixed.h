@@ -14,7 +14,9 @@
  *   positions        Q16 pixels (columns, kept rows); weights Q8; roll as a binary angle (2^32/turn)
  *   warped pixel     Q4 intensity, 0..4080, uint16
  *   EMD entry        Q8 intensity^2, |u| <= 4080^2 < 2^24
- *   sums             int64 Q8; squares uint64 Q16; L2-normalised sums Q16 (sum / sqrt(squares)) */
+ *   sums             int64 Q8; squares uint64 Q16; L2-normalised sums Q16 (sum / sqrt(squares))
+ * A pair's reference is the orientation at the mean row time of its first frame, its angle
+ * interpolated between the two row angles around that time. */
 #ifndef HT_FIXED_H
 #define HT_FIXED_H
 #include <stdint.h>
@@ -26,7 +28,7 @@
 #define HT_FX_H 30 /* kept rows per frame */
 #endif
 #ifndef HT_FX_RING
-#define HT_FX_RING 24 /* gyro samples kept (24 ms at 1 kHz): how late a row or a frame's reference may be resolved */
+#define HT_FX_RING 20 /* gyro samples kept (20 ms at 1 kHz): a row may arrive up to 19 ms after its capture */
 #endif
 #define HT_FX_HALF ((HT_FX_W - 1) / 2) /* field columns in the left half (integrate_halves) */
 #define HT_FX_MAX_GAP_US 32767         /* a longer gap between gyro samples restarts the gyro history */
@@ -71,7 +73,9 @@ typedef struct {
 typedef struct {
     uint32_t t_us;
     int32_t rate_q4[3];
-    uint64_t acc_q5[3];
+    uint32_t au[3];    /* the angle accumulator at t_us: bits 8..39 (AU) */
+    uint8_t au_lo[3];  /* and bits 0..7 */
+    uint8_t pad;
 } ht_fx_gyro_entry;
 
 typedef struct {
@@ -103,6 +107,7 @@ typedef struct {
     uint32_t pair_next; /* lowest first-frame sequence number of a pair not yet produced */
     int32_t cur;        /* slot receiving rows, -1 before the first row */
     int32_t last_row;
+    uint32_t maybe_pair; /* a frame became ready since the last pair search found none */
     uint32_t frames_bad;
     uint32_t pairs_done;
     ht_fx_result result;
