@@ -5,6 +5,14 @@
 #include "derot.h"
 
 #define LANES 8
+
+/* On x86-64 with GCC the hot loops are also compiled for AVX2 and picked at load time (the
+ * same IEEE operations in the same order, so the same results); elsewhere plain C99. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && !defined(HT_NO_CLONES)
+#define HT_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define HT_CLONES
+#endif
 #define TINY 1e-10 /* as halteres.flow.integrate._TINY */
 
 /* ---- the trajectory ------------------------------------------------------------------------ */
@@ -84,6 +92,7 @@ typedef struct {
     const ht_camera *cam;
     size_t W, H;
     int uniform;                 /* sensor rows evenly spaced: the row index is one multiply */
+    int float_rows;              /* ... from row 0 by a power of two: exact in float32 too */
     double s0, sN, inv_pitch;    /* first and last sensor row, 1 / their mean spacing */
     float clo, chi, slo, shi;    /* validity bounds on the column and sensor row, float32 */
     double *slope;               /* (H - 1,) 1 / (s[j + 1] - s[j]), as np.interp */
@@ -93,6 +102,7 @@ typedef struct {
     double *cb, *sb;             /* (W,) one row's clipped column and sensor row */
     float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
+    float *q00;                  /* (4, W) the four neighbours of each sample */
 } geometry;
 
 /* Kept-row index of sensor row x in [s0, sN]: np.interp(x, sensor_rows, arange(H)). */
@@ -118,11 +128,10 @@ static float float_bound(double x, int up) {
 
 /* Passes 2 and 3: bilinear samples of img at the row's clipped positions (cb, sb), 0 where invalid.
  * Weights as numpy: float32(c - floor(c)) of the double position. */
-static void gather_row(const geometry *g, const float *restrict img, float *restrict o, float *restrict vo) {
-    const size_t W = g->W, H = g->H;
-    const int wm2 = (int)W - 2, hm2 = (int)H - 2;
+HT_CLONES static void prepare_row(const geometry *g) {
+    const size_t W = g->W;
+    const int wm2 = (int)W - 2, hm2 = (int)g->H - 2;
     const double *restrict cb = g->cb, *restrict sb = g->sb;
-    const float *restrict okb = g->okb;
     int *restrict idx = g->idx;
     float *restrict fcb = g->fcb, *restrict frb = g->frb;
     if (g->uniform) {
@@ -147,11 +156,23 @@ static void gather_row(const geometry *g, const float *restrict img, float *rest
             idx[i] = r0 * (int)W + c0;
         }
     }
+}
+
+/* Pass 3: the bilinear gather of one row at the prepared offsets and weights; 0 where invalid.
+ * The loads are split from the arithmetic so that the blend vectorises. */
+HT_CLONES static void gather_row(const geometry *g, const float *restrict img, float *restrict o, float *restrict vo) {
+    const size_t W = g->W;
+    const int *restrict idx = g->idx;
+    const float *restrict fcb = g->fcb, *restrict frb = g->frb, *restrict okb = g->okb;
+    float *restrict q00 = g->q00, *restrict q01 = q00 + W, *restrict q10 = q01 + W, *restrict q11 = q10 + W;
     for (size_t i = 0; i < W; ++i) {
         const float *p = img + idx[i];
+        q00[i] = p[0]; q01[i] = p[1]; q10[i] = p[W]; q11[i] = p[W + 1];
+    }
+    for (size_t i = 0; i < W; ++i) {
         const float fc = fcb[i], fr = frb[i];
-        const float top = p[0] * (1 - fc) + p[1] * fc;
-        const float bot = p[W] * (1 - fc) + p[W + 1] * fc;
+        const float top = q00[i] * (1 - fc) + q01[i] * fc;
+        const float bot = q10[i] * (1 - fc) + q11[i] * fc;
         const float v = top * (1 - fr) + bot * fr;
         o[i] = okb[i] != 0 ? v : 0.0f;
         vo[i] = okb[i];
@@ -160,15 +181,18 @@ static void gather_row(const geometry *g, const float *restrict img, float *rest
 
 /* Frame img (mask msk or NULL) into the reference, exact method: row matrices Rrow (H, 9) and
  * the reference Rref (9). The ray and projection in float32 in numpy's order (warp_rows). */
-static void warp_exact(const geometry *g, const float *img, const unsigned char *msk, int covered,
+HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsigned char *msk, int covered,
                        const double *Rrow, const double *Rref, float *out, float *valid) {
     const size_t W = g->W, H = g->H;
     const float cxf = (float)g->cam->cx, cyf = (float)g->cam->cy;
     const float ifx = (float)g->cam->ifov_x, ify = (float)g->cam->ifov_y, wm1 = (float)(W - 1);
     const float clo = g->clo, chi = g->chi, slo = g->slo, shi = g->shi;
     const double s0 = g->s0, sN = g->sN;
+    const float sNf = (float)g->sN, ipf = (float)g->inv_pitch;
+    const int wm2 = (int)W - 2, hm2 = (int)H - 2;
     double *restrict cb = g->cb, *restrict sb = g->sb;
-    float *restrict okb = g->okb;
+    float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
+    int *restrict idx = g->idx;
     const float *restrict ray_y = g->ray_y;
     for (size_t j = 0; j < H; ++j) {
         const double *A = Rrow + 9 * j;
@@ -189,10 +213,27 @@ static void warp_exact(const geometry *g, const float *img, const unsigned char 
             const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
             const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
             okb[i] = ok ? row_ok : 0.0f;
-            const float cc = c < 0 ? 0.0f : c;
-            cb[i] = (double)(cc > wm1 ? wm1 : cc);
-            const double ss = (double)sr < s0 ? s0 : (double)sr; /* numpy clips in double */
-            sb[i] = ss > sN ? sN : ss;
+            const float cc0 = c < 0 ? 0.0f : c;
+            fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
+            frb[i] = sr;
+        }
+        if (g->float_rows) {
+            for (size_t i = 0; i < W; ++i) { /* pass 2 in float32: numpy's double numbers exactly */
+                const float cc = fcb[i], ss0 = frb[i] < 0 ? 0.0f : frb[i], r = (ss0 > sNf ? sNf : ss0) * ipf;
+                int c0 = (int)cc, r0 = (int)r;
+                c0 = c0 > wm2 ? wm2 : c0;
+                r0 = r0 > hm2 ? hm2 : r0;
+                fcb[i] = cc - (float)c0;
+                frb[i] = r - (float)r0;
+                idx[i] = r0 * (int)W + c0;
+            }
+        } else {
+            for (size_t i = 0; i < W; ++i) {
+                cb[i] = (double)fcb[i];
+                const double ss = (double)frb[i] < s0 ? s0 : (double)frb[i]; /* numpy clips in double */
+                sb[i] = ss > sN ? sN : ss;
+            }
+            prepare_row(g);
         }
         if (mo)
             for (size_t i = 0; i < W; ++i) okb[i] = mo[i] ? okb[i] : 0.0f;
@@ -201,7 +242,7 @@ static void warp_exact(const geometry *g, const float *img, const unsigned char 
 }
 
 /* Thesis method: per-row angles ang (H, 3) minus the reference angle aref (3); double, as numpy. */
-static void warp_thesis(const geometry *g, const float *img, const unsigned char *msk, int covered,
+HT_CLONES static void warp_thesis(const geometry *g, const float *img, const unsigned char *msk, int covered,
                         const double *ang, const double *aref, float *out, float *valid) {
     const size_t W = g->W, H = g->H;
     const double cx = g->cam->cx, cy = g->cam->cy, ifx = g->cam->ifov_x, ify = g->cam->ifov_y;
@@ -227,6 +268,7 @@ static void warp_thesis(const geometry *g, const float *img, const unsigned char
             const double ss = sr < s0 ? s0 : sr;
             sb[i] = ss > sN ? sN : ss;
         }
+        prepare_row(g);
         if (mo)
             for (size_t i = 0; i < W; ++i) okb[i] = mo[i] ? okb[i] : 0.0f;
         gather_row(g, img, out + j * W, valid + j * W);
@@ -236,7 +278,7 @@ static void warp_thesis(const geometry *g, const float *img, const unsigned char
 /* ---- EMD and integration ------------------------------------------------------------------- */
 
 /* Masked EMD of warped frames a, b (validity va, vb) summed as L2 / plain; field written if asked. */
-static void emd_sums(size_t W, size_t H, const float *a, const float *b, const float *va,
+HT_CLONES static void emd_sums(size_t W, size_t H, const float *a, const float *b, const float *va,
                      const float *vb, float *m, float *field, double out[4]) {
     const size_t n = H * W;
     for (size_t q = 0; q < n; ++q) m[q] = va[q] * vb[q];
@@ -347,7 +389,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     const size_t per_row = method == HT_EXACT ? 9 : 3;
     /* one block: doubles (row tables, slopes, columns), then floats (two frames, their validity,
      * the both-valid map, the rays, three row buffers), then three byte maps */
-    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 4 * W + H;
+    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 8 * W + H;
     unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + W * sizeof(int) + 3 * n);
     if (!blk) return -1;
     double *slope = (double *)blk;
@@ -355,21 +397,24 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     double *cb = xcol + W, *sb = cb + W;
     float *fa = (float *)(sb + W), *fb = fa + n, *va = fb + n, *vb = va + n, *m = vb + n;
     float *ray_y = m + n, *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    int *idx = (int *)(frb + W);
+    float *q00 = frb + W;
+    int *idx = (int *)(q00 + 4 * W);
     unsigned char *ok = (unsigned char *)(idx + W), *wx = ok + n, *wy = wx + n;
 
     const double *s = cam->sensor_rows;
     geometry g;
+    int expo;
     g.cam = cam; g.W = W; g.H = H;
     g.s0 = s[0]; g.sN = s[H - 1]; g.inv_pitch = (double)(H - 1) / (g.sN - g.s0);
     g.uniform = 1;
     for (size_t j = 0; j < H; ++j) /* evenly spaced: the linear map hits every kept row exactly */
         if ((s[j] - g.s0) * g.inv_pitch != (double)j) g.uniform = 0;
+    g.float_rows = g.uniform && g.s0 == 0.0 && (double)(float)g.sN == g.sN && frexp(g.inv_pitch, &expo) == 0.5;
     /* numpy compares float32 columns with float32(bound) and float32 rows with double bounds */
     g.clo = (float)-1e-9; g.chi = (float)((double)(W - 1) + 1e-9);
     g.slo = float_bound(g.s0 - 1e-9, 1); g.shi = float_bound(g.sN + 1e-9, 0);
     g.slope = slope; g.ray_y = ray_y; g.ray_z = ray_z; g.xcol = xcol; g.cb = cb; g.sb = sb;
-    g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx;
+    g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx; g.q00 = q00;
     for (size_t j = 0; j + 1 < H; ++j) slope[j] = 1.0 / (s[j + 1] - s[j]);
     for (size_t i = 0; i < W; ++i) ray_y[i] = (float)(-((double)i - cam->cx) * cam->ifov_x);
     for (size_t i = 0; i < W; ++i) xcol[i] = ((double)i - cam->cx) * cam->ifov_x;
