@@ -38,6 +38,9 @@ def write_bag(
     rgb=None,
     extra_image_topic: bool = False,
     short_data: bool = False,
+    K_info: np.ndarray = K,
+    D_info: tuple[float, ...] = (0.0,) * 5,
+    info_model: str = "plumb_bob",
 ) -> Path:
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     T = ts.types
@@ -62,14 +65,19 @@ def write_bag(
             w.add_connection("/cam2/image_raw", "sensor_msgs/msg/Image", typestore=ts)
         if info:
             c_info = w.add_connection("/cam/camera_info", "sensor_msgs/msg/CameraInfo", typestore=ts)
-            mats = {"d": np.zeros(5), "k": K.reshape(-1), "r": np.eye(3).reshape(-1), "p": np.zeros(12)}
+            mats = {
+                "d": np.asarray(D_info, float),
+                "k": K_info.reshape(-1),
+                "r": np.eye(3).reshape(-1),
+                "p": np.zeros(12),
+            }
             if ros1:  # ROS 1 spells them D, K, R, P
                 mats = {k.upper(): v for k, v in mats.items()}
             msg = T["sensor_msgs/msg/CameraInfo"](
                 header=header(img_t[0]),
                 height=rgb.shape[1],
                 width=rgb.shape[2],
-                distortion_model="plumb_bob",
+                distortion_model=info_model,
                 **mats,
                 binning_x=0,
                 binning_y=0,
@@ -115,7 +123,8 @@ def write_bag(
 
 
 def grey(rgb):
-    return (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], dtype=np.float32)).astype(np.float32)
+    """The grey levels PIL's ITU-R 601 "L" conversion gives (what an RGB PNG of the frames decodes to)."""
+    return np.stack([np.asarray(Image.fromarray(f).convert("L"), dtype=np.float32) for f in rgb])
 
 
 @pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
@@ -168,3 +177,94 @@ def test_malformed_bags(tmp_path):
         read_rosbag(tmp_path / "junk.bag")
     with pytest.raises(FormatError, match="does not exist"):
         read_rosbag(tmp_path / "missing.bag")
+
+
+K_WIDE = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])  # 160 x 120, +-39 deg across
+
+
+def _dot_frames(D: tuple[float, ...], ray: tuple[float, float], T: int = 3) -> np.ndarray:
+    """Frames (T, 120, 160, 3) of a Gaussian dot where OpenCV projects the ray (x, y, 1) through K_WIDE and D."""
+    cv2 = pytest.importorskip("cv2")
+    pt, _ = cv2.projectPoints(np.array([[[*ray, 1.0]]]), np.zeros(3), np.zeros(3), K_WIDE, np.asarray(D))
+    u_d, v_d = pt.reshape(2)
+    v, u = np.mgrid[0:120, 0:160].astype(float)
+    dot = np.rint(250.0 * np.exp(-((u - u_d) ** 2 + (v - v_d) ** 2) / (2 * 1.5**2))).astype(np.uint8)
+    return np.repeat(np.repeat(dot[None, :, :, None], 3, axis=3), T, axis=0)
+
+
+def _centroid(img: np.ndarray) -> tuple[float, float]:
+    v, u = np.mgrid[0 : img.shape[0], 0 : img.shape[1]].astype(float)
+    w = img / img.sum()
+    return float((u * w).sum()), float((v * w).sum())
+
+
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
+def test_camera_info_distortion_is_undistorted(tmp_path, ros1):
+    # CameraInfo D (plumb_bob k1, k2, t1, t2, k3) is applied: a dot drawn where OpenCV's lens model puts
+    # the ray (0.5, 0.3, 1) comes back at that ray's pinhole position K_WIDE (x, y, 1), to 0.1 px.
+    D = (-0.25, 0.05, 0.0, 0.0, 0.01)
+    rgb = _dot_frames(D, (0.5, 0.3))
+    bag = write_bag(
+        tmp_path / ("d.bag" if ros1 else "d"), ros1=ros1, encoding="mono8", rgb=rgb, K_info=K_WIDE, D_info=D
+    )
+    rec = read_rosbag(bag)
+    assert rec.meta["distortion"] == "radtan" and rec.meta["undistorted"] is True
+    u, v = _centroid(rec.frames[0])
+    assert u == pytest.approx(79.5 + 100 * 0.5, abs=0.1) and v == pytest.approx(59.5 + 100 * 0.3, abs=0.1)
+    raw = read_rosbag(bag, undistort=False)  # the stored image: the dot where the lens put it, 3.8 px inwards
+    assert _centroid(raw.frames[0])[0] < 79.5 + 100 * 0.5 - 3.0 and "not applied" in raw.meta["note"]
+    assert rec.mask is None  # barrel: every output pixel comes from inside the stored image
+
+
+def test_camera_info_models_checked(tmp_path):
+    rgb = frames()
+    with pytest.raises(FormatError, match="distortion_model 'kb8' is not one of plumb_bob"):
+        read_rosbag(write_bag(tmp_path / "a", ros1=False, rgb=rgb, D_info=(0.1, 0.0, 0.0, 0.0), info_model="kb8"))
+    with pytest.raises(FormatError, match="'equidistant' takes 4 coefficients; D has 5"):
+        read_rosbag(write_bag(tmp_path / "b", ros1=False, rgb=rgb, D_info=(0.1,) * 5, info_model="equidistant"))
+    with pytest.raises(FormatError, match="focal lengths must be positive"):
+        read_rosbag(write_bag(tmp_path / "c", ros1=False, rgb=rgb, K_info=np.diag([0.0, 100.0, 1.0])))
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        read_rosbag(tmp_path / "c", image_topics="/cam")  # an explicit signature, no **kwargs pass-through
+
+
+def _mutants(data: bytes, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        b = bytearray(data)
+        for pos in rng.integers(0, len(b), size=rng.integers(1, 9)):
+            b[pos] = int(rng.integers(0, 256))
+        yield bytes(b[: int(rng.integers(len(b) // 2, len(b)))] if rng.random() < 0.3 else b)
+
+
+def test_damaged_and_foreign_bags_are_our_errors(tmp_path):
+    # Mutated bags made rosbags raise ReaderError, AssertionError, KeyError, UnicodeDecodeError (ROS 1)
+    # and apsw.CorruptError (ROS 2) out of the reader; every one must come out as a halteres error
+    # (anything else fails the test).
+    from halteres.errors import HalteresError
+
+    kinds = set()
+    ros1 = write_bag(tmp_path / "a.bag", ros1=True).read_bytes()
+    for k, data in enumerate(_mutants(ros1, 30, seed=0)):
+        (tmp_path / f"m{k}.bag").write_bytes(data)
+        try:
+            read_rosbag(tmp_path / f"m{k}.bag")
+        except HalteresError as exc:
+            kinds.add(str(exc).split(": ")[1] if "cannot be read" in str(exc) else type(exc).__name__)
+    assert {"ReaderError", "AssertionError", "KeyError"} <= kinds  # the library errors seen were wrapped
+    ros2 = write_bag(tmp_path / "b", ros1=False)
+    db = next(ros2.glob("*.db3"))
+    page = bytearray(db.read_bytes())
+    page[6 * 4096 + 8 : 6 * 4096 + 40] = b"\xa5" * 32  # garbage in a data page of the SQLite file
+    db.write_bytes(bytes(page))
+    with pytest.raises(FormatError, match="cannot be read: CorruptError"):
+        read_rosbag(ros2)
+    (tmp_path / "notes.txt").write_text("not a bag\n")
+    with pytest.raises(FormatError, match="is not a bag"):
+        read_rosbag(tmp_path / "notes.txt")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FormatError, match="cannot be read"):
+        read_rosbag(tmp_path / "empty")
+    (tmp_path / "x.db3").write_bytes(b"SQLite format 3\x00" + b"\x00" * 200)
+    with pytest.raises(FormatError, match="cannot be read"):
+        read_rosbag(tmp_path / "x.db3")

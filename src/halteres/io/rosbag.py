@@ -1,38 +1,103 @@
 """ROS 1 and ROS 2 bags, read with the ``rosbags`` library (no ROS install needed).
 
 Images come from ``sensor_msgs/Image`` (mono8, rgb8, bgr8, rgba8, bgra8, mono16) or
-``sensor_msgs/CompressedImage`` (JPEG/PNG), the gyro from ``sensor_msgs/Imu``'s
-``angular_velocity``. Topics are named by option or found automatically when there is exactly one
-of each kind. The clock is the messages' header stamps. Intrinsics come from a
-``sensor_msgs/CameraInfo`` topic when the bag has one (its distortion is not applied; ``meta``
-says so), else from ``K`` or ``fov_deg``.
+``sensor_msgs/CompressedImage`` (JPEG/PNG), decoded by :mod:`._images`; the gyro from
+``sensor_msgs/Imu``'s ``angular_velocity``. Topics are named by option or found automatically when
+there is exactly one of each kind. The clock is the messages' header stamps. The camera comes from
+the ``sensor_msgs/CameraInfo`` next to the image topic when the bag has one: its ``K`` (adjusted for
+binning and region of interest, as REP 104 defines them) and its distortion ``D`` (``plumb_bob``,
+``rational_polynomial`` or ``equidistant``), which is undistorted to the pinhole camera of the same
+``K`` exactly as EuRoC's (:class:`halteres.camera.Intrinsics`); else from ``K`` or ``fov_deg``.
+
+Every failure of the bag (rosbags' reader and serialisation errors, a corrupt SQLite file, a
+truncated ROS 1 chunk, a file that is no bag at all) becomes a :class:`~halteres.errors.FormatError`
+naming the bag.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import os
-from collections.abc import Iterator, Sequence
+import sqlite3
+import struct
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import check_increasing
+from ..camera import DistortionModel, Intrinsics
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
 from ..recording import Recording
 from ._common import axis_map_meta, image_camera, pinhole, reader_axis_map
+from ._images import FramePipeline, check_readout, decode_bytes, grey_from_buffer
 from ._source import Chunk, Source
 
-__all__ = ["IMAGE_TYPES", "open_rosbag", "read_rosbag"]
+__all__ = ["IMAGE_TYPES", "decode_image", "open_rosbag", "read_rosbag"]
 
 FloatArray = NDArray[np.float64]
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 IMU_TYPE = "sensor_msgs/msg/Imu"
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
-_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+# ROS's distortion_model names -> halteres.camera's, with the number of D coefficients each takes
+_ROS_MODELS = {
+    "plumb_bob": ("radtan", (5, 4)),
+    "rational_polynomial": ("rational", (8,)),
+    "equidistant": ("equidistant", (4,)),
+}
+T = TypeVar("T")
+
+
+def _bag_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags lets out on a damaged or foreign bag: its reader, any-reader and serialisation
+    errors; apsw's and sqlite3's (ROS 2 .db3); and the plain errors its ROS 1 reader and
+    deserialisers raise on cut-off or corrupt records (AssertionError, KeyError, IndexError,
+    struct.error, UnicodeDecodeError and other ValueErrors, OSError, EOFError, OverflowError)."""
+    import apsw
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.serde import SerdeError
+
+    return (
+        AnyReaderError,
+        Reader1Error,
+        Reader2Error,
+        SerdeError,
+        apsw.Error,
+        sqlite3.Error,
+        AssertionError,
+        KeyError,
+        IndexError,
+        struct.error,
+        ValueError,
+        OSError,
+        EOFError,
+        OverflowError,
+    )
+
+
+def _call(p: Path, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)``, a rosbags call, with its failures as a FormatError naming the bag."""
+    try:
+        return fn(*args, **kwargs)
+    except _bag_errors() as exc:
+        raise FormatError(f"bag {str(p)!r} cannot be read: {type(exc).__name__}: {exc}") from None
+
+
+def _messages(p: Path, reader: Any, conns: Sequence[Any]) -> Iterator[tuple[Any, Any]]:
+    """(connection, deserialised message) of ``conns``, in the bag's order; only the library's own
+    steps (the next record, its deserialisation) are guarded."""
+    it = _call(p, reader.messages, connections=list(conns))
+    while True:
+        try:
+            conn, _, raw = next(it)
+        except StopIteration:
+            return
+        except _bag_errors() as exc:
+            raise FormatError(f"bag {str(p)!r} cannot be read: {type(exc).__name__}: {exc}") from None
+        yield conn, _call(p, reader.deserialize, raw, conn.msgtype)
 
 
 def _stamp(msg: Any) -> float:
@@ -42,33 +107,16 @@ def _stamp(msg: Any) -> float:
 def decode_image(msg: Any, where: str) -> NDArray[np.float32]:
     """Grey float32 (0..255) image from a ``sensor_msgs/Image`` or ``CompressedImage`` message."""
     if hasattr(msg, "format"):  # CompressedImage
-        from PIL import Image, UnidentifiedImageError
-
-        try:
-            with Image.open(io.BytesIO(bytes(msg.data))) as im:
-                return np.asarray(im.convert("L"), dtype=np.float32)
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise FormatError(f"{where}: compressed image ({msg.format!r}) does not decode: {exc}") from None
-    enc = str(msg.encoding).lower()
-    channels = {"mono8": 1, "8uc1": 1, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono16": 2, "16uc1": 2}
-    if enc not in channels:
-        raise FormatError(f"{where}: image encoding {msg.encoding!r} is not one of {', '.join(channels)}")
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    bpp = channels[enc]
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if h < 1 or w < 1 or step < w * bpp or data.size < h * step:
-        raise FormatError(
-            f"{where}: image of {w} x {h} ({msg.encoding}, step {step}) needs {h * step} bytes; got {data.size}"
-        )
-    rows = data[: h * step].reshape(h, step)[:, : w * bpp]
-    if enc in ("mono16", "16uc1"):
-        dt = ">u2" if int(msg.is_bigendian) else "<u2"
-        return (np.ascontiguousarray(rows).view(dt).reshape(h, w).astype(np.float32)) / np.float32(257.0)
-    px = rows.reshape(h, w, bpp).astype(np.float32)
-    if bpp == 1:
-        return px[:, :, 0]
-    rgb = px[:, :, :3] if enc.startswith("rgb") else px[:, :, 2::-1]
-    return np.asarray(rgb @ _LUMA, dtype=np.float32)
+        return decode_bytes(bytes(np.asarray(msg.data, dtype=np.uint8)), f"{where}: compressed image ({msg.format!r})")
+    return grey_from_buffer(
+        np.asarray(msg.data, dtype=np.uint8),
+        height=int(msg.height),
+        width=int(msg.width),
+        step=int(msg.step),
+        encoding=str(msg.encoding),
+        big_endian=bool(int(msg.is_bigendian)),
+        where=where,
+    )
 
 
 def _pick(conns: Sequence[Any], types: Sequence[str], topic: str | None, what: str, option: str) -> Any:
@@ -92,9 +140,77 @@ def _pick(conns: Sequence[Any], types: Sequence[str], topic: str | None, what: s
     return [c for c in match if c.topic == topics[0]]
 
 
-def read_rosbag(path: str | os.PathLike[str], **kwargs: Any) -> Recording:
+def _info_field(info: Any, name: str) -> Any:
+    """A CameraInfo field by its ROS 2 (lower-case) or ROS 1 (upper-case) name."""
+    return getattr(info, name) if hasattr(info, name) else getattr(info, name.upper())
+
+
+def _info_intrinsics(info: Any, where: str, W: int, H: int) -> Intrinsics:
+    """The pinhole and distortion of the images that a ``sensor_msgs/CameraInfo`` describes."""
+    try:
+        Km = np.asarray(_info_field(info, "k"), dtype=float).reshape(3, 3)
+        D = np.asarray(_info_field(info, "d"), dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise FormatError(f"{where}: CameraInfo K must be 9 numbers and D a list of numbers") from None
+    if not (np.isfinite(Km).all() and np.isfinite(D).all()):
+        raise FormatError(f"{where}: CameraInfo K or D holds a non-finite value: K = {Km.tolist()}, D = {D.tolist()}")
+    bx, by = max(1, int(info.binning_x)), max(1, int(info.binning_y))
+    roi = info.roi
+    x0, y0 = (int(roi.x_offset), int(roi.y_offset)) if int(roi.width) and int(roi.height) else (0, 0)
+    full_w = int(info.width) if int(info.width) else W * bx
+    full_h = int(info.height) if int(info.height) else H * by
+    want = (
+        (int(roi.width) // bx, int(roi.height) // by)
+        if int(roi.width) and int(roi.height)
+        else (full_w // bx, full_h // by)
+    )
+    if want != (W, H):
+        raise FormatError(
+            f"{where}: CameraInfo describes {want[0]} x {want[1]} images (size {full_w} x {full_h}, binning "
+            f"{bx} x {by}, region of interest {int(roi.width)} x {int(roi.height)}) but the images are {W} x {H}"
+        )
+    fx, fy = Km[0, 0] / bx, Km[1, 1] / by
+    cx, cy = (Km[0, 2] - x0) / bx, (Km[1, 2] - y0) / by
+    if not (fx > 0 and fy > 0):
+        raise FormatError(f"{where}: CameraInfo focal lengths must be positive; got K = {Km.tolist()}")
+    model_name = str(info.distortion_model)
+    if D.size == 0 or not D.any():
+        return Intrinsics(fx, fy, cx, cy, W, H)
+    if model_name not in _ROS_MODELS:
+        raise FormatError(
+            f"{where}: CameraInfo distortion_model {model_name!r} is not one of {', '.join(_ROS_MODELS)} "
+            "(or give K to read the images as pinhole)"
+        )
+    model, sizes = _ROS_MODELS[model_name]
+    if D.size not in sizes:
+        raise FormatError(f"{where}: distortion_model {model_name!r} takes {sizes[0]} coefficients; D has {D.size}")
+    return Intrinsics(fx, fy, cx, cy, W, H, cast("DistortionModel", model), tuple(float(v) for v in D))
+
+
+def read_rosbag(
+    path: str | os.PathLike[str],
+    *,
+    image_topic: str | None = None,
+    imu_topic: str | None = None,
+    K: NDArray[np.float64] | Sequence[Sequence[float]] | None = None,
+    fov_deg: tuple[float, float] | None = None,
+    readout_s: float = 0.0,
+    axis_map: str = "x,y,z",
+    undistort: bool = True,
+    resize: float | None = None,
+) -> Recording:
     """:func:`open_rosbag`, with every image decoded into memory (same arguments)."""
-    return open_rosbag(path, **kwargs).load()
+    return open_rosbag(
+        path,
+        image_topic=image_topic,
+        imu_topic=imu_topic,
+        K=K,
+        fov_deg=fov_deg,
+        readout_s=readout_s,
+        axis_map=axis_map,
+        undistort=undistort,
+        resize=resize,
+    ).load()
 
 
 def open_rosbag(
@@ -106,6 +222,8 @@ def open_rosbag(
     fov_deg: tuple[float, float] | None = None,
     readout_s: float = 0.0,
     axis_map: str = "x,y,z",
+    undistort: bool = True,
+    resize: float | None = None,
 ) -> Source:
     """Images and gyro of a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag, as a Source.
 
@@ -117,24 +235,28 @@ def open_rosbag(
     image_topic, imu_topic : str, optional
         Found automatically when the bag has exactly one of each kind.
     K, fov_deg
-        Intrinsics when the bag has no ``CameraInfo`` for the image topic.
+        Intrinsics when the bag has no ``CameraInfo`` for the image topic (or to override it: the
+        images are then read as pinhole, not undistorted).
     readout_s : float
         Rolling-shutter readout, top to bottom row (0: global shutter).
     axis_map : str
         Which IMU axis is the camera's x (forward), y (left), z (up): e.g. ``"z,-x,-y"`` for an IMU
         aligned with a vision camera frame (x right, y down, z forward); ``"unknown"`` keeps the
         IMU's axes and lets :func:`halteres.calibrate` search the map.
+    undistort : bool
+        Undistort with the CameraInfo's ``D`` (``mask`` marks pixels that come from outside).
+    resize : float, optional
+        Area-averaging factor in (0, 1].
 
     The row times are nominal (header stamps and ``readout_s``): ``meta["row_times"]`` says so, and
     :func:`halteres.calibrate` fits the readout.
     """
-    from rosbags.highlevel import AnyReaderError
-
     p = Path(path)
     if not p.exists():
         raise FormatError(f"bag {str(p)!r} does not exist")
-    with _open(p) as reader:
-        conns = list(reader.connections)
+    reader = _open(p)
+    try:
+        conns = list(_call(p, lambda: reader.connections))
         img_c = _pick(conns, IMAGE_TYPES, image_topic, "image", "--image-topic")
         imu_c = _pick(conns, (IMU_TYPE,), imu_topic, "IMU", "--imu-topic")
         img_topic = img_c[0].topic
@@ -145,21 +267,19 @@ def open_rosbag(
         t_imu: list[float] = []
         w_imu: list[tuple[float, float, float]] = []
         info: Any = None
-        try:
-            for conn, _, raw in reader.messages(connections=[*img_c, *imu_c, *info_c]):
-                msg: Any = reader.deserialize(raw, conn.msgtype)
-                if conn.msgtype == IMU_TYPE:
-                    v = msg.angular_velocity
-                    t_imu.append(_stamp(msg))
-                    w_imu.append((float(v.x), float(v.y), float(v.z)))
-                elif conn.msgtype == INFO_TYPE:
-                    info = info if info is not None else msg
-                else:
-                    if first is None:
-                        first = decode_image(msg, f"{conn.topic} message 0")
-                    t_img.append(_stamp(msg))
-        except AnyReaderError as exc:
-            raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
+        for conn, msg in _messages(p, reader, [*img_c, *imu_c, *info_c]):
+            if conn.msgtype == IMU_TYPE:
+                v = msg.angular_velocity
+                t_imu.append(_stamp(msg))
+                w_imu.append((float(v.x), float(v.y), float(v.z)))
+            elif conn.msgtype == INFO_TYPE:
+                info = info if info is not None else msg
+            else:
+                if first is None:
+                    first = decode_image(msg, f"{conn.topic} message 0")
+                t_img.append(_stamp(msg))
+    finally:
+        _call(p, reader.close)
     if first is None:
         raise EmptyRecordingError(f"topic {img_topic!r} holds no images")
     if len(t_imu) < 2:
@@ -174,62 +294,76 @@ def open_rosbag(
         i, j = (int(v) for v in bad[0])
         raise NonFiniteError(f"{imu_c[0].topic} message {i}: angular_velocity.{'xyz'[j]} is {float(w[i, j])!r}")
     H, W = first.shape
-    note = ""
+    umap = None
+    meta: dict[str, Any] = {"distortion": "none", "undistorted": False}
     if info is not None and K is None and fov_deg is None:
-        K = np.asarray(getattr(info, "k", None) if hasattr(info, "k") else info.K, dtype=float).reshape(3, 3)
-        if int(info.width) not in (0, W) or int(info.height) not in (0, H):
-            raise FormatError(f"{info_topic}: CameraInfo is {info.width} x {info.height} but images are {W} x {H}")
-        if np.any(np.asarray(info.d if hasattr(info, "d") else info.D, dtype=float) != 0):
-            note = f"CameraInfo distortion ({info.distortion_model}) not applied: pinhole model"
-    if K is None and fov_deg is None:
+        intr = _info_intrinsics(info, info_topic, W, H)
+        fx, fy, cx, cy, note = intr.fu, intr.fv, intr.cu, intr.cv, ""
+        meta["distortion"] = intr.model
+        if undistort:
+            umap = intr.undistort_map()
+        elif intr.distorts:
+            note = f"CameraInfo distortion ({info.distortion_model}) not applied (undistort=False): pinhole model"
+        meta["undistorted"] = umap is not None
+    elif K is None and fov_deg is None:
         raise ShapeError(f"the bag has no {info_topic} (CameraInfo): give K or fov_deg")
-    fx, fy, cx, cy, k_note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W, H)
-    note = note or k_note
+    else:
+        fx, fy, cx, cy, note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W, H)
+    pipe = FramePipeline((W, H), resize=resize, undistort=umap, size_source=f"{img_topic} message 0")
     R = reader_axis_map(axis_map)
-    cam = image_camera((fx, fy, cx, cy), (W, H), (H, W), R)
-    if not (np.isfinite(readout_s) and 0 <= readout_s <= float(np.min(np.diff(t_f), initial=np.inf)) + 1e-9):
-        raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
-    row_t = t_f[:, None] + np.arange(H)[None, :] / H * float(readout_s)
-    meta: dict[str, Any] = {
-        "source": "rosbag",
-        "bag": str(p),
-        "image_topic": img_topic,
-        "imu_topic": imu_c[0].topic,
-        "axis_map": axis_map_meta(axis_map),
-        "readout_s": float(readout_s),
-        "row_times": "nominal",  # header stamps and a readout figure: calibrate fits the readout
-    }
+    cam = image_camera((fx, fy, cx, cy), (W, H), pipe.shape, R)
+    readout = check_readout(readout_s, t_f)
+    row_t = t_f[:, None] + np.clip(cam.sensor_rows, 0, None)[None, :] / H * readout
+    meta.update(
+        {
+            "source": "rosbag",
+            "bag": str(p),
+            "image_topic": img_topic,
+            "imu_topic": imu_c[0].topic,
+            "axis_map": axis_map_meta(axis_map),
+            "readout_s": readout,
+            "row_times": "nominal",  # header stamps and a readout figure: calibrate fits the readout
+        }
+    )
     if note:
         meta["note"] = note
 
     def chunks(size: int) -> Iterator[Chunk]:
-        block: list[NDArray[np.float32]] = []
+        block: list[tuple[NDArray[np.float32], str]] = []
         k = 0
-        with _open(p) as reader:
-            conns = [c for c in reader.connections if c.topic == img_topic]
-            try:
-                for conn, _, raw in reader.messages(connections=conns):
-                    block.append(decode_image(reader.deserialize(raw, conn.msgtype), f"{img_topic} message {k}"))
-                    k += 1
-                    if len(block) == size:
-                        yield np.stack(block), None
-                        block = []
-            except AnyReaderError as exc:
-                raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
+        rd = _open(p)
+        try:
+            img_conns = [c for c in _call(p, lambda: rd.connections) if c.topic == img_topic]
+            for _, msg in _messages(p, rd, img_conns):
+                where = f"{img_topic} message {k}"
+                block.append((decode_image(msg, where), where))
+                k += 1
+                if len(block) == size:
+                    yield pipe.stack(block)
+                    block = []
+        finally:
+            _call(p, rd.close)
         if block:
-            yield np.stack(block), None
+            yield pipe.stack(block)
 
-    return Source(row_time_s=row_t, gyro_time_s=t_g, gyro_rad_s=w @ R.T, camera=cam, iter_chunks=chunks, meta=meta)
+    return Source(
+        row_time_s=row_t,
+        gyro_time_s=t_g,
+        gyro_rad_s=w @ R.T,
+        camera=cam,
+        iter_chunks=chunks,
+        meta=meta,
+        has_mask=pipe.has_mask,
+    )
 
 
 def _open(p: Path) -> Any:
-    """An AnyReader over the bag (ROS 2 message types for bags that carry no definitions)."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    """An open AnyReader over the bag (ROS 2 message types for bags that carry no definitions)."""
+    from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    reader = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-    try:
-        reader.open()
-    except AnyReaderError as exc:
-        raise FormatError(f"bag {str(p)!r} cannot be read: {exc}") from None
-    return contextlib.closing(reader)
+    if p.is_file() and p.suffix.lower() not in (".bag", ".db3", ".mcap"):
+        raise FormatError(f"{str(p)!r} is not a bag: a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap file")
+    reader = _call(p, AnyReader, [p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    _call(p, reader.open)
+    return reader
