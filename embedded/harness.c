@@ -35,12 +35,21 @@ static int16_t rd16(const uint8_t *p) { return (int16_t)(uint16_t)(p[0] | p[1] <
 /* One result out: the emulator snapshots its instruction counters on entry. */
 __attribute__((noinline)) void emit(uint32_t k, const ht_fx_result *r) {
     volatile uint32_t *o = RESULTS_OUT + 4 + 2 * N_OUT * k;
-    int64_t v[N_OUT] = {r->frame, r->u_sum, r->v_sum, r->u_left, r->u_right, r->v_left, r->v_right,
-                        (int64_t)r->u_sq, (int64_t)r->v_sq, r->u_l2_q16, r->v_l2_q16, r->n_u, r->n_v};
-    for (int i = 0; i < N_OUT; i++) {
-        o[2 * i] = (uint32_t)((uint64_t)v[i] & 0xFFFFFFFFu);
-        o[2 * i + 1] = (uint32_t)((uint64_t)v[i] >> 32);
-    }
+#define PUT(i, x) (o[2 * (i)] = (uint32_t)((uint64_t)(x) & 0xFFFFFFFFu), o[2 * (i) + 1] = (uint32_t)((uint64_t)(x) >> 32))
+    PUT(0, (int64_t)r->frame);
+    PUT(1, r->u_sum);
+    PUT(2, r->v_sum);
+    PUT(3, r->u_left);
+    PUT(4, r->u_right);
+    PUT(5, r->v_left);
+    PUT(6, r->v_right);
+    PUT(7, r->u_sq);
+    PUT(8, r->v_sq);
+    PUT(9, (int64_t)r->u_l2_q16);
+    PUT(10, (int64_t)r->v_l2_q16);
+    PUT(11, (int64_t)r->n_u);
+    PUT(12, (int64_t)r->n_v);
+#undef PUT
 }
 
 __attribute__((noinline)) void halt(void) {

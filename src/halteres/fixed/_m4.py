@@ -14,6 +14,7 @@ import struct
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,7 +130,7 @@ class M4Run:
     total : dict of str to int
         Instructions per stage over the whole run (``"harness"``: the test loop, not the core).
     stack_bytes : int
-        Deepest stack use seen (bytes below the top of RAM).
+        The core's deepest stack use (bytes below the stack pointer at its API calls).
     """
 
     results: NDArray[np.int64]
@@ -149,7 +150,8 @@ def emulate(build: M4Build, vector: bytes) -> M4Run:
         raise MethodError("emulation needs the unicorn package (pip install unicorn)") from exc
     data = build.elf.read_bytes()
     syms = _elf_symbols(data)
-    uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+    uc_mod: Any = unicorn  # unicorn ships without type annotations
+    uc: Any = uc_mod.Uc(uc_mod.UC_ARCH_ARM, uc_mod.UC_MODE_THUMB | uc_mod.UC_MODE_MCLASS)
     uc.ctl_set_cpu_model(A.UC_CPU_ARM_CORTEX_M4)
     page = 0x1000
     uc.mem_map(FLASH, 256 * 1024)
@@ -177,6 +179,8 @@ def emulate(build: M4Build, vector: bytes) -> M4Run:
         if stage and FLASH <= addr < RAM:
             entry[addr] = stage
     emit_addr = syms["emit"][0]
+    api = {syms["ht_fx_gyro"][0], syms["ht_fx_row"][0]}
+    api_sp: list[int] = []
     n_instr: dict[tuple[int, int], int] = {}
     counts = dict.fromkeys((*STAGES, "harness"), 0)
     stack: list[tuple[str, int]] = []
@@ -196,6 +200,8 @@ def emulate(build: M4Build, vector: bytes) -> M4Run:
         stage = entry.get(addr)
         if stage is not None:
             stack.append((stage, uc.reg_read(A.UC_ARM_REG_LR) & ~1))
+            if addr in api and not api_sp:
+                api_sp.append(uc.reg_read(A.UC_ARM_REG_SP))
         elif addr == emit_addr:
             snaps.append([counts[s] for s in STAGES])
         key = (addr, size)
@@ -204,7 +210,7 @@ def emulate(build: M4Build, vector: bytes) -> M4Run:
             k = n_instr[key] = count(addr, size)
         counts[stack[-1][0] if stack else "harness"] += k
 
-    uc.hook_add(unicorn.UC_HOOK_BLOCK, on_block)
+    uc.hook_add(uc_mod.UC_HOOK_BLOCK, on_block)
     uc.emu_start(syms["_start"][0] | 1, syms["halt"][0], timeout=0, count=0)
     n, dropped, refused = struct.unpack("<3I", uc.mem_read(RES_OUT, 12))
     if n == 0xFFFFFFFF:
@@ -214,5 +220,6 @@ def emulate(build: M4Build, vector: bytes) -> M4Run:
     ram = bytes(uc.mem_read(low, RAM + RAM_SIZE - low))
     used = next((i for i, b in enumerate(ram) if b != 0xA5), len(ram))
     snap = np.array(snaps, dtype=np.int64).reshape(-1, len(STAGES))
-    per_pair = np.diff(np.vstack([np.zeros((1, len(STAGES)), np.int64), snap]), axis=0) if snap.size else snap
-    return M4Run(results, int(dropped), int(refused), per_pair, dict(counts), len(ram) - used)
+    per_pair = np.asarray(np.diff(np.vstack([np.zeros((1, len(STAGES)), np.int64), snap]), axis=0), dtype=np.int64)
+    # the harness calls the core from one depth: the stack below that is the core's
+    return M4Run(results, int(dropped), int(refused), per_pair, dict(counts), api_sp[0] - (low + used) if api_sp else 0)

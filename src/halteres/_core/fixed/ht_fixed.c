@@ -23,12 +23,6 @@ typedef struct {
     int32_t lo, hi;         /* columns whose source lies inside the frame (empty when lo > hi) */
 } row_map;
 
-typedef struct {
-    int64_t u_half[2], v_half[2];
-    uint64_t u_sq, v_sq;
-    uint32_t n_u, n_v;
-} emd_acc;
-
 static int32_t s32(uint32_t x) { return x <= 0x7FFFFFFFu ? (int32_t)x : -(int32_t)(~x) - 1; }
 static int64_t asr64(int64_t x, int s) { return x >= 0 ? x >> s : ~((~x) >> s); }
 static int32_t fdiv32(int32_t a, int32_t b) {
@@ -188,14 +182,11 @@ static HT_FX_NOINLINE void warp_row(const uint8_t *f, const row_map *m, uint16_t
     }
 }
 
-/* EMD entries of field row j from derotated rows a0 = a_j, a1 = a_j+1, b0, b1 (thesis section
- * 3.1, sign as halteres.flow.emd: u > 0 rightward, v > 0 downward). */
+/* EMD entries of one field row from derotated rows a0 = a_j, a1 = a_j+1, b0, b1 (thesis section
+ * 3.1, sign as halteres.flow.emd: u > 0 rightward, v > 0 downward): u over columns ulo .. uhi,
+ * v over vlo .. vhi, added to the result's sums. */
 static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const uint16_t *b0, const uint16_t *b1,
-                                   const row_map *ma0, const row_map *ma1, const row_map *mb0, const row_map *mb1,
-                                   emd_acc *acc) {
-    int32_t ulo = imax(ma0->lo, mb0->lo), uhi = imin(ma0->hi, mb0->hi) - 1;
-    int32_t vlo = imax(imax(ma0->lo, ma1->lo), imax(mb0->lo, mb1->lo));
-    int32_t vhi = imin(imin(imin(ma0->hi, ma1->hi), imin(mb0->hi, mb1->hi)), HT_FX_W - 2);
+                                   int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *acc) {
     for (int h = 0; h < 2; h++) {
         int32_t lo = imax(ulo, h ? HT_FX_HALF : 0), hi = imin(uhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
         int32_t sum = 0; /* at most 76 entries below 2^24 */
@@ -206,7 +197,8 @@ static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const
             sq += (uint64_t)((int64_t)u * u);
         }
         if (hi >= lo) {
-            acc->u_half[h] += sum;
+            if (h) acc->u_right += sum;
+            else acc->u_left += sum;
             acc->u_sq += sq;
             acc->n_u += (uint32_t)(hi - lo + 1);
         }
@@ -220,7 +212,8 @@ static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const
             sq += (uint64_t)((int64_t)v * v);
         }
         if (hi >= lo) {
-            acc->v_half[h] += sum;
+            if (h) acc->v_right += sum;
+            else acc->v_left += sum;
             acc->v_sq += sq;
             acc->n_v += (uint32_t)(hi - lo + 1);
         }
@@ -232,19 +225,10 @@ static int32_t l2_q16(int64_t sum, uint64_t sq) {
     return n ? (int32_t)(sum * 65536 / (int64_t)n) : 0;
 }
 
-static HT_FX_NOINLINE void finish(ht_fx_state *st, uint32_t frame, const emd_acc *acc) {
-    ht_fx_result *r = &st->result;
+static HT_FX_NOINLINE void finish(ht_fx_result *r, uint32_t frame) {
     r->frame = frame;
-    r->u_left = acc->u_half[0];
-    r->u_right = acc->u_half[1];
-    r->v_left = acc->v_half[0];
-    r->v_right = acc->v_half[1];
     r->u_sum = r->u_left + r->u_right;
     r->v_sum = r->v_left + r->v_right;
-    r->u_sq = acc->u_sq;
-    r->v_sq = acc->v_sq;
-    r->n_u = acc->n_u;
-    r->n_v = acc->n_v;
     r->u_l2_q16 = l2_q16(r->u_sum, r->u_sq);
     r->v_l2_q16 = l2_q16(r->v_sum, r->v_sq);
 }
@@ -253,19 +237,32 @@ static HT_FX_NOINLINE void finish(ht_fx_state *st, uint32_t frame, const emd_acc
 static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
     const ht_fx_slot *A = &st->slot[ia], *B = &st->slot[ib];
     const uint8_t *fa = st->pix + ia * FRAME_BYTES, *fb = st->pix + ib * FRAME_BYTES;
-    row_map ma[2], mb[2];
-    emd_acc acc = {{0, 0}, {0, 0}, 0, 0, 0, 0};
+    ht_fx_result *r = &st->result;
+    row_map m;
+    int32_t lo[4] = {0, 0, 0, 0}, hi[4] = {0, 0, 0, 0}; /* spans of a_j-1, a_j, b_j-1, b_j */
+    r->u_left = r->u_right = r->v_left = r->v_right = 0;
+    r->u_sq = r->v_sq = 0;
+    r->n_u = r->n_v = 0;
     for (int32_t j = 0; j < HT_FX_H; j++) {
         int k = j & 1;
-        map_row(&st->cfg, j, A->row_au[j], A->ref_au, &ma[k]);
-        warp_row(fa, &ma[k], st->warp[k]);
-        map_row(&st->cfg, j, B->row_au[j], A->ref_au, &mb[k]);
-        warp_row(fb, &mb[k], st->warp[2 + k]);
+        lo[0] = lo[1];
+        hi[0] = hi[1];
+        lo[2] = lo[3];
+        hi[2] = hi[3];
+        map_row(&st->cfg, j, A->row_au[j], A->ref_au, &m);
+        warp_row(fa, &m, st->warp[k]);
+        lo[1] = m.lo;
+        hi[1] = m.hi;
+        map_row(&st->cfg, j, B->row_au[j], A->ref_au, &m);
+        warp_row(fb, &m, st->warp[2 + k]);
+        lo[3] = m.lo;
+        hi[3] = m.hi;
         if (j > 0)
-            emd_row(st->warp[1 - k], st->warp[k], st->warp[3 - k], st->warp[2 + k], &ma[1 - k], &ma[k], &mb[1 - k],
-                    &mb[k], &acc);
+            emd_row(st->warp[1 - k], st->warp[k], st->warp[3 - k], st->warp[2 + k], imax(lo[0], lo[2]),
+                    imin(hi[0], hi[2]) - 1, imax(imax(lo[0], lo[1]), imax(lo[2], lo[3])),
+                    imin(imin(imin(hi[0], hi[1]), imin(hi[2], hi[3])), HT_FX_W - 2), r);
     }
-    finish(st, A->seq, &acc);
+    finish(r, A->seq);
 }
 
 /* The lowest-numbered pair of adjacent ready frames not produced yet; one per call (a frame that
