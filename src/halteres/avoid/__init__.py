@@ -1,0 +1,1 @@
+"""Closed-loop obstacle avoidance from optic flow, with and without derotation."""
