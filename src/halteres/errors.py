@@ -8,6 +8,8 @@ __all__ = [
     "HalteresError",
     "MethodError",
     "NonFiniteError",
+    "RangeError",
+    "ResourceError",
     "ShapeError",
     "TimestampError",
 ]
@@ -22,7 +24,16 @@ class ShapeError(HalteresError):
 
 
 class NonFiniteError(HalteresError):
-    """An array holds NaN or infinity."""
+    """An array holds NaN or infinity, or a number that must be finite is not."""
+
+
+class RangeError(HalteresError):
+    """A number lies outside its allowed range: a negative duration, a zero frequency, an angle
+    past its limit, a path that leaves its scene."""
+
+
+class ResourceError(HalteresError):
+    """A request or an input would need more memory than is available; refused before allocating."""
 
 
 class TimestampError(HalteresError):
@@ -34,7 +45,7 @@ class EmptyRecordingError(HalteresError):
 
 
 class MethodError(HalteresError):
-    """An unknown method, reference or other choice was named."""
+    """An unknown method, reference or other choice was named, or options that do not go together."""
 
 
 class FormatError(HalteresError):

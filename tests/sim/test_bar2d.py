@@ -1,10 +1,28 @@
+"""The thesis's 2D simulation: its geometry, rolling shutter and truth against pinhole optics.
+
+Tolerances
+----------
+- 1% on the bar's width: 4 rays per pixel put each vertical edge within 1/8 px (half their
+  spacing) of its true place, 0.25 px for two edges of a 38.5 px bar: 0.65%.
+- 1e-3 on the peak gyro rate: a 1 kHz sample falls within 0.5 ms of each peak of the 3 Hz
+  cosine, where it is down by at most (2 pi 3 Hz 0.5 ms)^2 / 2 = 4.4e-5.
+- 5% on the rolling-shutter slope: at 32 rays per pixel an edge read from the coverage is off by
+  up to 1/64 px (std 1/32 / sqrt(12) = 0.009 px); a line through the bar's 11 rows has a slope
+  error of about 0.009 / sqrt(110) = 8.6e-4 px per row, 2.7% of the 0.032 px-per-row slope.
+- 0.005 rad/s on the roll and pitch means: the default ITG-3200 (0.03 deg/s/sqrt(Hz) through a
+  196 Hz filter, noise bandwidth 218 Hz) gives 7.7e-3 rad/s of noise per sample, whose mean over
+  500 samples has a std of 3.5e-4 rad/s; the bias walk (3e-4 rad/s/sqrt(s)) adds 2e-4 in 0.5 s.
+"""
+
 from __future__ import annotations
+
+import tracemalloc
 
 import numpy as np
 import pytest
 
 import halteres as ht
-from halteres.errors import ShapeError
+from halteres.errors import MethodError, NonFiniteError, RangeError, ResourceError
 
 
 def test_bar2d_geometry_and_truth(bar):
@@ -51,11 +69,46 @@ def test_bar2d_rolling_shutter_skews_the_edge():
     assert np.polyfit(t, edge, 1)[0] == pytest.approx(expected, rel=0.05)
 
 
-def test_bar2d_bad_arguments():
-    with pytest.raises(ShapeError, match="duration_s"):
-        ht.sim.bar2d(duration_s=-1)
-    with pytest.raises(ShapeError, match="supersample"):
-        ht.sim.bar2d(supersample=0)
+@pytest.mark.parametrize(
+    ("kwargs", "error", "name"),
+    [
+        ({"duration_s": -1.0}, RangeError, "duration_s"),
+        ({"duration_s": 0.0}, RangeError, "duration_s"),
+        ({"duration_s": float("nan")}, NonFiniteError, "duration_s"),
+        ({"duration_s": 0.01}, RangeError, "at least 2 frames"),
+        ({"pixel_noise": -1.0}, RangeError, "pixel_noise"),
+        ({"gyro_noise_rad_s": -0.1}, RangeError, "gyro_noise_rad_s"),
+        ({"yaw_freq_hz": -3.0}, RangeError, "yaw_freq_hz"),
+        ({"yaw_freq_hz": 0.0}, RangeError, "yaw_freq_hz"),
+        ({"yaw_amplitude_deg": float("inf")}, NonFiniteError, "yaw_amplitude_deg"),
+        ({"fps": 0.0}, RangeError, "fps"),
+        ({"gyro_rate_hz": float("nan")}, NonFiniteError, "gyro_rate_hz"),
+        ({"row_period_s": 0.002}, RangeError, "row_period_s"),
+        ({"supersample": 0}, RangeError, "supersample"),
+        ({"supersample": 65}, RangeError, "supersample"),
+        ({"supersample": 2.5}, TypeError, "supersample"),
+        ({"fps": "25"}, TypeError, "fps"),
+        ({"seed": -1}, RangeError, "seed"),
+        ({"gyro": "itg3200"}, TypeError, "gyro"),
+        ({"gyro": ht.sim.GyroModel(), "gyro_noise_rad_s": 0.01}, MethodError, "gyro_noise_rad_s"),
+    ],
+)
+def test_bar2d_bad_arguments(kwargs, error, name):
+    with pytest.raises(error, match=name):
+        ht.sim.bar2d(**kwargs)
+
+
+def test_bar2d_too_long_for_memory_is_refused_before_allocating():
+    # 1e7 s at 25 fps: 2.5e8 frames of 30 x 152 float32, 4.6 TB for the frames alone, more than
+    # any machine this runs on; the refusal must come from the estimate, not from numpy.
+    tracemalloc.start()
+    try:
+        with pytest.raises(ResourceError, match=r"duration_s = 10000000\.0.*GiB"):
+            ht.sim.bar2d(duration_s=1e7)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * 2**20  # 10 MiB: nothing frame-sized was allocated
 
 
 def test_bar2d_takes_a_gyro_model():

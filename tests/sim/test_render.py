@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import halteres as ht
-from halteres.errors import ShapeError
+from halteres.errors import NonFiniteError, RangeError, ShapeError
 from halteres.sim.scene import Box, Checker, Panel, Room, Scene, Texture, Uniform
 
 IFOV = ht.Camera.thesis_board().ifov_x_rad
@@ -143,9 +143,32 @@ def test_render_rejects_camera_outside_room_and_bad_shapes():
     cam = ht.Camera.thesis_board()
     scene = ht.sim.arena()
     R = np.broadcast_to(np.eye(3), (1, cam.height, 3, 3))
-    with pytest.raises(ShapeError, match=r"position_m\[0, 0\]"):
+    with pytest.raises(RangeError, match=r"position_m\[0, 0\]"):
         ht.sim.render(scene, cam, np.full((1, cam.height, 3), 50.0), R)
     with pytest.raises(ShapeError, match="position_m"):
         ht.sim.render(scene, cam, np.zeros((1, 3, 3)), R)
-    with pytest.raises(ShapeError, match="supersample"):
+    with pytest.raises(RangeError, match="supersample"):
         ht.sim.render(scene, cam, np.full((1, cam.height, 3), 0.5), R, supersample=0)
+    with pytest.raises(TypeError, match="supersample"):
+        ht.sim.render(scene, cam, np.full((1, cam.height, 3), 0.5), R, supersample=2.0)
+
+
+@pytest.mark.parametrize(
+    ("make", "error", "match"),
+    [
+        (lambda: Room(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.0, 1.0), textures=(Uniform(),) * 6), RangeError, "lo < hi"),
+        (lambda: Room(lo=(0.0, 0.0), hi=(1.0, 1.0), textures=(Uniform(),) * 6), ShapeError, "Room lo"),
+        (lambda: Room(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0), textures=(Uniform(),) * 5), ShapeError, "6 face"),
+        (lambda: Panel(axis=3, offset=0.0, lo=(0, 0), hi=(1, 1), texture=Uniform()), RangeError, "axis"),
+        (lambda: Panel(axis=1, offset=np.nan, lo=(0, 0), hi=(1, 1), texture=Uniform()), NonFiniteError, "offset"),
+        (lambda: Box(lo=(0.0, 0.0, np.nan), hi=(1.0, 1.0, 1.0), texture=Uniform()), NonFiniteError, "Box lo"),
+        (lambda: Checker(square_m=0.0), RangeError, "square_m"),
+        (lambda: Uniform(float("nan")), NonFiniteError, "value"),
+        (lambda: ht.sim.arena(square_m=-0.06), RangeError, "square_m"),
+        (lambda: ht.sim.arena(size_m=(1.2, 0.0)), RangeError, "size_m"),
+        (lambda: ht.sim.arena(obstacles=[((0.5, 0.5, 0.0), (0.4, 0.6, 0.1))]), RangeError, "Box"),
+    ],
+)
+def test_scenes_reject_bad_geometry(make, error, match):
+    with pytest.raises(error, match=match):
+        make()

@@ -6,6 +6,10 @@ Tolerances
   1/14.375 deg/s adds about 1% of variance.
 - 2e-3 rad/s on the filtered sinusoid: a 2nd-order Butterworth at 196 Hz shifts a 5 Hz signal by
   its group delay and attenuates it by under 1e-4; linear interpolation from 8 kHz adds ~1e-5.
+- 5% on the camera's pixel noise: 912,000 samples estimate a std to 0.07%, and rounding to whole
+  levels adds a variance of 1/12, 1% on a std of 2.
+- 10% on the motion capture's position noise: 603 samples estimate a std to 1 / sqrt(2 * 603),
+  2.9%; 10% is 3.5 of those.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import numpy as np
 import pytest
 
 import halteres as ht
-from halteres.errors import ShapeError
+from halteres.errors import NonFiniteError, RangeError, ShapeError
 
 DEG = np.pi / 180
 
@@ -79,7 +83,7 @@ def test_camera_model_row_times_quantisation_noise():
     assert img.std() == pytest.approx(2.0, rel=0.05)
     clipped = model.expose(np.full((1, 30, 152), 300.0, dtype=np.float32), np.random.default_rng(0))
     assert clipped.max() == 255.0
-    with pytest.raises(ShapeError, match="row_period_s"):
+    with pytest.raises(RangeError, match="row_period_s"):
         ht.sim.CameraModel(row_period_s=0.002)  # 30 rows of 2 ms do not fit in 40 ms
 
 
@@ -96,13 +100,30 @@ def test_mocap_rate_and_noise():
     np.testing.assert_allclose(np.linalg.norm(pose.orientation_wxyz, axis=1), 1.0)
 
 
-def test_gyro_model_rejects_bad_values():
-    with pytest.raises(ShapeError, match="bias_rad_s"):
-        ht.sim.GyroModel(bias_rad_s=(0.0, 0.0))  # type: ignore[arg-type]
-    with pytest.raises(ShapeError, match="lowpass_hz"):
-        ht.sim.GyroModel(lowpass_hz=5000.0)
-    with pytest.raises(ShapeError, match="rate_hz"):
-        ht.sim.GyroModel(rate_hz=float("nan"))
+@pytest.mark.parametrize(
+    ("make", "error", "match"),
+    [
+        (lambda: ht.sim.GyroModel(bias_rad_s=(0.0, 0.0)), ShapeError, "bias_rad_s"),
+        (lambda: ht.sim.GyroModel(bias_rad_s=(0.0, np.nan, 0.0)), NonFiniteError, "bias_rad_s"),
+        (lambda: ht.sim.GyroModel(lowpass_hz=5000.0), RangeError, "lowpass_hz"),
+        (lambda: ht.sim.GyroModel(lowpass_hz=0.0), RangeError, "lowpass_hz"),
+        (lambda: ht.sim.GyroModel(rate_hz=float("nan")), NonFiniteError, "rate_hz"),
+        (lambda: ht.sim.GyroModel(rate_hz=-1000.0), RangeError, "rate_hz"),
+        (lambda: ht.sim.GyroModel(noise_density_rad_s=-1e-4), RangeError, "noise_density_rad_s"),
+        (lambda: ht.sim.GyroModel(range_deg_s=-np.inf), NonFiniteError, "range_deg_s"),
+        (lambda: ht.sim.GyroModel(range_deg_s=0.0), RangeError, "range_deg_s"),
+        (lambda: ht.sim.GyroModel(internal_rate_hz=500.0), RangeError, "internal_rate_hz"),
+        (lambda: ht.sim.GyroModel(time_offset_s="0.01"), TypeError, "time_offset_s"),
+        (lambda: ht.sim.CameraModel(fps=0.0), RangeError, "fps"),
+        (lambda: ht.sim.CameraModel(pixel_noise=-1.0), RangeError, "pixel_noise"),
+        (lambda: ht.sim.CameraModel(camera="thesis board"), TypeError, "camera"),
+        (lambda: ht.sim.MocapModel(rate_hz=0.0), RangeError, "rate_hz"),
+        (lambda: ht.sim.MocapModel(position_noise_m=float("nan")), NonFiniteError, "position_noise_m"),
+    ],
+)
+def test_sensor_models_reject_bad_values(make, error, match):
+    with pytest.raises(error, match=match):
+        make()
 
 
 def test_measure_with_bias_reports_the_walk_exactly():

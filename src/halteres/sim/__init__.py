@@ -1,13 +1,27 @@
-"""Simulated recordings with a known answer (the oracle for every algorithm)."""
+"""Simulated recordings with a known answer (the oracle for every algorithm).
 
-from .motion_models import Dolly, LeggedRobot, MotionState, SingleAxis, legged_speed_m_s
+Rooms: :mod:`~halteres.sim.scene` (what is seen), :mod:`~halteres.sim.motion_models` (how the
+platform moves), :mod:`~halteres.sim.render` (the ray caster), :mod:`~halteres.sim.sensors`
+(camera, gyro, motion capture), :mod:`~halteres.sim.pipeline` (those four into a Recording),
+:mod:`~halteres.sim.scenarios` (the thesis arena's looming and translation runs),
+:mod:`~halteres.sim.bar2d` (the thesis's 2D simulation) and :mod:`~halteres.sim.gait` (the
+camera-less gait sweep).
+"""
+
+from .bar2d import bar2d
+from .gait import GaitRun, gait_sweep
+from .motion_models import TERRAINS, Dolly, LeggedRobot, MotionState, SingleAxis, legged_speed_m_s
+from .pipeline import PLATFORMS, simulate
 from .render import render
-from .scenarios import THESIS_APPROACH_ANGLES_DEG, GaitRun, bar2d, gait_sweep, looming, translation
+from .scenarios import THESIS_APPROACH_ANGLES_DEG, ArenaRun, looming, translation
 from .scene import Scene, arena
 from .sensors import CameraModel, GyroModel, MocapModel
 
 __all__ = [
+    "PLATFORMS",
+    "TERRAINS",
     "THESIS_APPROACH_ANGLES_DEG",
+    "ArenaRun",
     "CameraModel",
     "Dolly",
     "GaitRun",
@@ -23,5 +37,6 @@ __all__ = [
     "legged_speed_m_s",
     "looming",
     "render",
+    "simulate",
     "translation",
 ]

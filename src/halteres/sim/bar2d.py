@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_positive
-from ..errors import ShapeError
+from .._validate import check_int, check_memory, check_positive
+from ..errors import MethodError, RangeError
 from ..recording import Camera, Recording, Truth
+from .render import MAX_SUPERSAMPLE
 from .sensors import GyroModel
 
 __all__ = ["bar2d"]
@@ -47,6 +48,20 @@ def _render_bar(
     return out
 
 
+def _bar2d_bytes(n_frames: int, camera: Camera, supersample: int, n_gyro: float) -> float:
+    """An estimate of the memory :func:`bar2d` needs, in bytes (1.6 to 1.7 times the peaks
+    tracemalloc measured at the defaults and at 16 rays per pixel).
+
+    Kept at once: the run's and the twin's frames (float32) and, while the noise is added, two
+    more frame-sized arrays; row times and yaw (float64, three (T, H) arrays). Per frame: the rays
+    (float64, 3 per sub-ray) and about ten sub-ray temporaries. The gyro: stamps, true and
+    measured rates (7 float64 per sample), twice over for the filter's work arrays.
+    """
+    pixels = float(n_frames) * camera.height * camera.width
+    rays = float(camera.height) * camera.width * supersample**2
+    return 4 * pixels * 4 + 8 * 3 * n_frames * camera.height + 8 * 13 * rays + 2 * 8 * 7 * n_gyro
+
+
 def bar2d(
     *,
     yaw_freq_hz: float = 3.0,
@@ -72,16 +87,17 @@ def bar2d(
     Parameters
     ----------
     yaw_freq_hz, yaw_amplitude_deg : float, keyword-only
-        ``yaw(t) = amplitude * sin(2 pi f t)``.
+        ``yaw(t) = amplitude * sin(2 pi f t)``: f in Hz (above 0), the amplitude in degrees (0 or more).
     duration_s : float, keyword-only
         Length of the video; ``round(duration_s * fps)`` frames.
     supersample : int, keyword-only
-        Rays per pixel along each axis (anti-aliasing).
+        Rays per pixel along each axis (anti-aliasing), 1 to 64.
     pixel_noise, gyro_noise_rad_s : float, keyword-only
         Standard deviations of additive Gaussian noise (0: none, the thesis's case).
     gyro : GyroModel, optional
-        A sensor model for the gyro instead (``gyro_rate_hz`` and ``gyro_noise_rad_s`` are then
-        unused); by default a perfect gyro, as in the thesis.
+        A sensor model for the gyro instead (``gyro_rate_hz`` is then unused, and a
+        ``gyro_noise_rad_s`` above 0 raises :class:`~halteres.errors.MethodError`); by default a
+        perfect gyro, as in the thesis.
     seed : int, keyword-only
 
     Returns
@@ -92,20 +108,35 @@ def bar2d(
     """
     fps = check_positive("fps", fps)
     duration_s = check_positive("duration_s", duration_s)
+    yaw_freq_hz = check_positive("yaw_freq_hz", yaw_freq_hz)
+    yaw_amplitude_deg = check_positive("yaw_amplitude_deg", yaw_amplitude_deg, allow_zero=True)
+    pixel_noise = check_positive("pixel_noise", pixel_noise, allow_zero=True)
+    gyro_noise_rad_s = check_positive("gyro_noise_rad_s", gyro_noise_rad_s, allow_zero=True)
+    gyro_rate_hz = check_positive("gyro_rate_hz", gyro_rate_hz)
+    row_period_s = check_positive("row_period_s", row_period_s)
+    supersample = check_int("supersample", supersample, lo=1, hi=MAX_SUPERSAMPLE)
+    seed = check_int("seed", seed, lo=0)
+    if gyro is not None and not isinstance(gyro, GyroModel):
+        raise TypeError(f"gyro must be a halteres.sim.GyroModel; got {type(gyro).__name__}")
+    if gyro is not None and gyro_noise_rad_s > 0:
+        raise MethodError(
+            f"gyro_noise_rad_s = {gyro_noise_rad_s!r} and a gyro model were both given: set the noise in the model"
+        )
     n_frames = round(duration_s * fps)
     if n_frames < 2:
-        raise ShapeError(f"duration_s * fps must give at least 2 frames; got {duration_s * fps:.3f}")
-    if isinstance(supersample, bool) or int(supersample) != supersample or supersample < 1:
-        raise ShapeError(f"supersample must be a positive integer; got {supersample!r}")
-    rng = np.random.default_rng(seed)
+        raise RangeError(f"duration_s * fps must give at least 2 frames; got {duration_s * fps:.3f}")
     camera = Camera.thesis_board()
-    row_period_s = check_positive("row_period_s", row_period_s)
     if row_period_s * camera.height >= 1.0 / fps:
-        raise ShapeError(f"row_period_s = {row_period_s!r} leaves no time between frames at {fps} fps")
+        raise RangeError(f"row_period_s = {row_period_s!r} leaves no time between frames at {fps} fps")
+    check_memory(
+        f"bar2d with duration_s = {duration_s!r} at {fps:g} fps",
+        _bar2d_bytes(n_frames, camera, supersample, duration_s * (gyro_rate_hz if gyro is None else gyro.rate_hz)),
+        advice="shorten duration_s",
+    )
+    rng = np.random.default_rng(seed)
     amp = np.deg2rad(float(yaw_amplitude_deg))
     w = 2 * np.pi * float(yaw_freq_hz)
     row_t = np.arange(n_frames)[:, None] / fps + np.arange(camera.height)[None, :] * row_period_s
-    gyro_rate_hz = check_positive("gyro_rate_hz", gyro_rate_hz)
     t_end = row_t.max() + 2.0 / gyro_rate_hz
     gyro_t = np.arange(0.0, t_end, 1.0 / gyro_rate_hz)
 
@@ -142,7 +173,7 @@ def bar2d(
         )
 
     smooth = make(np.zeros_like(yaw), np.zeros_like(true_rate), 0.0)
-    rec = make(yaw, measured, float(pixel_noise))
+    rec = make(yaw, measured, pixel_noise)
     truth = Truth(
         gyro_rad_s=true_rate,
         bias_rad_s=np.zeros(3) if gyro is None else np.asarray(gyro.bias_rad_s, dtype=float),

@@ -47,8 +47,8 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_array, check_finite, check_positive
-from ..errors import ShapeError, check_choice
+from .._validate import as_array, check_finite, check_finite_scalar, check_int, check_positive, check_vector
+from ..errors import RangeError, check_choice
 
 __all__ = [
     "TERRAINS",
@@ -99,7 +99,7 @@ def legged_speed_m_s(stride_hz: float, terrain: Terrain = "tile") -> float:
     check_choice("terrain", terrain, TERRAINS)
     f = check_positive("stride_hz", stride_hz)
     if f > 25.0:
-        raise ShapeError(f"stride_hz must be at most 25 Hz (the VelociRoACH's range); got {stride_hz!r}")
+        raise RangeError(f"stride_hz must be at most 25 Hz (the VelociRoACH's range); got {stride_hz!r}")
     excess = max(_resonance(f, terrain) - 1.0, 0.0)  # energy that goes into rolling
     return float(_STRIDE_LENGTH_M[terrain] * f / (1.0 + 0.35 * excess))
 
@@ -217,11 +217,10 @@ class _Kinematics:
         return MotionState(position_m=cam, R_world_cam=R, rate_rad_s=w, body_position_m=body, path_position_m=path)
 
 
-def _vec3(name: str, value: tuple[float, float, float]) -> FloatArray:
-    v = np.asarray(value, dtype=float)
-    if v.shape != (3,) or not np.isfinite(v).all():
-        raise ShapeError(f"{name} must be 3 finite numbers; got {value!r}")
-    return v
+def _check_path(model: str, start_m: object, heading_deg: object, camera_offset_m: object) -> None:
+    check_vector(f"{model}.start_m", start_m, size=3)
+    check_finite_scalar(f"{model}.heading_deg", heading_deg)
+    check_vector(f"{model}.camera_offset_m", camera_offset_m, size=3)
 
 
 @dataclass(frozen=True)
@@ -263,6 +262,8 @@ class LeggedRobot:
         check_positive("roll_amplitude_deg", self.roll_amplitude_deg, allow_zero=True)
         if self.speed_m_s is not None:
             check_positive("speed_m_s", self.speed_m_s, allow_zero=True)
+        _check_path("LeggedRobot", self.start_m, self.heading_deg, self.camera_offset_m)
+        check_int("seed", self.seed, lo=0)
 
     @property
     def speed(self) -> float:
@@ -285,10 +286,10 @@ class LeggedRobot:
 
     def kinematics(self) -> _Kinematics:
         return _Kinematics(
-            _vec3("start_m", self.start_m),
+            check_vector("start_m", self.start_m, size=3),
             float(np.deg2rad(self.heading_deg)),
             self.speed,
-            _vec3("camera_offset_m", self.camera_offset_m),
+            check_vector("camera_offset_m", self.camera_offset_m, size=3),
             self.oscillation(),
         )
 
@@ -318,9 +319,11 @@ class Dolly:
 
     def __post_init__(self) -> None:
         check_positive("speed_m_s", self.speed_m_s, allow_zero=True)
-        for v in self.bump_rate_rad_s:
-            check_positive("bump_rate_rad_s", v, allow_zero=True)
+        if (check_vector("bump_rate_rad_s", self.bump_rate_rad_s, size=3) < 0).any():
+            raise RangeError(f"bump_rate_rad_s must be non-negative; got {self.bump_rate_rad_s!r}")
         check_positive("bump_heave_m", self.bump_heave_m, allow_zero=True)
+        _check_path("Dolly", self.start_m, self.heading_deg, self.camera_offset_m)
+        check_int("seed", self.seed, lo=0)
 
     def oscillation(self) -> Oscillation:
         if not self.oscillating:
@@ -333,10 +336,10 @@ class Dolly:
 
     def kinematics(self) -> _Kinematics:
         return _Kinematics(
-            _vec3("start_m", self.start_m),
+            check_vector("start_m", self.start_m, size=3),
             float(np.deg2rad(self.heading_deg)),
             float(self.speed_m_s),
-            _vec3("camera_offset_m", self.camera_offset_m),
+            check_vector("camera_offset_m", self.camera_offset_m, size=3),
             self.oscillation(),
         )
 
@@ -368,10 +371,10 @@ class SingleAxis:
     def __post_init__(self) -> None:
         check_choice("axis", self.axis, _AXES)
         check_positive("freq_hz", self.freq_hz)
-        if not (np.isfinite(self.amplitude_deg) and np.isfinite(self.rate_rad_s)):
-            raise ShapeError(
-                f"amplitude_deg and rate_rad_s must be finite; got {self.amplitude_deg!r}, {self.rate_rad_s!r}"
-            )
+        check_finite_scalar("amplitude_deg", self.amplitude_deg)
+        check_finite_scalar("rate_rad_s", self.rate_rad_s)
+        check_vector("position_m", self.position_m, size=3)
+        check_finite_scalar("heading_deg", self.heading_deg)
 
     def state(self, t_s: FloatArray) -> MotionState:
         t = as_array("t_s", t_s, ndim=1)
@@ -385,7 +388,7 @@ class SingleAxis:
             val[:, j] = self.rate_rad_s * t + a * np.sin(w * t)
             der[:, j] = self.rate_rad_s + a * w * np.cos(w * t)
         R, rate = _euler_zyx(val[:, :3], der[:, :3], float(np.deg2rad(self.heading_deg)))
-        p = np.broadcast_to(_vec3("position_m", self.position_m), (t.size, 3)).copy()
+        p = np.broadcast_to(check_vector("position_m", self.position_m, size=3), (t.size, 3)).copy()
         return MotionState(position_m=p, R_world_cam=R, rate_rad_s=rate, body_position_m=p, path_position_m=p.copy())
 
     def smooth(self) -> SingleAxis:

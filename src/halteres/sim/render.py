@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_array, check_finite, check_shape
-from ..errors import ShapeError
+from .._validate import as_array, check_finite, check_int, check_shape
+from ..errors import RangeError, ShapeError
 from ..recording import Camera
 from .scene import Scene, Texture
 
@@ -29,12 +29,9 @@ F32 = NDArray[np.float32]
 _TEX_AXES = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
 
 
-def _check_supersample(supersample: int) -> int:
-    if isinstance(supersample, bool) or int(supersample) != supersample or not 1 <= supersample <= 64:
-        raise ShapeError(
-            f"supersample must be an integer in 1..64 (rays per pixel along each axis); got {supersample!r}"
-        )
-    return int(supersample)
+# Rays per pixel along each axis: 64 gives 4096 rays per pixel, past any use (the edge error of
+# area sampling is 1 / (2 supersample) px).
+MAX_SUPERSAMPLE = 64
 
 
 def render(
@@ -56,14 +53,14 @@ def render(
     R_world_cam : ndarray, shape (T, H, 3, 3)
         Camera orientation at each kept row's capture time.
     supersample : int, keyword-only
-        Rays per pixel along each axis (``supersample**2`` per pixel).
+        Rays per pixel along each axis (``supersample**2`` per pixel), 1 to 64.
 
     Returns
     -------
     frames : ndarray, shape (T, H, W), float32
         Noise-free intensities (0..255 scale), before the sensor model.
     """
-    n = _check_supersample(supersample)
+    n = check_int("supersample (rays per pixel along each axis)", supersample, lo=1, hi=MAX_SUPERSAMPLE)
     pos = as_array("position_m", position_m, ndim=3)
     if pos.shape[1:] != (camera.height, 3):
         raise ShapeError(f"position_m must have shape (T, {camera.height}, 3); got {pos.shape}")
@@ -77,7 +74,7 @@ def render(
     outside = ~((pos > lo) & (pos < hi)).all(axis=-1)
     if outside.any():
         k, r = np.argwhere(outside)[0]
-        raise ShapeError(
+        raise RangeError(
             f"position_m[{k}, {r}] = {pos[k, r].tolist()} lies outside the room {lo.tolist()} .. {hi.tolist()}"
         )
     offs = (np.arange(n) + 0.5) / n - 0.5

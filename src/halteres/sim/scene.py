@@ -19,7 +19,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ShapeError
+from .._validate import check_bounds, check_finite_scalar, check_int, check_positive, check_vector
+from ..errors import RangeError, ShapeError
 
 __all__ = [
     "Box",
@@ -63,6 +64,9 @@ class Uniform:
 
     value: float = 128.0
 
+    def __post_init__(self) -> None:
+        check_finite_scalar("Uniform.value", self.value)
+
     def __call__(self, a: Array, b: Array) -> Array:
         return np.full(a.shape, self.value, dtype=np.float32)
 
@@ -77,8 +81,10 @@ class Checker:
     origin: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.square_m) and self.square_m > 0):
-            raise ShapeError(f"Checker.square_m must be positive; got {self.square_m!r}")
+        check_positive("Checker.square_m", self.square_m)
+        check_finite_scalar("Checker.low", self.low)
+        check_finite_scalar("Checker.high", self.high)
+        check_vector("Checker.origin", self.origin, size=2)
 
     def __call__(self, a: Array, b: Array) -> Array:
         inv = np.float32(1.0 / self.square_m)
@@ -107,6 +113,13 @@ class Planks:
     seam_m: float = 0.002
     seam_depth: float = 30.0
     seed: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("width_m", "length_m", "grain_m"):
+            check_positive(f"Planks.{name}", getattr(self, name))
+        for name in ("base", "spread", "grain", "seam_m", "seam_depth"):
+            check_finite_scalar(f"Planks.{name}", getattr(self, name))
+        check_int("Planks.seed", self.seed)
 
     def __call__(self, a: Array, b: Array) -> Array:
         k = np.floor(b * np.float32(1.0 / self.width_m)).astype(np.int64)
@@ -137,6 +150,15 @@ class Clutter:
     cells_m: tuple[float, ...] = (0.6, 0.21, 0.07)
     seed: int = 2
 
+    def __post_init__(self) -> None:
+        check_finite_scalar("Clutter.mean", self.mean)
+        check_finite_scalar("Clutter.contrast", self.contrast)
+        if len(self.cells_m) == 0:
+            raise ShapeError("Clutter.cells_m must name at least one cell size; got none")
+        for cell in self.cells_m:
+            check_positive("Clutter.cells_m entry", cell)
+        check_int("Clutter.seed", self.seed)
+
     def __call__(self, a: Array, b: Array) -> Array:
         out = np.full(a.shape, self.mean, dtype=np.float32)
         amp = np.float32(2.0 * self.contrast / len(self.cells_m))
@@ -146,16 +168,6 @@ class Clutter:
             j = np.floor(b * inv).astype(np.int64)
             out += amp * (_hash01(i, j, self.seed * 31 + n) - np.float32(0.5))
         return out
-
-
-def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tuple[FloatArray, FloatArray]:
-    lo_a = np.asarray(lo, dtype=float)
-    hi_a = np.asarray(hi, dtype=float)
-    if lo_a.shape != (n,) or hi_a.shape != (n,):
-        raise ShapeError(f"{name} bounds must have {n} values each; got {lo_a.shape} and {hi_a.shape}")
-    if not (np.isfinite(lo_a).all() and np.isfinite(hi_a).all() and (hi_a > lo_a).all()):
-        raise ShapeError(f"{name} needs finite bounds with lo < hi; got lo={lo_a.tolist()} hi={hi_a.tolist()}")
-    return lo_a, hi_a
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +180,7 @@ class Room:
     textures: tuple[Texture, Texture, Texture, Texture, Texture, Texture]
 
     def __post_init__(self) -> None:
-        _bounds("Room", self.lo, self.hi, 3)
+        check_bounds("Room", self.lo, self.hi, size=3)
         if len(self.textures) != 6:
             raise ShapeError(f"Room needs 6 face textures; got {len(self.textures)}")
 
@@ -184,9 +196,10 @@ class Panel:
     texture: Texture
 
     def __post_init__(self) -> None:
-        if self.axis not in (0, 1, 2):
-            raise ShapeError(f"Panel.axis must be 0, 1 or 2; got {self.axis!r}")
-        _bounds("Panel", self.lo, self.hi, 2)
+        if check_int("Panel.axis", self.axis) not in (0, 1, 2):
+            raise RangeError(f"Panel.axis must be 0, 1 or 2; got {self.axis!r}")
+        check_finite_scalar("Panel.offset", self.offset)
+        check_bounds("Panel", self.lo, self.hi, size=2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,7 +211,7 @@ class Box:
     texture: Texture
 
     def __post_init__(self) -> None:
-        _bounds("Box", self.lo, self.hi, 3)
+        check_bounds("Box", self.lo, self.hi, size=3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,8 +251,14 @@ def arena(
     seed : int
         Picks the tile and laboratory textures.
     """
-    sx, sy = (float(v) for v in size_m)
-    d_left, d_right, d_far = (float(v) for v in lab_distance_m)
+    check_positive("square_m", square_m)
+    sx, sy = (float(v) for v in check_vector("size_m", size_m, size=2))
+    d_left, d_right, d_far = (float(v) for v in check_vector("lab_distance_m", lab_distance_m, size=3))
+    if min(sx, sy, d_left, d_right, d_far) <= 0:
+        raise RangeError(f"size_m and lab_distance_m must be positive; got {size_m!r} and {lab_distance_m!r}")
+    check_positive("board_height_m", board_height_m)
+    check_positive("lab_height_m", lab_height_m)
+    check_int("seed", seed, lo=0)
     lab = Clutter(seed=2 + 7 * seed)
     room = Room(
         lo=(-d_left, -1.0, 0.0),

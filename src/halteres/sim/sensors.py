@@ -18,7 +18,8 @@ from numpy.typing import NDArray
 from scipy import signal
 from scipy.spatial.transform import Rotation
 
-from ..errors import ShapeError
+from .._validate import check_finite_scalar, check_positive, check_vector
+from ..errors import RangeError
 from ..recording import Camera, Pose
 
 __all__ = ["CameraModel", "GyroModel", "MocapModel"]
@@ -27,14 +28,6 @@ FloatArray = NDArray[np.float64]
 RateFn = Callable[[FloatArray], FloatArray]
 
 _DEG = np.pi / 180.0
-
-
-def _finite(name: str, value: float, *, lo: float | None = None, strict: bool = False) -> None:
-    v = float(value)
-    bad = not np.isfinite(v) or (lo is not None and (v <= lo if strict else v < lo))
-    if bad:
-        rel = ">" if strict else ">="
-        raise ShapeError(f"{name} must be finite{f' and {rel} {lo}' if lo is not None else ''}; got {value!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,11 +57,13 @@ class CameraModel:
     quantize: bool = True
 
     def __post_init__(self) -> None:
-        _finite("CameraModel.fps", self.fps, lo=0.0, strict=True)
-        _finite("CameraModel.row_period_s", self.row_period_s, lo=0.0)
-        _finite("CameraModel.pixel_noise", self.pixel_noise, lo=0.0)
+        if not isinstance(self.camera, Camera):
+            raise TypeError(f"CameraModel.camera must be a halteres.Camera; got {type(self.camera).__name__}")
+        check_positive("CameraModel.fps", self.fps)
+        check_positive("CameraModel.row_period_s", self.row_period_s, allow_zero=True)
+        check_positive("CameraModel.pixel_noise", self.pixel_noise, allow_zero=True)
         if self.row_period_s * (self.camera.height - 1) >= 1.0 / self.fps:
-            raise ShapeError(
+            raise RangeError(
                 f"CameraModel.row_period_s = {self.row_period_s!r} does not fit {self.camera.height} rows "
                 f"into one frame at {self.fps} fps"
             )
@@ -133,21 +128,19 @@ class GyroModel:
     internal_rate_hz: float = 8000.0
 
     def __post_init__(self) -> None:
-        _finite("GyroModel.rate_hz", self.rate_hz, lo=0.0, strict=True)
-        _finite("GyroModel.internal_rate_hz", self.internal_rate_hz, lo=self.rate_hz)
+        check_positive("GyroModel.rate_hz", self.rate_hz)
+        check_finite_scalar("GyroModel.internal_rate_hz", self.internal_rate_hz, lo=self.rate_hz)
         for name in ("noise_density_rad_s", "bias_walk_rad_s2", "lsb_per_deg_s"):
-            _finite(f"GyroModel.{name}", getattr(self, name), lo=0.0)
-        if not float(self.range_deg_s) > 0:  # inf: no saturation
-            raise ShapeError(f"GyroModel.range_deg_s must be positive (inf for none); got {self.range_deg_s!r}")
-        _finite("GyroModel.scale_error", self.scale_error, lo=-0.5)
-        _finite("GyroModel.time_offset_s", self.time_offset_s)
-        b = np.asarray(self.bias_rad_s, dtype=float)
-        if b.shape != (3,) or not np.isfinite(b).all():
-            raise ShapeError(f"GyroModel.bias_rad_s must be 3 finite numbers; got {self.bias_rad_s!r}")
+            check_positive(f"GyroModel.{name}", getattr(self, name), allow_zero=True)
+        if self.range_deg_s != np.inf:  # inf: no saturation
+            check_positive("GyroModel.range_deg_s (inf for none)", self.range_deg_s)
+        check_finite_scalar("GyroModel.scale_error", self.scale_error, lo=-0.5)
+        check_finite_scalar("GyroModel.time_offset_s", self.time_offset_s)
+        check_vector("GyroModel.bias_rad_s", self.bias_rad_s, size=3)
         if self.lowpass_hz is not None:
-            _finite("GyroModel.lowpass_hz", self.lowpass_hz, lo=0.0, strict=True)
+            check_positive("GyroModel.lowpass_hz", self.lowpass_hz)
             if self.lowpass_hz >= self.internal_rate_hz / 2:
-                raise ShapeError(
+                raise RangeError(
                     f"GyroModel.lowpass_hz = {self.lowpass_hz!r} must lie below half the internal rate "
                     f"{self.internal_rate_hz / 2!r}"
                 )
@@ -258,9 +251,9 @@ class MocapModel:
     orientation_noise_rad: float = 0.002
 
     def __post_init__(self) -> None:
-        _finite("MocapModel.rate_hz", self.rate_hz, lo=0.0, strict=True)
-        _finite("MocapModel.position_noise_m", self.position_noise_m, lo=0.0)
-        _finite("MocapModel.orientation_noise_rad", self.orientation_noise_rad, lo=0.0)
+        check_positive("MocapModel.rate_hz", self.rate_hz)
+        check_positive("MocapModel.position_noise_m", self.position_noise_m, allow_zero=True)
+        check_positive("MocapModel.orientation_noise_rad", self.orientation_noise_rad, allow_zero=True)
 
     def measure(
         self,
