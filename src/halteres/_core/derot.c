@@ -278,30 +278,36 @@ HT_CLONES static void warp_thesis(const geometry *g, const float *img, const uns
 /* ---- EMD and integration ------------------------------------------------------------------- */
 
 /* Masked EMD of warped frames a, b (validity va, vb) summed as L2 / plain; field written if asked. */
-HT_CLONES static void emd_sums(size_t W, size_t H, const float *a, const float *b, const float *va,
-                     const float *vb, float *m, float *field, double out[4]) {
+HT_CLONES static void emd_sums(size_t W, size_t H, const float *restrict a, const float *restrict b,
+                               const float *restrict va, const float *restrict vb, float *restrict m,
+                               float *restrict field, double out[6]) {
     const size_t n = H * W;
     for (size_t q = 0; q < n; ++q) m[q] = va[q] * vb[q];
-    double su = 0, sv = 0, qu = 0, qv = 0;
+    double su = 0, sv = 0, qu = 0, qv = 0, nu = 0, nv = 0;
     for (size_t j = 0; j + 1 < H; ++j) {
         const float *r0 = a + j * W, *r1 = b + j * W, *d0 = r0 + W, *d1 = r1 + W;
         const float *m0 = m + j * W, *md = m0 + W;
         float lsu[LANES] = {0}, lsv[LANES] = {0}, lqu[LANES] = {0}, lqv[LANES] = {0};
+        float lnu[LANES] = {0}, lnv[LANES] = {0};
         size_t i = 0;
         for (; i + LANES < W; i += LANES) {
             for (int l = 0; l < LANES; ++l) {
                 const size_t k = i + (size_t)l;
-                const float uu = (r1[k + 1] * r0[k] - r1[k] * r0[k + 1]) * (m0[k] * m0[k + 1]);
-                const float vv = (d1[k] * r0[k] - r1[k] * d0[k]) * (m0[k] * md[k]);
-                lsu[l] += uu; lsv[l] += vv; lqu[l] += uu * uu; lqv[l] += vv * vv;
+                const float mu = m0[k] * m0[k + 1], mv = m0[k] * md[k];
+                const float uu = (r1[k + 1] * r0[k] - r1[k] * r0[k + 1]) * mu;
+                const float vv = (d1[k] * r0[k] - r1[k] * d0[k]) * mv;
+                lsu[l] += uu; lsv[l] += vv; lqu[l] += uu * uu; lqv[l] += vv * vv; lnu[l] += mu; lnv[l] += mv;
             }
         }
         for (; i + 1 < W; ++i) {
-            const float uu = (r1[i + 1] * r0[i] - r1[i] * r0[i + 1]) * (m0[i] * m0[i + 1]);
-            const float vv = (d1[i] * r0[i] - r1[i] * d0[i]) * (m0[i] * md[i]);
-            lsu[0] += uu; lsv[0] += vv; lqu[0] += uu * uu; lqv[0] += vv * vv;
+            const float mu = m0[i] * m0[i + 1], mv = m0[i] * md[i];
+            const float uu = (r1[i + 1] * r0[i] - r1[i] * r0[i + 1]) * mu;
+            const float vv = (d1[i] * r0[i] - r1[i] * d0[i]) * mv;
+            lsu[0] += uu; lsv[0] += vv; lqu[0] += uu * uu; lqv[0] += vv * vv; lnu[0] += mu; lnv[0] += mv;
         }
-        for (int l = 0; l < LANES; ++l) { su += lsu[l]; sv += lsv[l]; qu += lqu[l]; qv += lqv[l]; }
+        for (int l = 0; l < LANES; ++l) {
+            su += lsu[l]; sv += lsv[l]; qu += lqu[l]; qv += lqv[l]; nu += lnu[l]; nv += lnv[l];
+        }
         if (field) {
             float *fo = field + j * (W - 1) * 2;
             for (size_t k = 0; k + 1 < W; ++k) {
@@ -310,7 +316,7 @@ HT_CLONES static void emd_sums(size_t W, size_t H, const float *a, const float *
             }
         }
     }
-    out[0] = su; out[1] = sv; out[2] = qu; out[3] = qv;
+    out[0] = su; out[1] = sv; out[2] = qu; out[3] = qv; out[4] = nu; out[5] = nv;
 }
 
 /* Five-point slope of row/column line x (stride st, length len) at position k (0 within 2 of an end). */
@@ -440,14 +446,15 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
             warp_thesis(&g, img0, m0, covered[p], rows_a, ref, fa, va);
             warp_thesis(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         }
-        double sums[4];
+        double sums[6];
         emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, sums);
         const size_t o = p - p0;
-        if (normalize == HT_NORM_NONE) {
-            u_int[o] = sums[0]; v_int[o] = sums[1];
-        } else if (normalize == HT_NORM_L2) {
-            u_int[o] = sums[2] > 0 ? sums[0] / sqrt(sums[2]) : 0.0;
-            v_int[o] = sums[3] > 0 ? sums[1] / sqrt(sums[3]) : 0.0;
+        if (normalize == HT_NORM_NONE) { /* NaN: no valid entry (halteres.integrate) */
+            u_int[o] = sums[4] > 0 ? sums[0] : NAN;
+            v_int[o] = sums[5] > 0 ? sums[1] : NAN;
+        } else if (normalize == HT_NORM_L2) { /* 0 for valid zeros */
+            u_int[o] = sums[4] > 0 ? (sums[2] > 0 ? sums[0] / sqrt(sums[2]) : 0.0) : NAN;
+            v_int[o] = sums[5] > 0 ? (sums[3] > 0 ? sums[1] / sqrt(sums[3]) : 0.0) : NAN;
         } else {
             contrast(W, H, fa, fb, m, ok, wx, wy, u_int + o, v_int + o);
         }

@@ -11,8 +11,9 @@
  *              the reference time.
  *
  * Then each warped pair goes through the masked EMD (halteres.flow.emd's sign convention) and is
- * integrated (halteres.flow.integrate): HT_NORM_L2 sum / L2 norm, HT_NORM_NONE the plain sum,
- * HT_NORM_CONTRAST the contrast-normalised shift in pixels per frame. The field is written only
+ * integrated (halteres.flow.integrate): HT_NORM_L2 sum / L2 norm, HT_NORM_NONE the plain sum
+ * (both NaN for a pair with no valid entry, 0 for valid zeros), HT_NORM_CONTRAST the
+ * contrast-normalised shift in pixels per frame (NaN where unmeasurable). The field is written only
  * when asked. Memory: a few frames of workspace, allocated once per call; nothing recording-sized.
  *
  * Arithmetic (chosen to reproduce the numpy reference, halteres.derotate.warp_rows, to rounding):

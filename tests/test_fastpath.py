@@ -1,0 +1,174 @@
+"""ht.derotated_integrated, the fused C path, against the numpy reference.
+
+The reference is ``ht.integrate(ht.derotated_flow(rec, method=m, reference="pair"))``: numpy's
+per-row warp (halteres.derotate.warp_rows), the EMD and the integration, written independently of
+the kernel. The kernel repeats numpy's float32 operations in numpy's order, so the derotated
+pixels and the field agree bit for bit and only the order of the final sums differs.
+
+Tolerances (relative to the RMS of the reference's u_int or v_int over the pairs):
+  REL = 1e-4: the bound the issue sets; measured 2e-6 (L2) and 4e-7 (plain sums) on bar2d,
+  the float32 partial sums of the kernel (derot.h) against numpy's float64 pairwise sums.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import halteres as ht
+from halteres import fastpath
+from halteres.derotate import _covered, warp_rows
+from halteres.errors import ShapeError
+from halteres.motion import trajectory
+from tests.conftest import SHARED_DATA
+
+REL = 1e-4
+NO_COMPILER = os.environ.get(fastpath.NO_COMPILER_ENV) == "1"
+KARMA = SHARED_DATA / "gopro_karma" / "karma.mp4"
+
+
+@pytest.fixture(autouse=True)
+def _core_required():
+    # Without the core this module would compare numpy with numpy: fail, unless told no compiler exists.
+    if not fastpath.has_fused_core():
+        if NO_COMPILER:
+            pytest.skip("HALTERES_NO_COMPILER=1: no C core to compare")
+        pytest.fail(f"the C core is missing: {ht.core_info()}")
+
+
+def _assert_close(got, want, what):
+    for g, w, name in zip(got, want, ("u", "v"), strict=True):
+        assert np.array_equal(np.isnan(g), np.isnan(w)), f"{what} {name}: NaN pattern differs"
+        ok = np.isfinite(w)
+        rms = float(np.sqrt(np.mean(w[ok] ** 2)))
+        assert rms > 0, f"{what} {name}: the reference is all zero (a test that cannot fail)"
+        err = float(np.max(np.abs(g[ok] - w[ok])))
+        assert err <= REL * rms, f"{what} {name}: max |diff| {err:.3g} > {REL} x RMS {rms:.3g}"
+
+
+def _reference_contrast(rec, method):
+    """Per pair: integrate(normalize="contrast") of the field with the two derotated frames."""
+    traj = trajectory(rec)
+    rt, _covered_frames = _covered(rec, traj)
+    ref = rt.mean(axis=1)[:-1]
+    a, _va = warp_rows(rec.frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
+    b, _vb = warp_rows(rec.frames[1:], rt[1:], ref, rec.camera, traj, method=method)
+    flow = ht.derotated_flow(rec, method=method)
+    u = np.empty(len(a))
+    v = np.empty(len(a))
+    for k in range(len(a)):
+        uk, vk = ht.integrate(flow[k : k + 1], normalize="contrast", frames=np.stack([a[k], b[k]]))
+        u[k], v[k] = uk[0], vk[0]
+    return u, v
+
+
+@pytest.fixture(scope="module")
+def bar():
+    return ht.sim.bar2d(duration_s=1.5, pixel_noise=2.0, seed=4)
+
+
+@pytest.mark.parametrize("method", ["exact", "thesis"])
+@pytest.mark.parametrize("normalize", ["l2", "none"])
+def test_bar2d_matches_numpy(bar, method, normalize):
+    want = ht.integrate(ht.derotated_flow(bar, method=method, reference="pair"), normalize=normalize)
+    _assert_close(ht.derotated_integrated(bar, method=method, normalize=normalize), want, f"bar2d {method}")
+
+
+@pytest.mark.parametrize("method", ["exact", "thesis"])
+def test_bar2d_contrast_matches_numpy(method):
+    rec = ht.sim.bar2d(duration_s=0.4, pixel_noise=2.0, seed=5)
+    got = ht.derotated_integrated(rec, method=method, normalize="contrast")
+    _assert_close(got, _reference_contrast(rec, method), f"contrast {method}")
+
+
+def test_field_is_the_reference_field(bar):
+    want = ht.derotated_flow(bar, method="exact")
+    out = np.full(want.shape, 7.0, np.float32)
+    ht.derotated_integrated(bar, out_flow=out)
+    assert np.isnan(want).any()  # the bar's yaw rotates pixels in from outside the frame
+    np.testing.assert_array_equal(out, want)  # NaN where the reference is NaN, the same bits elsewhere
+
+
+@pytest.mark.parametrize("method", ["exact", "thesis"])
+def test_looming_with_calibration_matches_numpy(method):
+    rec = ht.sim.looming(platform="legged", duration_s=0.8, seed=2)
+    cal = ht.Calibration(
+        time_offset_s=0.004,
+        bias_rad_s=np.array([0.01, -0.02, 0.005]),
+        scale_u=1.0,
+        scale_v=1.0,
+        ifov_x_rad=rec.camera.ifov_x_rad * 1.02,
+        ifov_y_rad=rec.camera.ifov_y_rad,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames the shifted gyro no longer covers
+        want = ht.integrate(ht.derotated_flow(rec, method=method, calibration=cal))
+        got = ht.derotated_integrated(rec, method=method, calibration=cal)
+    _assert_close(got, want, f"looming {method}")
+
+
+def test_mask_and_uncovered_frames_match_numpy(bar):
+    mask = np.ones(bar.frames.shape, bool)
+    mask[:, 5:9, 40:70] = False
+    mask[3] = False
+    rec = bar.replace(mask=mask)
+    late = float(rec.row_time_s[2].max() - rec.gyro_time_s[0]) + 1e-3  # the gyro starts after frame 2
+    with pytest.warns(RuntimeWarning, match="outside the gyro's span"):
+        want = ht.integrate(ht.derotated_flow(rec, time_offset_s=-late))
+    with pytest.warns(RuntimeWarning, match="outside the gyro's span"):
+        got = ht.derotated_integrated(rec, time_offset_s=-late)
+    assert np.isnan(want[0][:3]).all()  # no valid entry: NaN, as integrate says
+    _assert_close(got, want, "masked")
+
+
+@pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
+def test_real_video_matches_numpy():
+    pytest.importorskip("av")
+    pytest.importorskip("telemetry_parser")
+    from halteres.io.telemetry import open_telemetry
+
+    full = open_telemetry(KARMA, resize=0.25).load()
+    n = 120
+    rec = full.replace(frames=full.frames[:n], row_time_s=full.row_time_s[:n], mask=None, truth=None)
+    for method in ("exact", "thesis"):
+        want = ht.integrate(ht.derotated_flow(rec, method=method))
+        _assert_close(ht.derotated_integrated(rec, method=method), want, f"karma {method}")
+
+
+def test_no_motion_gives_exactly_zero():
+    bar = ht.sim.bar2d(duration_s=0.2, seed=1)
+    still = np.repeat(bar.frames[:1], bar.n_frames, axis=0)
+    rec = bar.replace(frames=still, gyro_rad_s=np.zeros_like(bar.gyro_rad_s), truth=None)
+    u, v = ht.derotated_integrated(rec, normalize="none")
+    assert np.array_equal(u, np.zeros_like(u)) and np.array_equal(v, np.zeros_like(v))
+
+
+def test_bad_input_is_refused(bar):
+    with pytest.raises(ValueError, match="method"):
+        ht.derotated_integrated(bar, method="fast")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="normalize"):
+        ht.derotated_integrated(bar, normalize="l1")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="rec must be a Recording"):
+        ht.derotated_integrated(bar.frames)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="out_flow must be"):
+        ht.derotated_integrated(bar, out_flow=np.zeros((2, 2, 2, 2), np.float32))
+    with pytest.raises(TypeError, match="calibration must be a Calibration"):
+        ht.derotated_integrated(bar, calibration="cal.json")  # type: ignore[arg-type]
+
+
+def test_derotated_flow_streams_in_chunks():
+    # The pair path warps a chunk of frames at a time: its peak (tracemalloc counts numpy's
+    # buffers) is the output field plus chunk-sized temporaries, not ~100 bytes per pixel-frame.
+    import tracemalloc
+
+    rec = ht.sim.bar2d(duration_s=8.0, seed=2)  # 200 frames
+    field = (rec.n_frames - 1) * 29 * 151 * 2 * 4
+    tracemalloc.start()
+    ht.derotated_flow(rec, method="exact")
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    whole = 95 * rec.frames.size  # what the unchunked path needed (issue 9)
+    assert peak < field + 40e6 < whole, (peak, field, whole)
