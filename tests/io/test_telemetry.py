@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import halteres as ht
-from halteres.errors import FormatError, NonFiniteError, ShapeError, TimestampError
+from halteres.errors import FormatError, NonFiniteError, TimestampError
 from tests.conftest import SHARED_DATA
 
 av = pytest.importorskip("av")
@@ -79,8 +79,11 @@ def test_video_with_gcsv(tmp_path):
     np.testing.assert_allclose(rec.gyro_rad_s[:, 0], 0.1, atol=1e-6)  # camera x = gcsv y
     chunks = [f.shape[0] for f, _ in src.chunks(5)]
     assert chunks == [5, 5, 2]
-    with pytest.raises(ShapeError, match="no nominal field of view"):
-        open_telemetry(video, gyro=gyro)
+    with pytest.warns(UserWarning, match="'unknown' has no nominal field of view"):
+        unknown = open_telemetry(video, gyro=gyro)  # a video without telemetry: an unknown camera
+    assert unknown.meta["fov"] == "unknown" and unknown.meta["camera_model"] == "unknown"
+    # the placeholder: 90 deg across 64 px, f = 32 / tan(45 deg), square pixels
+    assert unknown.camera.ifov_x_rad == pytest.approx(1 / 32) and unknown.camera.ifov_y_rad == pytest.approx(1 / 32)
     (tmp_path / "bad.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"\x00" * 200)
     with pytest.raises(FormatError, match="not a readable video"):
         open_telemetry(tmp_path / "bad.mp4", gyro=gyro, fov_deg=(90.0, 60.0))
@@ -104,3 +107,50 @@ def test_karma_flow_follows_the_pan():
     assert cmp.rho_u > 0.5  # the slow pan: yaw flow follows the yaw gyro, with the documented sign
     u_der, _ = ht.integrate(ht.derotated_flow(rec, method="exact"))
     assert np.isfinite(u_der).all() and u_der.std() < u.std()
+
+
+class FakeParser:
+    """telemetry-parser's interface as its source documents it: ``camera`` (the maker), ``model`` (the
+    GPMF MINF string, "GoPro Max" on the MAX) and ``normalized_imu()`` samples in ms and deg/s."""
+
+    camera = "GoPro"
+    model = "GoPro Max"
+    end_ms = 300.0
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def normalized_imu(self) -> list[dict]:
+        t = np.arange(0.0, self.end_ms, 2.5)
+        return [{"timestamp_ms": float(v), "gyro": [1.0, 2.0, 3.0], "accl": [0.0, 0.0, 9.8]} for v in t]
+
+
+def test_unknown_gopro_model_imports_and_a_short_gyro_trims_the_frames(tmp_path, monkeypatch):
+    import telemetry_parser
+
+    frames = np.random.default_rng(2).integers(0, 256, size=(12, 40, 64), dtype=np.uint8)
+    video = write_video(tmp_path / "max.mkv", frames)  # 12 frames at 25 fps: 0 .. 0.44 s
+    monkeypatch.setattr(telemetry_parser, "Parser", FakeParser)
+    with pytest.warns(UserWarning, match="no nominal field of view|kept") as seen:
+        src = open_telemetry(video)
+    notes = [str(w.message) for w in seen]
+    assert src.meta["camera_model"] == "GoPro Max"  # not "GoPro GoPro Max"
+    assert src.meta["fov"] == "unknown" and any("'GoPro Max' has no nominal field of view" in n for n in notes)
+    # the gyro ends at 0.2975 s: frames 0 .. 7 (t = 0.28 s) are covered, 8 .. 11 are left out, and said so
+    assert src.n_frames == 8 and any("frames 0 .. 7 of 12 kept" in n for n in notes)
+    rec = src.load()
+    np.testing.assert_array_equal(rec.frames, frames[:8].astype(np.float32))
+    assert "4 at the end" in rec.meta["frames_trimmed"]
+    monkeypatch.setattr(FakeParser, "end_ms", 5.0)  # a gyro that ends before the first frame's rows are over
+    with pytest.raises(TimestampError, match="no frame lies inside it"), pytest.warns(UserWarning, match="field"):
+        open_telemetry(video, readout_s=0.02)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        open_telemetry(video, fov=(90.0, 60.0))
+
+
+def test_camera_name_is_not_doubled():
+    from halteres.io.telemetry import camera_name
+
+    assert camera_name("GoPro", "HERO5 Black") == "GoPro HERO5 Black"  # karma.mp4's parser fields
+    assert camera_name("GoPro", "GoPro Max") == "GoPro Max"
+    assert camera_name("", "HERO9 Black") == "HERO9 Black" and camera_name(None, None) == ""

@@ -2,8 +2,8 @@
 
 The gyro is read with ``telemetry-parser`` (the parser Gyroflow uses): its ``normalized_imu()``
 gives every camera's samples in one frame, in deg/s with millisecond stamps on the video's clock.
-The frames are decoded with PyAV (FFmpeg), converted to grey, one chunk at a time, so a long video
-never has to fit in memory (:class:`~halteres.io._source.Source`).
+The frames are decoded with PyAV (FFmpeg) to grey (the luma plane), resized through :mod:`._images`,
+one chunk at a time, so a long video never has to fit in memory (:class:`~halteres.io._source.Source`).
 
 Convention: telemetry-parser's normalised frame is mapped to the camera axes (x forward, y left,
 z up) by ``axis_map``, default ``"-z,y,x"``. On ``karma.mp4`` (GoPro HERO5 Black) the horizontal
@@ -15,6 +15,7 @@ measurement. Check them on a recording of your own camera (:func:`halteres.compa
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,11 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import check_increasing
-from ..errors import EmptyRecordingError, FormatError, ShapeError
+from ..errors import EmptyRecordingError, FormatError, ShapeError, TimestampError
 from ._common import atomic_write, axis_map_meta, image_camera, pinhole, reader_axis_map, require_file
+from ._images import FramePipeline, check_readout
 from ._source import Chunk, Source
 
-__all__ = ["NOMINAL_FOV_DEG", "open_telemetry", "read_gcsv", "write_gcsv"]
+__all__ = ["NOMINAL_FOV_DEG", "PLACEHOLDER_HFOV_DEG", "camera_name", "open_telemetry", "read_gcsv", "write_gcsv"]
 
 FloatArray = NDArray[np.float64]
 NORMALIZED_AXIS_MAP = "-z,y,x"
@@ -40,6 +42,9 @@ NOMINAL_FOV_DEG: dict[str, tuple[float, float]] = {
     "GoPro HERO8 Black": (118.2, 69.5),
 }
 _GCSV_MAGIC = "GYROFLOW IMU LOG"
+# Horizontal field of view of the pinhole stand-in for a lens with no nominal figure (meta["fov"] =
+# "unknown"); a guess that the calibration's field-of-view fit replaces (it allows a factor 4 either way).
+PLACEHOLDER_HFOV_DEG = 90.0
 
 
 def read_gcsv(path: str | os.PathLike[str]) -> tuple[FloatArray, FloatArray, dict[str, str]]:
@@ -153,37 +158,66 @@ def _video_times(path: Path) -> tuple[FloatArray, int, int]:
     return (np.asarray(pts, dtype=float) - start) * tb, W, H
 
 
-def _decode(path: Path, size: int, resize_to: tuple[int, int] | None) -> Iterator[Chunk]:
+def _decode(path: Path, size: int, pipe: FramePipeline, first: int, count: int) -> Iterator[Chunk]:
+    """Frames ``first .. first + count - 1`` of the video, grey, through ``pipe``, ``size`` at a time."""
     import av
-    from PIL import Image
 
-    block: list[NDArray[np.float32]] = []
+    block: list[tuple[NDArray[np.float32], str]] = []
+    k = 0
     try:
-        with av.open(str(path)) as c:
-            for frame in c.decode(c.streams.video[0]):
-                g = frame.to_ndarray(format="gray").astype(np.float32)
-                if resize_to is not None:
-                    g = np.asarray(Image.fromarray(g).resize(resize_to, Image.Resampling.BOX), dtype=np.float32)
-                block.append(g)
-                if len(block) == size:
-                    yield np.stack(block), None
-                    block = []
+        container = av.open(str(path))
     except (av.FFmpegError, OSError) as exc:
-        raise FormatError(f"{str(path)!r}: video frame {len(block)} does not decode: {exc}") from None
+        raise FormatError(f"{str(path)!r} is not a readable video: {exc}") from None
+    with container:
+        frames = container.decode(container.streams.video[0])
+        while k < first + count:
+            try:
+                frame = next(frames)
+            except StopIteration:
+                break
+            except (av.FFmpegError, OSError) as exc:
+                raise FormatError(f"{str(path)!r}: video frame {k} does not decode: {exc}") from None
+            if k >= first:
+                block.append((frame.to_ndarray(format="gray").astype(np.float32), f"{str(path)!r} frame {k}"))
+                if len(block) == size:
+                    yield pipe.stack(block)
+                    block = []
+            k += 1
     if block:
-        yield np.stack(block), None
+        yield pipe.stack(block)
+
+
+def camera_name(maker: str | None, model: str | None) -> str:
+    """The camera's name from telemetry-parser's ``camera`` (the maker) and ``model``, e.g. "GoPro"
+    and "HERO5 Black"; a model that already names the maker ("GoPro Max") is not prefixed again."""
+    maker, model = (str(maker).strip() if maker else ""), (str(model).strip() if model else "")
+    if maker and model.lower().startswith(maker.lower()):
+        return model
+    return " ".join(v for v in (maker, model) if v)
 
 
 def _parser_gyro(path: Path) -> tuple[FloatArray, FloatArray, str]:
     import telemetry_parser
 
-    try:
+    try:  # the Rust extension raises plain exceptions for foreign files: only its calls are inside
         parser = telemetry_parser.Parser(str(path))
         samples = parser.normalized_imu()
-        model = " ".join(str(v) for v in (parser.camera, parser.model) if v)
-    except Exception as exc:  # the Rust extension raises plain exceptions for foreign files
+    except Exception as exc:
         raise FormatError(f"{str(path)!r}: telemetry-parser finds no camera telemetry: {exc}") from None
-    rows = [(s["timestamp_ms"], *s["gyro"]) for s in samples if s.get("gyro") is not None]
+    model = camera_name(getattr(parser, "camera", None), getattr(parser, "model", None))
+    if not isinstance(samples, list):
+        raise FormatError(f"{str(path)!r}: telemetry-parser gave {type(samples).__name__}, not a list of samples")
+    rows = []
+    for i, smp in enumerate(samples):
+        gyro = smp.get("gyro") if isinstance(smp, dict) else None
+        if gyro is None:
+            continue
+        try:
+            rows.append((float(smp["timestamp_ms"]), *(float(v) for v in gyro)))
+        except (KeyError, TypeError, ValueError):
+            raise FormatError(f"{str(path)!r}: telemetry sample {i} is not a timestamp and 3 rates: {smp!r}") from None
+        if len(rows[-1]) != 4:
+            raise FormatError(f"{str(path)!r}: telemetry sample {i} holds {len(gyro)} gyro values, not 3")
     if len(rows) < 2:
         raise EmptyRecordingError(f"{str(path)!r}: the telemetry holds {len(rows)} gyro samples; need at least 2")
     arr = np.asarray(rows, dtype=float)
@@ -194,6 +228,21 @@ def _parser_gyro(path: Path) -> tuple[FloatArray, FloatArray, str]:
     t = arr[:, 0] * 1e-3
     check_increasing("telemetry gyro time", t)
     return t, np.deg2rad(arr[:, 1:]), model
+
+
+def _placeholder_fov(W: int, H: int) -> tuple[float, float]:
+    """A stand-in field of view for an unknown lens: 90 deg across, square pixels (calibrate fits it)."""
+    return PLACEHOLDER_HFOV_DEG, float(np.rad2deg(2 * np.arctan(np.tan(np.deg2rad(PLACEHOLDER_HFOV_DEG / 2)) * H / W)))
+
+
+def _covered(row_t: FloatArray, g_t: FloatArray) -> tuple[int, int]:
+    """The first frame and the end (exclusive) of the longest run of frames whose every row the gyro covers."""
+    ok = (row_t.min(axis=1) >= g_t[0]) & (row_t.max(axis=1) <= g_t[-1])
+    if not ok.any():
+        return 0, 0
+    a = int(np.argmax(ok))
+    b = a + int(np.argmin(ok[a:])) if not ok[a:].all() else ok.size
+    return a, b
 
 
 def open_telemetry(
@@ -215,6 +264,10 @@ def open_telemetry(
         log telemetry-parser reads (a Betaflight blackbox, a camera's sidecar file).
     fov_deg, K
         The camera; by default the nominal field of view of a known camera (``NOMINAL_FOV_DEG``).
+        For any other (the GoPro MAX, a newer model) the frames import with a placeholder
+        (``PLACEHOLDER_HFOV_DEG`` across, square pixels), ``meta["fov"] = "unknown"`` and a warning,
+        for :func:`halteres.calibrate` to fit the field of view. With a separate ``gyro`` log the
+        camera is still the video's.
     readout_s : float
         Rolling-shutter readout time, top to bottom row (GoPro: about 8 to 30 ms depending on mode).
     axis_map : str, optional
@@ -225,7 +278,8 @@ def open_telemetry(
         Scale factor for the frames (area averaging).
 
     The row times are nominal (the frame stamps and ``readout_s``): ``meta["row_times"]`` says so,
-    and :func:`halteres.calibrate` fits the readout.
+    and :func:`halteres.calibrate` fits the readout. Frames whose rows the gyro does not cover (a
+    GPMF gyro that ends before the video) are left out, with a warning and ``meta["frames_trimmed"]``.
     """
     p = require_file(path, "video")
     t_frame, W0, H0 = _video_times(p)
@@ -233,47 +287,85 @@ def open_telemetry(
         g_t, g_w, model = _parser_gyro(p)
         amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
         gyro_src = "telemetry-parser normalized_imu"
-    elif Path(gyro).suffix.lower() == ".gcsv":
-        g_t, g_w, header = read_gcsv(gyro)
-        model = header.get("vendor", "")
-        amap = "x,y,z" if axis_map is None else axis_map
-        gyro_src = f"gcsv {Path(gyro).name}"
     else:
-        g_t, g_w, model = _parser_gyro(require_file(gyro, "gyro log"))
-        amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
-        gyro_src = f"telemetry-parser normalized_imu of {Path(gyro).name}"
+        model = _video_camera(p)  # the camera is the video's, whatever logged the gyro
+        if Path(gyro).suffix.lower() == ".gcsv":
+            g_t, g_w, _ = read_gcsv(gyro)
+            amap = "x,y,z" if axis_map is None else axis_map
+            gyro_src = f"gcsv {Path(gyro).name}"
+        else:
+            g_t, g_w, _ = _parser_gyro(require_file(gyro, "gyro log"))
+            amap = NORMALIZED_AXIS_MAP if axis_map is None else axis_map
+            gyro_src = f"telemetry-parser normalized_imu of {Path(gyro).name}"
     R = reader_axis_map(amap)
-    if resize is not None and not (np.isfinite(resize) and 0 < resize <= 1):
-        raise ShapeError(f"resize must be a factor in (0, 1]; got {resize!r}")
-    W, H = (W0, H0) if resize is None else (max(2, round(W0 * resize)), max(2, round(H0 * resize)))
+    pipe = FramePipeline((W0, H0), resize=resize, size_source="the video stream")
+    meta: dict[str, Any] = {}
     note = ""
     if K is None and fov_deg is None:
-        if model not in NOMINAL_FOV_DEG:
-            raise ShapeError(f"camera {model or 'unknown'!r} has no nominal field of view here: give fov_deg or K")
-        fov_deg = NOMINAL_FOV_DEG[model]
-        note = f"nominal {fov_deg[0]} x {fov_deg[1]} deg field of view of the {model} (pinhole stand-in)"
+        if model in NOMINAL_FOV_DEG:
+            fov_deg = NOMINAL_FOV_DEG[model]
+            note = f"nominal {fov_deg[0]} x {fov_deg[1]} deg field of view of the {model} (pinhole stand-in)"
+        else:
+            fov_deg = _placeholder_fov(W0, H0)
+            meta["fov"] = "unknown"
+            note = (
+                f"camera {model or 'unknown'!r} has no nominal field of view here: a {fov_deg[0]:.0f} x "
+                f"{fov_deg[1]:.1f} deg placeholder until calibrate fits it (or give fov_deg or K)"
+            )
+            warnings.warn(note, UserWarning, stacklevel=2)
     fx, fy, cx, cy, k_note = pinhole(None if K is None else np.asarray(K, dtype=float), fov_deg, W0, H0)
     note = note or k_note
-    cam = image_camera((fx, fy, cx, cy), (W0, H0), (H, W), R)
-    rows = cam.sensor_rows
-    if not (np.isfinite(readout_s) and 0 <= readout_s <= float(np.min(np.diff(t_frame), initial=np.inf)) + 1e-9):
-        raise ShapeError(f"readout_s must be at least 0 and at most a frame interval; got {readout_s!r}")
-    row_t = t_frame[:, None] + np.clip(rows, 0, None)[None, :] / H0 * float(readout_s)
-    meta: dict[str, Any] = {
-        "source": "camera telemetry",
-        "video": str(p),
-        "camera_model": model or "unknown",
-        "gyro_source": gyro_src,
-        "axis_map": axis_map_meta(amap),
-        "video_size": f"{W0}x{H0}",
-        "readout_s": float(readout_s),
-        "row_times": "nominal",  # from the frame stamps and a readout figure: calibrate fits the readout
-    }
+    cam = image_camera((fx, fy, cx, cy), (W0, H0), pipe.shape, R)
+    readout = check_readout(readout_s, t_frame)
+    row_t = t_frame[:, None] + np.clip(cam.sensor_rows, 0, None)[None, :] / H0 * readout
+    first, end = _covered(row_t, g_t)
+    if end == first:
+        raise TimestampError(
+            f"the gyro covers {g_t[0]:.3f} .. {g_t[-1]:.3f} s but the video's frames {row_t.min():.3f} .. "
+            f"{row_t.max():.3f} s: no frame lies inside it (a separate log on another clock?)"
+        )
+    if (first, end) != (0, row_t.shape[0]):
+        trimmed = (
+            f"the gyro covers {g_t[0]:.3f} .. {g_t[-1]:.3f} s and the video {row_t.min():.3f} .. {row_t.max():.3f} s: "
+            f"frames {first} .. {end - 1} of {row_t.shape[0]} kept ({first} left out at the start, "
+            f"{row_t.shape[0] - end} at the end)"
+        )
+        warnings.warn(trimmed, UserWarning, stacklevel=2)
+        meta["frames_trimmed"] = trimmed
+    meta.update(
+        {
+            "source": "camera telemetry",
+            "video": str(p),
+            "camera_model": model or "unknown",
+            "gyro_source": gyro_src,
+            "axis_map": axis_map_meta(amap),
+            "video_size": f"{W0}x{H0}",
+            "readout_s": readout,
+            "row_times": "nominal",  # from the frame stamps and a readout figure: calibrate fits the readout
+        }
+    )
     if note:
         meta["note"] = note
-    resize_to = None if resize is None else (W, H)
 
     def chunks(size: int) -> Iterator[Chunk]:
-        return _decode(p, size, resize_to)
+        return _decode(p, size, pipe, first, end - first)
 
-    return Source(row_time_s=row_t, gyro_time_s=g_t, gyro_rad_s=g_w @ R.T, camera=cam, iter_chunks=chunks, meta=meta)
+    return Source(
+        row_time_s=row_t[first:end],
+        gyro_time_s=g_t,
+        gyro_rad_s=g_w @ R.T,
+        camera=cam,
+        iter_chunks=chunks,
+        meta=meta,
+    )
+
+
+def _video_camera(path: Path) -> str:
+    """The camera's name from a video's own telemetry, or "" when telemetry-parser finds none."""
+    import telemetry_parser
+
+    try:  # a plain Exception from the Rust extension means: no telemetry in this video
+        parser = telemetry_parser.Parser(str(path))
+    except Exception:
+        return ""
+    return camera_name(getattr(parser, "camera", None), getattr(parser, "model", None))
