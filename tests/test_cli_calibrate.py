@@ -227,10 +227,10 @@ def test_derotate_with_a_calibration_file(calibrated, runs, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "says"),
     [
-        (["--gyro-bias", "1,2"], "--gyro-bias must be 3 comma-separated numbers WX,WY,WZ (rad/s); got 2 in '1,2'"),
-        (["--gyro-bias", "1,x,2"], "--gyro-bias must be 3 comma-separated numbers"),
-        (["--fov", "0,10"], "--fov H,V must each lie in (0, 180) degrees; got '0,10'"),
-        (["--fov", "60,nan"], "--fov must be finite numbers"),
+        (["--gyro-bias", "1,2"], "'--gyro-bias': must be 3 comma-separated numbers WX,WY,WZ (rad/s); got 2 in '1,2'"),
+        (["--gyro-bias", "1,x,2"], "'--gyro-bias': must be 3 comma-separated numbers"),
+        (["--fov", "0,10"], "'--fov': H,V must each lie in [0.1, 180) degrees; got '0,10'"),
+        (["--fov", "60,nan"], "'--fov': must be finite numbers"),
         (["--time-offset-s", "inf"], "'--time-offset-s': must be a finite number"),
         (["--no-calibrate", "--calibration", "c.json"], "--calibration and --no-calibrate exclude each other"),
         (["--no-calibrate", "--fit-frames", "10"], "--fit-frames applies only to the automatic calibration"),
@@ -251,7 +251,7 @@ def test_calibration_options_need_derotation(runs, tmp_path, capsys):
     _, err = run(["flow", runs["bar"], "-o", tmp_path / "f.csv", "--fov", "50,20"], capsys, code=2)
     assert err.startswith("error: --fov applies only with --derotate exact or thesis")
     _, err = run(["derotate", runs["bar"], "-o", tmp_path / "d.h5", "--gyro-bias", "1,2"], capsys, code=2)
-    assert "--gyro-bias must be 3" in err
+    assert "'--gyro-bias': must be 3" in err
 
 
 def test_convention_cli_choices_are_the_library_tuples(capsys):

@@ -44,8 +44,7 @@ def frames_args(folder: Path, out: Path, *extra: str) -> list[str]:
         "--time-unit",
         "ms",
         "--fov",
-        "60",
-        "40",
+        "60,40",
         *extra,
     ]
 
@@ -60,7 +59,7 @@ def test_import_board_and_info(tmp_path, capsys):
 
     sim = ht.sim.looming(platform="dolly", supersample=1, start_distance_m=0.15, seed=3)  # the board's row stream
     dump = write_board(sim, tmp_path / "run.bin", gyro_offsets_lsb=(3.0, -2.0, 1.0))
-    out = ok(["import", "board", str(dump), "-o", str(tmp_path / "b.h5"), "--gyro-offsets", "3", "-2", "1"], capsys)
+    out = ok(["import", "board", str(dump), "-o", str(tmp_path / "b.h5"), "--gyro-offsets", "3,-2,1"], capsys)
     assert f"{sim.n_frames} complete, 0 incomplete" in out
     info = ok(["info", str(tmp_path / "b.h5")], capsys)
     assert "imageproc board dump" in info and "gyro covers frames" in info
@@ -112,7 +111,7 @@ def test_import_telemetry_row_times_are_nominal(tmp_path, capsys):
     video = write_video(tmp_path / "v.mkv", frames)
     t = np.arange(-0.1, 0.4, 0.002)
     gyro = write_gcsv(tmp_path / "v.gcsv", t, np.column_stack([0 * t, 0 * t, np.sin(t)]))
-    args = ["import", "telemetry", str(video), "-o", str(tmp_path / "v.h5"), "--gyro", str(gyro), "--fov", "90", "60"]
+    args = ["import", "telemetry", str(video), "-o", str(tmp_path / "v.h5"), "--gyro", str(gyro), "--fov", "90,60"]
     ok(args, capsys)
     assert ht.load(tmp_path / "v.h5").meta["row_times"] == "nominal"  # calibrate fits the readout
 

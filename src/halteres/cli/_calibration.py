@@ -14,8 +14,7 @@ import typer
 from ..calibrate.model import readout_fraction
 from ..errors import HalteresError, MethodError, TimestampError
 from ._common import progress, say, warn, warnings_as_lines
-from ._options import bias_triple, finite_float
-from ._options import fov_pair as parse_fov
+from ._options import at_least, bias_option, bias_triple, finite, fov_option, fov_pair, non_negative
 from ._tables import fov_deg, ifov_from_fov
 
 if TYPE_CHECKING:
@@ -35,30 +34,24 @@ NoCalibrateOpt = Annotated[
 TimeOffsetOpt = Annotated[
     float | None,
     typer.Option(
-        "--time-offset-s", parser=finite_float, help="Gyro clock minus camera clock in s (overrides the calibration)."
+        "--time-offset-s", callback=finite, help="Gyro clock minus camera clock in s (overrides the calibration)."
     ),
 ]
-GyroBiasOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--gyro-bias", metavar="WX,WY,WZ", help="Gyro bias in rad/s, camera axes (overrides the calibration)."
-    ),
-]
-FovOpt = Annotated[
-    str | None,
-    typer.Option("--fov", metavar="H,V", help="Full field of view in degrees, pinhole (overrides the calibration)."),
-]
+GyroBiasOpt = Annotated[str | None, bias_option("Gyro bias in rad/s, camera axes (overrides the calibration).")]
+FovOpt = Annotated[str | None, fov_option("Full field of view in degrees, pinhole (overrides the calibration).")]
 CheckOpt = Annotated[
     int,
     typer.Option(
-        min=0,
+        callback=non_negative,
         help="Frames on which the global image motion is measured before and after derotation, in runs spread "
         "over the recording (0: skip).",
     ),
 ]
 FitFramesOpt = Annotated[
     int | None,
-    typer.Option(min=8, help="Frames the automatic calibration fits, from the start (default: all, up to 1 GiB)."),
+    typer.Option(
+        callback=at_least(8), help="Frames the automatic calibration fits, from the start (default: all, up to 1 GiB)."
+    ),
 ]
 FIT_BYTES = 1 << 30  # frames read for the automatic calibration: the whole recording up to this size
 
@@ -134,7 +127,7 @@ def calibration_for(
     (the whole recording up to FIT_BYTES; two frames when nothing is fitted or checked)."""
     if calibration is not None and no_calibrate:
         raise MethodError("--calibration and --no-calibrate exclude each other")
-    bias, fov_hv = bias_triple(gyro_bias), parse_fov(fov)  # bad values fail before any work
+    bias, fov_hv = bias_triple(gyro_bias), fov_pair(fov)  # checked as the command line was read
     fit = calibration is None and not no_calibrate
     if fit_frames is not None and not fit:
         raise MethodError("--fit-frames applies only to the automatic calibration (not --calibration, --no-calibrate)")

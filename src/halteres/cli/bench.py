@@ -14,8 +14,9 @@ from rich.table import Table
 
 from ._app import bench_app
 from ._common import console, handled, progress
+from ._options import at_least
 
-RepeatsOpt = Annotated[int, typer.Option(min=1, help="Repeats per timing.")]
+RepeatsOpt = Annotated[int, typer.Option(callback=at_least(1), help="Repeats per timing.")]
 
 
 @bench_app.callback(invoke_without_command=True)

@@ -9,12 +9,15 @@ import typer
 
 from ._app import app
 from ._common import console, handled, progress
+from ._options import output_folder
 
 
 @app.command()
 @handled
 def demo(
-    out: Annotated[Path, typer.Option(help="Output folder for figures and the table.")] = Path("demo_out"),
+    out: Annotated[Path, typer.Option(callback=output_folder, help="Output folder for figures and the table.")] = Path(
+        "demo_out"
+    ),
 ) -> None:
     """The thesis's experiments end to end: bar2d (derotation, calibration) and looming runs."""
     from ..demo import demo_tables, run_demo

@@ -13,22 +13,42 @@ from ..io.board import INCOMPLETE_CHOICES
 from ..io.frames import INDEX_CHOICES
 from ._app import import_app
 from ._common import console, handled, progress
-from ._options import choice_option, numbers
+from ._options import (
+    at_least,
+    choice_option,
+    comma_list,
+    crop_box,
+    fov_option,
+    fov_pair,
+    in_range,
+    intrinsics,
+    non_negative,
+    offsets_triple,
+    out_option,
+)
 
 if TYPE_CHECKING:
     from ..io.board import Incomplete
     from ..io.frames import Index
 
-OutOpt = Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")]
+OutOpt = Annotated[Path, out_option("Output HDF5 file.")]
 AxisOpt = Annotated[
     str | None,
     typer.Option(help="Gyro channel of camera x,y,z, e.g. '-y,x,z'; 'unknown': halteres calibrate searches it."),
 ]
-KOpt = Annotated[str | None, typer.Option("--K", help="Intrinsics 'fx,fy,cx,cy' in pixels.")]
-FovOpt = Annotated[tuple[float, float] | None, typer.Option("--fov", help="Field of view H V in degrees.")]
-ReadoutOpt = Annotated[float, typer.Option(help="Rolling-shutter readout time, top to bottom row, in s.")]
-ResizeOpt = Annotated[float | None, typer.Option(help="Scale the frames by this factor (area averaging).")]
-ChunkOpt = Annotated[int, typer.Option(help="Frames decoded at a time (memory).")]
+KOpt = Annotated[
+    str | None,
+    typer.Option("--K", metavar="FX,FY,CX,CY", callback=comma_list(intrinsics), help="Intrinsics in pixels."),
+]
+FovOpt = Annotated[str | None, fov_option("Full field of view in degrees, pinhole (instead of --K).")]
+ReadoutOpt = Annotated[
+    float, typer.Option(callback=non_negative, help="Rolling-shutter readout time, top to bottom row, in s.")
+]
+ResizeOpt = Annotated[
+    float | None,
+    typer.Option(callback=in_range(0, 1, low_open=True), help="Scale the frames by this factor (area averaging)."),
+]
+ChunkOpt = Annotated[int, typer.Option(callback=at_least(1), help="Frames decoded at a time (memory).")]
 
 
 # the library's own choices, checked by a parser (not enums declared again here)
@@ -39,7 +59,9 @@ RATE_CHOICES: tuple[str, ...] = tuple(RATE_UNITS)
 def _K(text: str | None) -> np.ndarray | None:
     if text is None:
         return None
-    v = numbers(text, 4, "--K", "fx,fy,cx,cy (pixels)")
+    v = intrinsics(text)
+    if v is None:
+        return None
     return np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
 
 
@@ -65,7 +87,10 @@ def import_board(
     src: Annotated[Path, typer.Argument(help="Raw ImageProc sample dump (176-byte samples).")],
     out: OutOpt,
     gyro_offsets: Annotated[
-        tuple[float, float, float] | None, typer.Option(help="Gyro calibration X Y Z in LSB (the board's).")
+        str | None,
+        typer.Option(
+            metavar="X,Y,Z", callback=comma_list(offsets_triple), help="Gyro calibration in LSB (the board's)."
+        ),
     ] = None,
     axis_map: AxisOpt = None,
     incomplete: Annotated[
@@ -79,7 +104,10 @@ def import_board(
     with progress() as p:
         p.add_task("reading the dump", total=None)
         rec = read_board(
-            src, gyro_offsets_lsb=gyro_offsets, axis_map=axis_map or "x,y,z", incomplete=cast("Incomplete", incomplete)
+            src,
+            gyro_offsets_lsb=offsets_triple(gyro_offsets),
+            axis_map=axis_map or "x,y,z",
+            incomplete=cast("Incomplete", incomplete),
         )
         save(rec, out)
     _report(out, rec.n_frames, rec.frames.shape[1:], rec.meta)
@@ -105,7 +133,10 @@ def import_frames(
     K: KOpt = None,
     fov: FovOpt = None,
     readout_s: ReadoutOpt = 0.0,
-    crop: Annotated[tuple[int, int, int, int] | None, typer.Option(help="Crop X0 Y0 W H (stored pixels).")] = None,
+    crop: Annotated[
+        str | None,
+        typer.Option(metavar="X0,Y0,W,H", callback=comma_list(crop_box), help="Crop, in stored pixels."),
+    ] = None,
     resize: ResizeOpt = None,
     index: Annotated[str, choice_option(INDEX_CHOICES, "Match images to lines by file number or by order.")] = "number",
     index_offset: Annotated[
@@ -127,9 +158,9 @@ def import_frames(
         rate_unit=rate_unit,
         axis_map=axis_map or "x,y,z",
         K=_K(K),
-        fov_deg=fov,
+        fov_deg=fov_pair(fov),
         readout_s=readout_s,
-        crop=crop,
+        crop=crop_box(crop),
         resize=resize,
         index=cast("Index", index),
         index_offset=index_offset,
@@ -191,7 +222,7 @@ def import_rosbag(
         image_topic=image_topic,
         imu_topic=imu_topic,
         K=_K(K),
-        fov_deg=fov,
+        fov_deg=fov_pair(fov),
         readout_s=readout_s,
         axis_map=axis_map or "x,y,z",
     )
@@ -214,7 +245,9 @@ def import_telemetry(
     """A camera that logs its own gyro, read with telemetry-parser; frames decoded with PyAV."""
     from ..io.telemetry import open_telemetry
 
-    source = open_telemetry(src, gyro=gyro, fov_deg=fov, K=_K(K), readout_s=readout_s, axis_map=axis_map, resize=resize)
+    source = open_telemetry(
+        src, gyro=gyro, fov_deg=fov_pair(fov), K=_K(K), readout_s=readout_s, axis_map=axis_map, resize=resize
+    )
     _write_source(source, out, chunk, "video")
 
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any, cast
 import numpy as np
 import typer
 
+from ..analysis import pair_time_s
 from ..calibrate import SCALE_METHODS
 from ..derotate import METHODS, REFERENCES
 from ..errors import HalteresError, MethodError
@@ -32,7 +33,7 @@ from ._calibration import (
 )
 from ._check import check_blocks, check_label, report_motion
 from ._common import console, handled, progress, say, warn, warnings_as_lines
-from ._options import choice, choice_option
+from ._options import at_least, choice, choice_option, comma_list, out_option, still_pair
 from ._tables import calibration_table, fit_table, flow_sensor_table
 
 if TYPE_CHECKING:
@@ -48,7 +49,7 @@ AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
 @handled
 def flow(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output CSV (time_s, u_int, v_int, ...).")],
+    out: Annotated[Path, out_option("Output CSV (time_s, u_int, v_int, ..., gyro rates; NaN where none).")],
     derotate: Annotated[
         str,
         choice_option(DEROTATE_CHOICES, "Derotation before the EMD."),
@@ -57,7 +58,7 @@ def flow(
         str,
         choice_option(REFERENCES, "Orientation the pairs are expressed in."),
     ] = "pair",
-    levels: Annotated[int, typer.Option(help="Gaussian pyramid levels.")] = 1,
+    levels: Annotated[int, typer.Option(callback=at_least(1), help="Gaussian pyramid levels.")] = 1,
     calibration: CalibrationOpt = None,
     no_calibrate: NoCalibrateOpt = False,
     time_offset_s: TimeOffsetOpt = None,
@@ -115,10 +116,12 @@ def flow(
     chunk = max(2, (256 << 20) // per_frame)
     pieces = iter_pairs(path, chunk=chunk) if derotate == "none" or reference == "pair" else [load(path)]
     cols = np.full((4, h.n_frames - 1), np.nan)  # u, v, left u, right u per pair; NaN outside the gyro
+    t = np.empty(h.n_frames - 1)  # each pair's time, as halteres.analysis.pair_time_s gives it
     with progress(bar=True) as p, warnings_as_lines("flow" if cal is None else "derotation"):
         task = p.add_task(f"EMD flow (derotate={derotate})", total=h.n_frames - 1)
         a = 0  # the piece's first frame in the recording
         for rec in pieces:
+            t[a : a + rec.n_frames - 1] = pair_time_s(rec)
             i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
             if j - i >= 2:
                 part = frames_range(rec, i, j)
@@ -138,14 +141,11 @@ def flow(
             p.advance(task, rec.n_frames - 1)
             a += rec.n_frames - 1
     u, v, ul, ur = cols
-    ft = h.row_time_s.mean(axis=1)
-    t = 0.5 * (ft[:-1] + ft[1:])
-    wz = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 2])
-    wy = np.interp(t, h.gyro_time_s, h.gyro_rad_s[:, 1])
+    w = gyro_at(t, h.gyro_time_s, h.gyro_rad_s)
     _atomic_csv(
         out,
         ["time_s", "u_int", "v_int", "u_int_left", "u_int_right", "gyro_z_rad_s", "gyro_y_rad_s"],
-        np.column_stack([t, u, v, ul, ur, wz, wy]),
+        np.column_stack([t, u, v, ul, ur, w[:, 2], w[:, 1]]),
     )
     console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {np.nanstd(u):.3f}, std v_int {np.nanstd(v):.3f}")
     if cal is not None and head is not None and check_frames > 0:
@@ -165,6 +165,19 @@ def flow(
         report_motion(pairs, check_label(blocks, h.n_frames, f"{derotate}/{ref} derotation"))
 
 
+def gyro_at(t_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
+    """The gyro's rates (N, 3) in rad/s at the times ``t_s`` (N,), on the gyro's own clock, as the
+    derotation reads them (:meth:`halteres.motion.Trajectory.rate_at`); NaN outside the gyro's
+    samples, where it has no value (never its first or last sample carried on)."""
+    from ..motion import integrate_gyro
+
+    w = np.full((t_s.size, 3), np.nan)
+    inside = (t_s >= gyro_time_s[0]) & (t_s <= gyro_time_s[-1])
+    if inside.any():
+        w[inside] = integrate_gyro(gyro_time_s, gyro_rad_s).rate_at(t_s[inside])
+    return w
+
+
 def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
     def write(tmp: Path) -> None:
         with tmp.open("w", newline="") as fh:
@@ -179,14 +192,18 @@ def _atomic_csv(out: Path, header: list[str], data: np.ndarray) -> None:
 @handled
 def calibrate(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording (or a flow-sensor log).")],
-    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the calibration here (JSON).")] = None,
+    out: Annotated[Path | None, out_option("Write the calibration here (JSON).")] = None,
     method: Annotated[
         str,
         choice_option(SCALE_METHODS, "How the EMD scales are fitted."),
     ] = "least_squares",
     still: Annotated[
-        tuple[float, float] | None,
-        typer.Option(help="A still interval START STOP (s, camera clock): extra information on the gyro bias."),
+        str | None,
+        typer.Option(
+            metavar="START,STOP",
+            callback=comma_list(still_pair),
+            help="A still interval in s, camera clock: extra information on the gyro bias.",
+        ),
     ] = None,
     axis_map: Annotated[
         str | None,
@@ -224,7 +241,9 @@ def calibrate(
         _calibrate_flow_sensor(path)
         return
     rec = load(path)
-    cal = fit_calibration(rec, method=method, still_s=still, axis_map=axis_map, estimate_readout=estimate_readout)
+    cal = fit_calibration(
+        rec, method=method, still_s=still_pair(still), axis_map=axis_map, estimate_readout=estimate_readout
+    )
     table, notes = calibration_table(cal, rec.camera, f"calibration of {path} (scales: {cal.method})")
     console.print(table)
     for line in notes:
@@ -251,7 +270,7 @@ def _calibrate_flow_sensor(path: Path) -> None:
 @handled
 def derotate_cmd(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    out: Annotated[Path, out_option("Output HDF5 file.")],
     method: Annotated[
         str,
         choice_option(METHODS, "Derotation method."),

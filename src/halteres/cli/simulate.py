@@ -8,26 +8,41 @@ from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import typer
 
+from ..sim import PLATFORMS
 from ..sim.motion_models import TERRAINS
-from ..sim.scenarios import PLATFORMS
 from ._app import simulate_app
 from ._common import console, handled, progress
-from ._options import choice_option
+from ._options import (
+    at_least,
+    bias_option,
+    bias_triple,
+    choice_option,
+    finite,
+    in_range,
+    non_negative,
+    out_option,
+    positive,
+)
 
 if TYPE_CHECKING:
     from ..sim.motion_models import Terrain
-    from ..sim.scenarios import Platform
+    from ..sim.pipeline import Platform
+
+OutOpt = Annotated[Path, out_option("Output HDF5 file.")]
+SeedOpt = Annotated[int, typer.Option(callback=non_negative, help="Random seed.")]
 
 
 @simulate_app.command("bar2d")
 @handled
 def simulate_bar2d(
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
-    duration_s: Annotated[float, typer.Option(help="Video length in s.")] = 4.0,
-    yaw_freq_hz: Annotated[float, typer.Option(help="Yaw oscillation frequency.")] = 3.0,
-    yaw_amplitude_deg: Annotated[float, typer.Option(help="Yaw oscillation amplitude.")] = 1.0,
-    pixel_noise: Annotated[float, typer.Option(help="Pixel noise std (intensity).")] = 0.0,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    out: OutOpt,
+    duration_s: Annotated[float, typer.Option(callback=positive, help="Video length in s.")] = 4.0,
+    yaw_freq_hz: Annotated[float, typer.Option(callback=non_negative, help="Yaw oscillation frequency, Hz.")] = 3.0,
+    yaw_amplitude_deg: Annotated[
+        float, typer.Option(callback=non_negative, help="Yaw oscillation amplitude, degrees.")
+    ] = 1.0,
+    pixel_noise: Annotated[float, typer.Option(callback=non_negative, help="Pixel noise std (intensity).")] = 0.0,
+    seed: SeedOpt = 0,
 ) -> None:
     """The thesis's 2D simulation: a white bar 50 cm away, camera yawing sinusoidally."""
     from ..io import save
@@ -46,9 +61,10 @@ def simulate_bar2d(
     console.print(f"wrote {out}: {rec.n_frames} frames of {rec.camera.width} x {rec.camera.height}")
 
 
-def _gyro_model(bias: tuple[float, float, float] | None, time_offset_s: float, ideal: bool) -> Any:
+def _gyro_model(bias_text: str | None, time_offset_s: float, ideal: bool) -> Any:
     from ..sim import GyroModel
 
+    bias = bias_triple(bias_text)
     base = GyroModel.ideal() if ideal else GyroModel()
     changes: dict[str, Any] = {"time_offset_s": time_offset_s}
     if bias is not None:
@@ -70,26 +86,31 @@ def _write_simulated(name: str, out: Path, make: Callable[[], Any]) -> None:
 
 
 PlatformOpt = Annotated[str, choice_option(PLATFORMS, "legged (VelociRoACH) or dolly.")]
-StrideOpt = Annotated[float, typer.Option(help="Legged robot's stride frequency (1..25 Hz).")]
-TerrainOpt = Annotated[str, choice_option(TERRAINS, "Legged robot's terrain.")]
-SpeedOpt = Annotated[float | None, typer.Option(help="Forward speed in m/s (default: the platform's).")]
-SuperOpt = Annotated[int, typer.Option(help="Rays per pixel along each axis.")]
-BiasOpt = Annotated[
-    tuple[float, float, float] | None, typer.Option(help="Gyro bias X Y Z in rad/s (default: ITG-3200 model's).")
+StrideOpt = Annotated[
+    float, typer.Option(callback=in_range(0, 25, low_open=True), help="Legged robot's stride frequency (up to 25 Hz).")
 ]
-OffsetOpt = Annotated[float, typer.Option(help="Gyro clock minus camera clock, s.")]
+TerrainOpt = Annotated[str, choice_option(TERRAINS, "Legged robot's terrain.")]
+SpeedOpt = Annotated[
+    float | None, typer.Option(callback=positive, help="Forward speed in m/s (default: the platform's).")
+]
+SuperOpt = Annotated[int, typer.Option(callback=at_least(1), help="Rays per pixel along each axis.")]
+BiasOpt = Annotated[str | None, bias_option("Gyro bias in rad/s, camera axes (default: the ITG-3200 model's).")]
+OffsetOpt = Annotated[float, typer.Option(callback=finite, help="Gyro clock minus camera clock, s.")]
 IdealOpt = Annotated[bool, typer.Option(help="A perfect gyro (no noise, bias, filter or quantisation).")]
-SeedOpt = Annotated[int, typer.Option(help="Random seed.")]
 
 
 @simulate_app.command("looming")
 @handled
 def simulate_looming(
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    out: OutOpt,
     platform: PlatformOpt = "legged",
-    angle_deg: Annotated[float, typer.Option(help="Approach angle (-90: head-on; thesis -51..-142).")] = -130.0,
-    start_distance_m: Annotated[float, typer.Option(help="Start distance to the checkerboard.")] = 0.4,
-    end_distance_m: Annotated[float, typer.Option(help="Stop at this distance.")] = 0.1,
+    angle_deg: Annotated[
+        float, typer.Option(callback=finite, help="Approach angle (-90: head-on; thesis -51..-142).")
+    ] = -130.0,
+    start_distance_m: Annotated[
+        float, typer.Option(callback=positive, help="Start distance to the checkerboard, m.")
+    ] = 0.4,
+    end_distance_m: Annotated[float, typer.Option(callback=positive, help="Stop at this distance, m.")] = 0.1,
     speed_m_s: SpeedOpt = None,
     stride_hz: StrideOpt = 5.0,
     terrain: TerrainOpt = "tile",
@@ -102,6 +123,7 @@ def simulate_looming(
     """Approach the checkerboard wall of the thesis arena (Tables 4.1, 4.2)."""
     from ..sim import looming
 
+    gyro = _gyro_model(gyro_bias, time_offset_s, ideal_gyro)  # a bad bias fails before any work
     _write_simulated(
         "looming",
         out,
@@ -114,7 +136,7 @@ def simulate_looming(
             stride_hz=stride_hz,
             terrain=cast("Terrain", terrain),
             supersample=supersample,
-            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            gyro=gyro,
             seed=seed,
         ),
     )
@@ -123,10 +145,12 @@ def simulate_looming(
 @simulate_app.command("translation")
 @handled
 def simulate_translation(
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output HDF5 file.")],
+    out: OutOpt,
     platform: PlatformOpt = "legged",
-    heading_deg: Annotated[float, typer.Option(help="Direction of travel (90: away from the board).")] = 90.0,
-    duration_s: Annotated[float, typer.Option(help="Length of the run in s.")] = 3.0,
+    heading_deg: Annotated[
+        float, typer.Option(callback=finite, help="Direction of travel (90: away from the board).")
+    ] = 90.0,
+    duration_s: Annotated[float, typer.Option(callback=positive, help="Length of the run in s.")] = 3.0,
     speed_m_s: SpeedOpt = None,
     stride_hz: StrideOpt = 5.0,
     terrain: TerrainOpt = "tile",
@@ -139,6 +163,7 @@ def simulate_translation(
     """Move across the arena toward the distant laboratory background (section 4.4)."""
     from ..sim import translation
 
+    gyro = _gyro_model(gyro_bias, time_offset_s, ideal_gyro)  # a bad bias fails before any work
     _write_simulated(
         "translation",
         out,
@@ -150,7 +175,7 @@ def simulate_translation(
             stride_hz=stride_hz,
             terrain=cast("Terrain", terrain),
             supersample=supersample,
-            gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+            gyro=gyro,
             seed=seed,
         ),
     )
