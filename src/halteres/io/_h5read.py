@@ -17,9 +17,38 @@ from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
 from ..recording import Camera, Pose, Recording, Truth
+from . import _h5guard
 from ._h5guard import h5_errors
 
-__all__ = ["read_meta", "read_recording"]
+__all__ = ["check_memory", "check_signature", "read_meta", "read_recording"]
+
+_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def check_signature(path: Path) -> None:
+    """Refuse a file without the HDF5 signature (at 0, or at 512, 1024, ... after a user block)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        at = 0
+        while at + 8 <= size:
+            fh.seek(at)
+            if fh.read(8) == _SIGNATURE:
+                return
+            at = 512 if at == 0 else at * 2
+    raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (no HDF5 signature)")
+
+
+def check_memory(path: Path, sizes: dict[str, int], *, frames_fraction: float) -> None:
+    """Refuse a read that would allocate more than :data:`~._h5guard.MAX_READ_BYTES`."""
+    big = ("/frames", "/mask")
+    need = sum(v * (frames_fraction if k in big else 1.0) for k, v in sizes.items())
+    if need > _h5guard.MAX_READ_BYTES:
+        raise FormatError(
+            f"file {str(path)!r} would need {need / 2**30:.1f} GiB to read, over the limit of "
+            f"{_h5guard.MAX_READ_BYTES / 2**30:.1f} GiB (halteres.io._h5guard.MAX_READ_BYTES); "
+            "read it in pieces with iter_pairs"
+        )
+
 
 _CAMERA_ATTRS = ("width", "height", "ifov_x_rad", "ifov_y_rad", "cx", "cy")
 

@@ -20,17 +20,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
+from ..gyrolog import GYROLOG_SCHEMA, GyroLog
 from ..recording import Camera, FlowSensorLog, Pose, Recording
-from . import _h5guard
 from ._common import atomic_write
 from ._h5guard import check_file, h5_errors
-from ._h5read import dataset, read, read_meta, read_recording
+from ._h5read import check_memory, check_signature, dataset, group, read, read_meta, read_recording
 
 if TYPE_CHECKING:
     from ._source import Source
 
 __all__ = [
     "FLOWLOG_SCHEMA",
+    "GYROLOG_SCHEMA",
     "SCHEMA",
     "VERSION",
     "Header",
@@ -38,10 +39,12 @@ __all__ = [
     "iter_pairs",
     "load",
     "load_flowlog",
+    "load_gyrolog",
     "load_header",
     "n_frames",
     "save",
     "save_flowlog",
+    "save_gyrolog",
     "save_source",
 ]
 
@@ -208,7 +211,7 @@ def load_header(path: str | os.PathLike[str]) -> Header:
     p = Path(path)
     f, sizes = _check_file(p)
     with f:
-        _check_memory(p, sizes, frames_fraction=0.0)
+        check_memory(p, sizes, frames_fraction=0.0)
         T, H, W = _frame_shape(f, p)
         head = read_recording(f, p, frames=slice(0, 1), with_truth=False)
         with h5_errors(p):
@@ -255,11 +258,41 @@ def load_flowlog(path: str | os.PathLike[str]) -> FlowSensorLog:
     p = Path(path)
     f, sizes = _check_file(p, schema=FLOWLOG_SCHEMA)
     with f:
-        _check_memory(p, sizes, frames_fraction=1.0)
+        check_memory(p, sizes, frames_fraction=1.0)
         kw = {name: read(f, name, p) for name in _FLOWLOG_FIELDS}
         meta = read_meta(f, p)
     try:
         return FlowSensorLog(**kw, meta=meta)
+    except HalteresError as exc:
+        raise type(exc)(f"file {str(p)!r}: {exc}") from exc
+
+
+def save_gyrolog(log: GyroLog, path: str | os.PathLike[str]) -> Path:
+    """Write a :class:`~halteres.gyrolog.GyroLog` (schema ``halteres.gyrolog`` version 1), atomically."""
+
+    def write(tmp: Path) -> None:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = GYROLOG_SCHEMA
+            f.attrs["version"] = VERSION
+            gyro = f.create_group("gyro")
+            gyro.create_dataset("time_s", data=log.gyro_time_s)
+            gyro.create_dataset("rate_rad_s", data=log.gyro_rad_s)
+            f.attrs["meta"] = json.dumps(log.meta, sort_keys=True)
+
+    return atomic_write(path, write)
+
+
+def load_gyrolog(path: str | os.PathLike[str]) -> GyroLog:
+    """Read a file written by :func:`save_gyrolog` (checked like :func:`load`)."""
+    p = Path(path)
+    f, sizes = _check_file(p, schema=GYROLOG_SCHEMA)
+    with f:
+        check_memory(p, sizes, frames_fraction=1.0)
+        gyro = group(f, "gyro", p)
+        t, g = read(gyro, "time_s", p), read(gyro, "rate_rad_s", p)
+        meta = read_meta(f, p)
+    try:
+        return GyroLog(gyro_time_s=t, gyro_rad_s=g, meta=meta)
     except HalteresError as exc:
         raise type(exc)(f"file {str(p)!r}: {exc}") from exc
 
@@ -276,7 +309,7 @@ def iter_pairs(path: str | os.PathLike[str], *, chunk: int = 16) -> Iterator[Rec
     with f:
         T, _, _ = _frame_shape(f, p)
         step = max(1, int(chunk))
-        _check_memory(p, sizes, frames_fraction=min(1.0, (step + 1) / max(T, 1)))
+        check_memory(p, sizes, frames_fraction=min(1.0, (step + 1) / max(T, 1)))
         head = read_recording(f, p, frames=slice(0, 1), with_truth=False)
         with h5_errors(p):
             has_mask = "mask" in f
@@ -303,19 +336,7 @@ def _check_file(path: Path, *, schema: str | None = SCHEMA) -> tuple[h5py.File, 
     """
     if not path.is_file():
         raise FormatError(f"path {str(path)!r} is not a file")
-    with open(path, "rb") as fh:
-        sig = fh.read(8)
-    if sig != b"\x89HDF\r\n\x1a\n":  # a file with a user block keeps the signature at 512, 1024, ...
-        size = path.stat().st_size
-        with open(path, "rb") as fh:
-            found = False
-            at = 512
-            while at + 8 <= size and not found:
-                fh.seek(at)
-                found = fh.read(8) == b"\x89HDF\r\n\x1a\n"
-                at *= 2
-        if not found:
-            raise FormatError(f"path {str(path)!r} is not a readable HDF5 file (no HDF5 signature)")
+    check_signature(path)
     sizes = check_file(path)
     with h5_errors(path, "is not a readable HDF5 file (truncated?)"):
         f = h5py.File(path, "r")
@@ -340,18 +361,6 @@ def _check_file(path: Path, *, schema: str | None = SCHEMA) -> tuple[h5py.File, 
     return f, sizes
 
 
-def _check_memory(path: Path, sizes: dict[str, int], *, frames_fraction: float) -> None:
-    """Refuse a read that would allocate more than :data:`~._h5guard.MAX_READ_BYTES`."""
-    big = ("/frames", "/mask")
-    need = sum(v * (frames_fraction if k in big else 1.0) for k, v in sizes.items())
-    if need > _h5guard.MAX_READ_BYTES:
-        raise FormatError(
-            f"file {str(path)!r} would need {need / 2**30:.1f} GiB to read, over the limit of "
-            f"{_h5guard.MAX_READ_BYTES / 2**30:.1f} GiB (halteres.io._h5guard.MAX_READ_BYTES); "
-            "read it in pieces with iter_pairs"
-        )
-
-
 def load(path: str | os.PathLike[str]) -> Recording:
     """Read a recording written by :func:`save`.
 
@@ -367,5 +376,5 @@ def load(path: str | os.PathLike[str]) -> Recording:
     p = Path(path)
     f, sizes = _check_file(p)
     with f:
-        _check_memory(p, sizes, frames_fraction=1.0)
+        check_memory(p, sizes, frames_fraction=1.0)
         return read_recording(f, p)
