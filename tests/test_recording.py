@@ -19,10 +19,17 @@ def _fields(rec: ht.Recording) -> dict:
     }
 
 
-def test_valid_recording_builds():
-    rec = small_recording()
-    assert rec.frames.dtype == np.float32
-    assert rec.n_frames == 4
+def test_valid_recording_converts_and_derives():
+    # float64 frames and nested lists of row times: converted on construction, values kept; the derived
+    # times are the row mean (analytic: 0.04 k + 2.5 ms for rows 0 .. 5 ms) and the span of all rows.
+    f = _fields(small_recording())
+    rec = ht.Recording(**{**f, "frames": f["frames"].astype(np.float64), "row_time_s": f["row_time_s"].tolist()})
+    assert rec.frames.dtype == np.float32 and rec.row_time_s.dtype == np.float64
+    np.testing.assert_array_equal(rec.frames, f["frames"])
+    np.testing.assert_allclose(rec.frame_time_s, 0.04 * np.arange(4) + 2.5e-3)
+    assert rec.duration_s == pytest.approx(3 * 0.04 + 5e-3)
+    with pytest.raises(EmptyRecordingError, match="needs at least 5 frames; the recording has 4"):
+        rec.require_frames(5, "this")
 
 
 def test_gyro_times_not_increasing_raise():
@@ -67,16 +74,20 @@ def test_empty_recording_raises():
         ht.Recording(**{**f, "gyro_time_s": f["gyro_time_s"][:1], "gyro_rad_s": f["gyro_rad_s"][:1]})
 
 
-def test_errors_are_value_errors():
-    for cls in (
-        EmptyRecordingError,
-        NonFiniteError,
-        ShapeError,
-        TimestampError,
-        ht.errors.MethodError,
-        ht.errors.FormatError,
-    ):
-        assert issubclass(cls, ValueError)
+@pytest.mark.parametrize("name", [n for n in ht.errors.__all__ if n[0].isupper()])
+def test_every_public_error_is_a_halteres_value_error(name):
+    # the module's own list: a new error type that forgets the base class fails here
+    cls = getattr(ht.errors, name)
+    assert issubclass(cls, ht.errors.HalteresError) and issubclass(cls, ValueError)
+
+
+def test_camera_and_flow_log_keep_their_old_import_path():
+    import halteres.camera
+    import halteres.flowsensor
+    from halteres.recording import Camera, FlowSensorLog
+
+    assert Camera is halteres.camera.Camera is ht.Camera
+    assert FlowSensorLog is halteres.flowsensor.FlowSensorLog
 
 
 def test_camera_validation():
