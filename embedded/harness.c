@@ -76,6 +76,7 @@ int main(void) {
     cfg.row0_q16 = w[10];
     cfg.pitch_q16 = w[11];
     cfg.inv_pitch_q16 = w[12];
+    cfg.reference = w[13];
     if (ht_fx_init(&st, &cfg) != HT_FX_OK) {
         RESULTS_OUT[0] = 0xFFFFFFFFu;
         return 1;

@@ -31,7 +31,7 @@ int main(int argc, char **argv) {
     uint32_t E = rd32(buf + 8);
     int32_t w[HT_FX_CONFIG_WORDS];
     for (int i = 0; i < HT_FX_CONFIG_WORDS; i++) w[i] = (int32_t)rd32(buf + 24 + 4 * i);
-    ht_fx_config cfg = {{w[0], w[1], w[2]}, w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11], w[12]};
+    ht_fx_config cfg = {{w[0], w[1], w[2]}, w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11], w[12], w[13]};
     ht_fx_state *st = malloc(sizeof *st);
     if (!st || ht_fx_init(st, &cfg) != HT_FX_OK) {
         fprintf(stderr, "configuration refused\n");

@@ -48,6 +48,11 @@ def vectors() -> dict[str, tuple[fx.EventStream, fx.FixedConfig, str]]:
             fx.fixed_config(leg.camera),
             "ht.sim.looming(platform='legged', duration_s=0.24), 6 frames",
         ),
+        "legged_looming_row": (
+            fx.stream_from_recording(leg, start_us=5_000),
+            fx.fixed_config(leg.camera, reference="row"),
+            "as legged_looming, with the core's per-row reference (reference='row')",
+        ),
         "board_wrap_drop": _board_stream(),
     }
 

@@ -31,7 +31,7 @@ def _vector(name: str) -> tuple[fx.EventStream, fx.FixedConfig, dict[str, object
 
 
 def test_vectors_present():
-    assert set(NAMES) == {"bar2d", "legged_looming", "board_wrap_drop"}
+    assert set(NAMES) == {"bar2d", "legged_looming", "legged_looming_row", "board_wrap_drop"}
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -139,16 +139,23 @@ def test_derotation_removes_the_yaw_flow_on_bar2d(bar):
     cmp = fx.compare_fixed(short, backend="python")
     raw, _v = ht.integrate(ht.emd_flow(fx.quantised(short).frames), normalize="none")
     assert cmp.std_u_sum_fixed < 0.2 * float(np.std(raw))  # the yaw oscillation's flow is removed
-    assert cmp.residual_ratio <= RESIDUAL_RATIO_MAX
 
 
 @needs_c
-def test_accuracy_against_float_on_legged_looming():
+@pytest.mark.parametrize("reference", ["mean", "row"])
+def test_accuracy_against_float_on_legged_looming(reference):
     rec = ht.sim.looming(platform="legged", duration_s=0.8, seed=0)
-    cmp = fx.compare_fixed(rec, check_model=True)
+    cmp = fx.compare_fixed(rec, check_model=True, reference=reference)
     assert cmp.bit_exact_model is True
     assert cmp.frame.size == rec.n_frames - 1
     assert cmp.corr_u_int >= CORR_MIN
+
+
+@pytest.mark.parametrize("reference", ["mean", "row"])
+def test_accuracy_against_float_on_bar2d(bar, reference):
+    short = bar.replace(frames=bar.frames[:30], row_time_s=bar.row_time_s[:30], truth=None)
+    cmp = fx.compare_fixed(short, backend="python", reference=reference)
+    assert cmp.residual_ratio <= RESIDUAL_RATIO_MAX
 
 
 def test_config_refuses_uneven_rows_and_bad_types():

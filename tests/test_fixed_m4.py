@@ -60,10 +60,22 @@ def test_every_stage_is_counted(bar_run):
     assert bar_run.total["harness"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="two bilinear warps per pair (pair reference) cost ~27 instructions a pixel: "
-                   "about 360,000 per frame, over the issue's 250,000 (see docs/embedded.md)")  # fmt: skip
-def test_instructions_per_frame_within_budget(bar_run):
+@pytest.mark.xfail(
+    strict=True,
+    reason="the mean reference warps both frames of a pair (~27 instructions a pixel): "
+    "about 360,000 per frame, over the issue's 250,000; reference='row' fits (see docs/embedded.md)",
+)
+def test_instructions_per_frame_within_budget_mean_reference(bar_run):
     assert int(bar_run.per_pair[1:].sum(axis=1).max()) <= INSTR_MAX
+
+
+def test_instructions_per_frame_within_budget_row_reference(build):
+    run = _m4.emulate(build, (VECTORS / "legged_looming_row.bin").read_bytes())
+    meta = json.loads((VECTORS / "legged_looming_row.json").read_text())
+    assert run.results.tolist() == meta["results"]
+    per = run.per_pair[1:]
+    assert (per[:, _m4.STAGES.index("emd")] > 0).all()
+    assert int(per.sum(axis=1).max()) <= INSTR_MAX
 
 
 def test_model_agrees_with_emulation_on_a_fresh_stream(build):

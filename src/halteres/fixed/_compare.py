@@ -11,7 +11,7 @@ from ..derotate import derotated_flow
 from ..errors import EmptyRecordingError
 from ..flow.integrate import integrate
 from ..recording import Recording
-from ._config import fixed_config
+from ._config import Reference, fixed_config
 from ._run import Backend, FixedRun, run_stream
 from ._stream import EventStream, quantised, stream_from_recording
 
@@ -81,6 +81,7 @@ def compare_fixed(
     backend: Backend = "c",
     check_model: bool = False,
     start_us: int = 0,
+    reference: Reference = "mean",
 ) -> FixedComparison:
     """Run ``rec`` through the fixed-point core and the float pipeline and compare them.
 
@@ -97,6 +98,9 @@ def compare_fixed(
         Also run the Python model and compare its integers with the C's.
     start_us : int, keyword-only
         Board clock at the first gyro sample (near ``2**32`` to make it wrap).
+    reference : {"mean", "row"}, keyword-only
+        The core's reference (:class:`~halteres.fixed.FixedConfig`); the float side is always
+        the pair reference.
 
     Returns
     -------
@@ -106,7 +110,7 @@ def compare_fixed(
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "compare_fixed")
     q = quantised(rec)
-    cfg = fixed_config(q.camera, bias_rad_s=bias_rad_s)
+    cfg = fixed_config(q.camera, bias_rad_s=bias_rad_s, reference=reference)
     stream = stream_from_recording(q, start_us=start_us)
     run = run_stream(cfg, stream, backend=backend)
     exact = None

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import astuple, dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import check_vector
-from ..errors import RangeError, ShapeError
+from ..errors import RangeError, ShapeError, check_choice
 from ..recording import Camera
 
-__all__ = ["AU_RAD", "LSB_RAD_S", "FixedConfig", "fixed_config"]
+__all__ = ["AU_RAD", "LSB_RAD_S", "REFERENCES", "FixedConfig", "Reference", "fixed_config"]
+
+Reference = Literal["mean", "row"]
+REFERENCES: tuple[str, ...] = ("mean", "row")  # index = ht_fx_config.reference
 
 LSB_RAD_S = math.pi / 180.0 / 14.375  # the board's ITG-3200: 14.375 LSB per deg/s
 AU_RAD = 8.0 * LSB_RAD_S * 1e-6  # one row-angle unit (AU): 8 LSB * us
@@ -35,6 +39,11 @@ class FixedConfig:
     cx_q16, cy_q16, row0_q16, pitch_q16, inv_pitch_q16 : int
         Principal point (column, sensor row), the sensor row of kept row 0 and the kept rows'
         spacing in sensor rows and its inverse, Q16.
+    reference : int
+        0 (``"mean"``): both frames of a pair in the orientation at the first frame's mean row
+        time, as ``derotated_flow(reference="pair")``; 1 (``"row"``): row ``j`` of the second
+        frame in the orientation of row ``j`` of the first, which stays as captured (one warp
+        per pair instead of two).
     width, height : int
         Pixels per row and rows (the C core is compiled for 152 x 30).
     """
@@ -50,21 +59,23 @@ class FixedConfig:
     row0_q16: int
     pitch_q16: int
     inv_pitch_q16: int
+    reference: int = 0
     width: int = 152
     height: int = 30
 
     def words(self) -> NDArray[np.int32]:
-        """The 13 int32 words of ``ht_fx_config``, in the struct's order."""
-        vals = list(self.bias_q4) + list(astuple(self)[1:11])
+        """The 14 int32 words of ``ht_fx_config``, in the struct's order."""
+        vals = list(self.bias_q4) + list(astuple(self)[1:12])
         return np.asarray(vals, dtype=np.int32)
 
     @classmethod
     def from_words(cls, words: NDArray[np.int32] | list[int], width: int = 152, height: int = 30) -> FixedConfig:
         """Inverse of :meth:`words`."""
         w = [int(x) for x in words]
-        if len(w) != 13:
-            raise ShapeError(f"a fixed-point configuration has 13 words; got {len(w)}")
-        return cls((w[0], w[1], w[2]), w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11], w[12], width, height)
+        if len(w) != 14:
+            raise ShapeError(f"a fixed-point configuration has 14 words; got {len(w)}")
+        a, b, c, d, e, f, g, h, i, j, k = w[3:14]
+        return cls((w[0], w[1], w[2]), a, b, c, d, e, f, g, h, i, j, k, width, height)
 
 
 def _q(name: str, value: float, scale: float, lim: int) -> int:
@@ -74,7 +85,9 @@ def _q(name: str, value: float, scale: float, lim: int) -> int:
     return out
 
 
-def fixed_config(camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = None) -> FixedConfig:
+def fixed_config(
+    camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = None, reference: Reference = "mean"
+) -> FixedConfig:
     """The core's constants for ``camera`` (kept rows evenly spaced) and a gyro bias.
 
     Parameters
@@ -83,6 +96,8 @@ def fixed_config(camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = Non
         ``sensor_rows`` must be evenly spaced (the thesis board: 0, 4, ..., 116).
     bias_rad_s : ndarray, shape (3,), optional, keyword-only
         Subtracted from the rates (camera axes), rounded to 1/16 LSB.
+    reference : {"mean", "row"}, keyword-only
+        See :class:`FixedConfig`.
 
     Returns
     -------
@@ -90,6 +105,7 @@ def fixed_config(camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = Non
     """
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a Camera; got {type(camera).__name__}")
+    check_choice("reference", reference, REFERENCES)
     rows = np.asarray(camera.sensor_rows, dtype=float)
     spacing = float(rows[1] - rows[0]) if rows.size > 1 else 1.0
     if rows.size < 2 or not np.allclose(np.diff(rows), spacing) or spacing <= 0:
@@ -112,6 +128,7 @@ def fixed_config(camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = Non
         row0_q16=_q("sensor_rows[0]", rows[0], 65536.0, big),
         pitch_q16=_q("sensor row spacing", spacing, 65536.0, big // camera.height),
         inv_pitch_q16=_q("1 / sensor row spacing", 1.0 / spacing, 65536.0, 65536),
+        reference=REFERENCES.index(reference),
         width=camera.width,
         height=camera.height,
     )

@@ -33,6 +33,7 @@ _STAGE_OF = {
     "map_row": "derotation",
     "warp_row": "derotation",
     "emd_row": "emd",
+    "emd_row_raw": "emd",
     "finish": "integration",
 }
 _HARNESS = ("_start", "main", "emit", "halt", "memcpy", "memset")

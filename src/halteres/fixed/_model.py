@@ -292,9 +292,14 @@ class FixedModel:
 
     def _process(self, A: _Slot, B: _Slot) -> None:
         assert A.row_au is not None and B.row_au is not None and A.pixels is not None and B.pixels is not None
-        ma = np.array([self._map_row(j, A.row_au[j], A.ref_au) for j in range(self.H)], dtype=np.int64)
-        mb = np.array([self._map_row(j, B.row_au[j], A.ref_au) for j in range(self.H)], dtype=np.int64)
-        a, va = self._warp(A.pixels, ma)
+        if self.cfg.reference == 1:  # ROW: the first frame as captured, Q4
+            ma = np.tile(np.array([0, 0, 0, 0, 0, self.W - 1], dtype=np.int64), (self.H, 1))
+            mb = np.array([self._map_row(j, B.row_au[j], A.row_au[j]) for j in range(self.H)], dtype=np.int64)
+            a, va = A.pixels.astype(np.int64) * 16, np.ones((self.H, self.W), bool)
+        else:
+            ma = np.array([self._map_row(j, A.row_au[j], A.ref_au) for j in range(self.H)], dtype=np.int64)
+            mb = np.array([self._map_row(j, B.row_au[j], A.ref_au) for j in range(self.H)], dtype=np.int64)
+            a, va = self._warp(A.pixels, ma)
         b, vb = self._warp(B.pixels, mb)
         if self.keep_warped:
             self.warped = (a, va, b, vb)

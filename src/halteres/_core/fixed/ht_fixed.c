@@ -85,6 +85,7 @@ static int cfg_ok(const ht_fx_config *c) {
     if (c->cx_q16 < -big || c->cx_q16 > big || c->cy_q16 < -big || c->cy_q16 > big) return 0;
     if (c->row0_q16 < -big || c->row0_q16 > big) return 0;
     if ((int64_t)c->pitch_q16 * HT_FX_H > big) return 0;
+    if (c->reference != HT_FX_REF_MEAN && c->reference != HT_FX_REF_ROW) return 0;
     return 1;
 }
 
@@ -220,6 +221,43 @@ static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const
     }
 }
 
+/* The same for the ROW reference, whose first frame is the raw 8-bit rows: b Q4 times a Q0 is
+ * Q4, so the sums are scaled by 16 (squares by 256) to the Q8 of emd_row. */
+static HT_FX_NOINLINE void emd_row_raw(const uint8_t *a0, const uint8_t *a1, const uint16_t *b0, const uint16_t *b1,
+                                       int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *acc) {
+    for (int h = 0; h < 2; h++) {
+        int32_t lo = imax(ulo, h ? HT_FX_HALF : 0), hi = imin(uhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
+        int32_t sum = 0; /* at most 76 entries below 2^20 */
+        uint64_t sq = 0;
+        for (int32_t i = lo; i <= hi; i++) {
+            int32_t u = b0[i + 1] * a0[i] - b0[i] * a0[i + 1];
+            sum += u;
+            sq += (uint64_t)((int64_t)u * u);
+        }
+        if (hi >= lo) {
+            if (h) acc->u_right += (int64_t)sum * 16;
+            else acc->u_left += (int64_t)sum * 16;
+            acc->u_sq += sq << 8;
+            acc->n_u += (uint32_t)(hi - lo + 1);
+        }
+        lo = imax(vlo, h ? HT_FX_HALF : 0);
+        hi = imin(vhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
+        sum = 0;
+        sq = 0;
+        for (int32_t i = lo; i <= hi; i++) {
+            int32_t v = b1[i] * a0[i] - b0[i] * a1[i];
+            sum += v;
+            sq += (uint64_t)((int64_t)v * v);
+        }
+        if (hi >= lo) {
+            if (h) acc->v_right += (int64_t)sum * 16;
+            else acc->v_left += (int64_t)sum * 16;
+            acc->v_sq += sq << 8;
+            acc->n_v += (uint32_t)(hi - lo + 1);
+        }
+    }
+}
+
 static int32_t l2_q16(int64_t sum, uint64_t sq) {
     uint32_t n = ht_fx_isqrt64(sq);
     return n ? (int32_t)(sum * 65536 / (int64_t)n) : 0;
@@ -243,6 +281,22 @@ static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
     r->u_left = r->u_right = r->v_left = r->v_right = 0;
     r->u_sq = r->v_sq = 0;
     r->n_u = r->n_v = 0;
+    if (st->cfg.reference == HT_FX_REF_ROW) {
+        for (int32_t j = 0; j < HT_FX_H; j++) {
+            int k = j & 1;
+            lo[2] = lo[3];
+            hi[2] = hi[3];
+            map_row(&st->cfg, j, B->row_au[j], A->row_au[j], &m);
+            warp_row(fb, &m, st->warp[2 + k]);
+            lo[3] = m.lo;
+            hi[3] = m.hi;
+            if (j > 0)
+                emd_row_raw(fa + (j - 1) * HT_FX_W, fa + j * HT_FX_W, st->warp[3 - k], st->warp[2 + k], lo[2],
+                            hi[2] - 1, imax(lo[2], lo[3]), imin(imin(hi[2], hi[3]), HT_FX_W - 2), r);
+        }
+        finish(r, A->seq);
+        return;
+    }
     for (int32_t j = 0; j < HT_FX_H; j++) {
         int k = j & 1;
         lo[0] = lo[1];

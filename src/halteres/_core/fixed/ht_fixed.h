@@ -54,9 +54,15 @@ typedef struct {
     int32_t row0_q16;      /* sensor row of kept row 0 */
     int32_t pitch_q16;     /* sensor rows between kept rows */
     int32_t inv_pitch_q16; /* kept rows per sensor row */
+    int32_t reference;     /* HT_FX_REF_MEAN or HT_FX_REF_ROW */
 } ht_fx_config;
 
-#define HT_FX_CONFIG_WORDS 13
+#define HT_FX_CONFIG_WORDS 14
+/* References. MEAN: both frames of a pair in the orientation at the mean row time of the first
+ * (halteres.derotated_flow's reference="pair"); two warps per pair. ROW: row j of the second frame
+ * in the orientation of row j of the first, which is left as captured; one warp per pair. */
+#define HT_FX_REF_MEAN 0
+#define HT_FX_REF_ROW 1
 
 /* One frame pair's result: the EMD field of frames `frame` and `frame + 1`, both derotated to the
  * orientation at the mean capture time of frame `frame`, integrated. */
