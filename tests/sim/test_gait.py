@@ -2,11 +2,11 @@
 
 Tolerances
 ----------
-- 5% on the motion capture's speed: the heave and the lever arm do not move the body centre
-  sideways, but the terrain's random yaw wanders the heading by a few degrees over a run
-  (0.06..0.2 rad/s rms at 1..40 Hz: under 0.05 rad of heading), a path shorter by under 0.1%;
-  the position noise (0.3 mm over 2 s of travel) is far below. 5% leaves room for the roll
-  resonance's speed dips, which the model sets itself through ``legged_speed_m_s``.
+- 2% on the motion capture's speed: the body centre follows the straight path (the oscillation
+  turns the body about it and heaves it vertically), so the horizontal distance between the
+  first and last samples is the path's, up to the position noise: 0.3 mm per coordinate at each
+  end, 0.42 mm on the difference, against at least 0.1 m of travel (2 Hz on gravel for 2 s):
+  0.42% at one standard deviation, 2% at almost five.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def test_gait_sweep_runs_and_mocap_speed():
         assert r.speed_m_s == ht.sim.legged_speed_m_s(r.stride_hz, "gravel")
         p = r.pose.position_m
         speed = np.linalg.norm(p[-1, :2] - p[0, :2]) / (r.pose.time_s[-1] - r.pose.time_s[0])
-        assert speed == pytest.approx(r.speed_m_s, rel=0.05)
+        assert speed == pytest.approx(r.speed_m_s, rel=0.02)
     # a numpy array of frequencies works as a list does, and the same seed gives the same runs
     again = ht.sim.gait_sweep(terrain="gravel", stride_hz=np.array([2.0]), repeats=1, duration_s=2.0, seed=1)
     np.testing.assert_array_equal(again[0].gyro_rad_s, runs[0].gyro_rad_s)

@@ -2,7 +2,8 @@
 
 Tolerances
 ----------
-- 1%: the issue's bound on the shift of the image centre under pure yaw.
+- 1% on the shift of the image centre under pure yaw: two edges, each read to 1/64 px at 32 rays
+  per pixel (see below), give the 3.85 px shift to 1/32 px, 0.8%.
 - 1/32 px: an edge position from an area-sampled step is exact up to the supersampling grid,
   half a sub-ray (1/64 px at 32 rays per pixel); a comparison of two edges doubles it.
 """

@@ -88,6 +88,7 @@ def test_looming_geometry(legged):
         ({"start_distance_m": 0.1, "end_distance_m": 0.2}, RangeError, "end_distance_m < start_distance_m"),
         ({"speed_m_s": -0.1}, RangeError, "speed_m_s"),
         ({"speed_m_s": 0.0}, MethodError, "give duration_s"),
+        ({"start_distance_m": 0.101, "end_distance_m": 0.1}, RangeError, "less than 2 frames"),
         ({"stride_hz": 0.0}, RangeError, "stride_hz"),
         ({"stride_hz": 30.0, "platform": "dolly"}, RangeError, "stride_hz"),
         ({"square_m": -0.06}, RangeError, "square_m"),

@@ -26,6 +26,7 @@ from .motion_models import TERRAINS, Dolly, LeggedRobot, Terrain, legged_speed_m
 from .pipeline import (
     CAMERA_START_S,
     PLATFORMS,
+    ExtraFn,
     Platform,
     arena_box,
     check_fits,
@@ -129,13 +130,46 @@ class ArenaRun:
             camera_offset_m=self.camera_offset_m,
         )
 
-    def _meta(self, speed_m_s: float) -> dict[str, str | float]:
-        return {
-            "platform": self.platform,
-            "speed_m_s": float(speed_m_s),
-            "stride_hz": float(self.stride_hz) if self.platform == "legged" else 0.0,
-            "terrain": self.terrain,
-        }
+    def _render(
+        self,
+        name: str,
+        model: LeggedRobot | Dolly,
+        *,
+        scene: Scene,
+        box: tuple[FloatArray, FloatArray, str],
+        n_frames: int,
+        path: tuple[str, tuple[str, str]],
+        meta: dict[str, float],
+        extra_fn: ExtraFn | None = None,
+    ) -> Recording:
+        """Check that the run fits in memory and its path stays in ``box``, then render and sense it.
+
+        ``path`` is the path's settings and the advice for a path that starts outside the box and
+        for one that leaves it (see :func:`~halteres.sim.pipeline.check_inside`); ``meta`` the
+        path's entries of the recording's meta.
+        """
+        gyro, camera, mocap = default_sensors(self.gyro, self.camera, self.mocap)
+        check_fits(name, model, n_frames, camera, gyro, mocap, self.supersample)
+        check_inside(model, path_times(camera, n_frames), box, settings=path[0], advice=path[1])
+        return run(
+            name,
+            model,
+            scene=scene,
+            n_frames=n_frames,
+            seed=self.seed,
+            gyro=gyro,
+            camera=camera,
+            mocap=mocap,
+            supersample=self.supersample,
+            meta={
+                "platform": self.platform,
+                **meta,
+                "speed_m_s": float(self.speed),
+                "stride_hz": float(self.stride_hz) if self.platform == "legged" else 0.0,
+                "terrain": self.terrain,
+            },
+            extra_fn=extra_fn,
+        )
 
     def looming(
         self,
@@ -194,7 +228,7 @@ class ArenaRun:
                 "need 0.02 <= end_distance_m < start_distance_m <= 2; "
                 f"got start {start_distance_m!r}, end {end_distance_m!r}"
             )
-        gyro, camera, mocap = default_sensors(self.gyro, self.camera, self.mocap)
+        camera = CameraModel() if self.camera is None else self.camera
         scene, lo, hi, where = arena_box(self.scene, check_positive("square_m", square_m))
         board_x = 0.5 * float(scene.panels[0].hi[0] + scene.panels[0].lo[0]) if scene.panels else 0.6
         h = np.deg2rad(a)
@@ -207,38 +241,34 @@ class ArenaRun:
         if duration_s is None:
             if v <= 0:
                 raise MethodError("speed_m_s is 0 and no duration_s was given: give duration_s")
-            n = frame_count((d0 - d1) / (v * sin_h) - readout, camera.fps)
+            approach_s = (d0 - d1) / (v * sin_h) - readout
+            if approach_s < 1.0 / camera.fps:
+                raise RangeError(
+                    f"start_distance_m = {d0!r} to end_distance_m = {d1!r} at {v:.3f} m/s takes "
+                    f"{approach_s + readout:.3f} s: less than 2 frames at {camera.fps:g} fps"
+                )
+            n = frame_count(approach_s, camera.fps)
         else:
             n = frame_count(duration_s, camera.fps)
         if v * sin_h * ((n - 1) / camera.fps + readout) > d0 - 0.02:
             raise RangeError(f"duration_s = {duration_s!r} at {v:.3f} m/s runs into the wall")
-        check_fits("looming", model, n, camera, gyro, mocap, self.supersample)
-        check_inside(
-            model,
-            path_times(camera, n),
-            (lo, hi, where),
-            settings=f"angle_deg = {a!r}, start_distance_m = {d0!r}, {v:.3f} m/s for {(n - 1) / camera.fps:.2f} s",
-            advice=(
-                "choose an angle nearer -90 or a smaller start_distance_m",
-                "choose an angle nearer -90, a smaller start_distance_m or a shorter duration_s",
-            ),
+        settings = f"angle_deg = {a!r}, start_distance_m = {d0!r}, {v:.3f} m/s for {(n - 1) / camera.fps:.2f} s"
+        advice = (
+            "choose an angle nearer -90 or a smaller start_distance_m",
+            "choose an angle nearer -90, a smaller start_distance_m or a shorter duration_s",
         )
 
         def wall(extra: dict[str, FloatArray]) -> dict[str, FloatArray]:
             return {"wall_distance_m": np.asarray(extra["camera_position_m"][..., 1])}
 
-        meta = self._meta(v)
-        return run(
+        return self._render(
             "looming",
             model,
             scene=scene,
+            box=(lo, hi, where),
             n_frames=n,
-            seed=self.seed,
-            gyro=gyro,
-            camera=camera,
-            mocap=mocap,
-            supersample=self.supersample,
-            meta={"platform": meta.pop("platform"), "angle_deg": a, "start_distance_m": d0, **meta},
+            path=(settings, advice),
+            meta={"angle_deg": a, "start_distance_m": d0},
             extra_fn=wall,
         )
 
@@ -278,31 +308,21 @@ class ArenaRun:
         """
         heading = check_finite_scalar("heading_deg", heading_deg)
         x0, y0 = (float(c) for c in check_vector("start_xy_m", start_xy_m, size=2))
-        gyro, camera, mocap = default_sensors(self.gyro, self.camera, self.mocap)
+        camera = CameraModel() if self.camera is None else self.camera
         scene, lo, hi, where = arena_box(self.scene)
         model = self._model(heading, (x0, y0))
         v = self.speed
         n = frame_count(duration_s, camera.fps)
-        check_fits("translation", model, n, camera, gyro, mocap, self.supersample)
-        check_inside(
-            model,
-            path_times(camera, n),
-            (lo, hi, where),
-            settings=f"start_xy_m = {tuple(start_xy_m)!r}, heading_deg = {heading_deg!r}, speed {v:.3f} m/s",
-            advice=("move start_xy_m", f"shorten duration_s = {duration_s!r}, lower the speed or move start_xy_m"),
-        )
-        meta = self._meta(v)
-        return run(
+        settings = f"start_xy_m = {tuple(start_xy_m)!r}, heading_deg = {heading_deg!r}, speed {v:.3f} m/s"
+        advice = ("move start_xy_m", f"shorten duration_s = {duration_s!r}, lower the speed or move start_xy_m")
+        return self._render(
             "translation",
             model,
             scene=scene,
+            box=(lo, hi, where),
             n_frames=n,
-            seed=self.seed,
-            gyro=gyro,
-            camera=camera,
-            mocap=mocap,
-            supersample=self.supersample,
-            meta={"platform": meta.pop("platform"), "heading_deg": heading, **meta},
+            path=(settings, advice),
+            meta={"heading_deg": heading},
         )
 
 
@@ -327,18 +347,13 @@ def looming(
 ) -> Recording:
     """Approach the checkerboard wall (thesis sections 4.5 and 4.6, Tables 4.1 and 4.2).
 
-    ``ArenaRun(platform=..., ..., seed=...).looming(angle_deg=..., ...)``: the path's parameters
-    as :meth:`ArenaRun.looming`, the platform's, sensors' and renderer's as :class:`ArenaRun`.
+    ``ArenaRun(platform=..., ..., seed=...).looming(angle_deg=..., ...)``: the path's parameters,
+    the Recording and the errors as :meth:`ArenaRun.looming`'s, the platform's, sensors' and
+    renderer's parameters as :class:`ArenaRun`'s.
 
     Convention: ``angle_deg`` is the direction of travel counter-clockwise from the wall (world
     +x); the wall lies ahead for angles in (-180, 0), -90 is head-on. At -130 the wall is nearer
     on the camera's left.
-
-    Returns
-    -------
-    Recording
-        With ``pose`` and ``truth``; ``truth.extra["wall_distance_m"]`` (T, H) is the camera's
-        distance to the board at every row time, in m.
     """
     # in ArenaRun's field order (tests/sim/test_scenarios.py checks it against the keywords)
     setup = ArenaRun(
@@ -373,9 +388,9 @@ def translation(
     """Move across the arena toward a distant, open side (thesis sections 3.3 and 4.4).
 
     ``ArenaRun(platform=..., ..., seed=...).translation(heading_deg=..., ...)``: the path's
-    parameters as :meth:`ArenaRun.translation`, the platform's, sensors' and renderer's as
-    :class:`ArenaRun`. By default the robot heads along +y, away from the checkerboard, toward
-    the laboratory wall 5 m beyond the arena (Figs. 4.9 and 4.10).
+    parameters, the Recording and the errors as :meth:`ArenaRun.translation`'s, the platform's,
+    sensors' and renderer's parameters as :class:`ArenaRun`'s. By default the robot heads along
+    +y, away from the checkerboard, toward the laboratory wall 5 m beyond the arena.
     """
     # in ArenaRun's field order (tests/sim/test_scenarios.py checks it against the keywords)
     setup = ArenaRun(
