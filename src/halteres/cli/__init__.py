@@ -32,6 +32,7 @@ are checked with the validators of ``_options`` so that every command applies th
 from __future__ import annotations
 
 from . import bench, demo, imports, info, processing, simulate  # noqa: F401  (each registers its commands)
+from . import fixed as _fixed_commands  # noqa: F401  (fixed, bench embedded: issue 10)
 from . import report as _report_commands  # noqa: F401  (report, spectrum, batch, reproduce: issue 11)
 from ._app import app
 from ._main import main, run
