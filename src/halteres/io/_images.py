@@ -84,6 +84,13 @@ def _pil_errors() -> tuple[type[BaseException], ...]:
     )
 
 
+def _pil_warnings(bomb: type[Warning]) -> None:
+    """Inside ``catch_warnings``: a decompression-bomb warning is an error; PIL's notes on metadata it
+    skips (a TIFF tag or EXIF block that is damaged, which phones write) are not about the pixels."""
+    warnings.filterwarnings("ignore", category=UserWarning, module=r"PIL\.")
+    warnings.simplefilter("error", bomb)
+
+
 def check_resize(resize: float | None) -> float | None:
     """``resize`` as a float factor in (0, 1], or None (no resize)."""
     if resize is None:
@@ -152,7 +159,7 @@ def _decode(source: Path | io.BytesIO, where: str) -> Frame:
 
     errors = _pil_errors()
     with warnings.catch_warnings():
-        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        _pil_warnings(Image.DecompressionBombWarning)
         try:
             im = Image.open(source)
         except errors as exc:
@@ -191,7 +198,7 @@ def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
     where = f"image {str(path)!r}"
     errors = _pil_errors()
     with warnings.catch_warnings():
-        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        _pil_warnings(Image.DecompressionBombWarning)
         try:
             with Image.open(Path(path)) as im:
                 size = (int(im.size[0]), int(im.size[1]))
