@@ -18,6 +18,7 @@ Convention: vision frames (x right, y down, z forward) are turned into halteres'
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, cast
@@ -70,6 +71,9 @@ def _text(path: Path) -> str:
         raise FormatError(f"{str(path)!r} is not UTF-8 text: {exc}") from None
 
 
+_QUOTED_OR_TAB = re.compile(r"""('(?:[^']|'')*'|"(?:[^"\\]|\\.)*")|\t""")
+
+
 def _untab(text: str) -> str:
     """``text`` with the tabs outside quotes and outside the indentation turned into spaces.
 
@@ -77,40 +81,12 @@ def _untab(text: str) -> str:
     start a token) but which means a space to every reader; a tab inside a quoted string keeps its
     meaning and a tab in the indentation is left for YAML to refuse (its depth is ambiguous).
     """
-    out: list[str] = []
-    quote = ""
-    line_start = True
-    i = 0
-    while i < len(text):
-        ch = text[i]
-        if ch == "\n":
-            line_start = True
-            out.append(ch)
-        elif line_start and not quote and ch in " \t":
-            out.append(ch)  # indentation: untouched
-        else:
-            line_start = False
-            if quote == "'" and ch == "'" and text[i + 1 : i + 2] == "'":  # '' inside '...'
-                out.append("''")
-                i += 2
-                continue
-            if quote == '"' and ch == "\\":
-                out.append(text[i : i + 2])
-                i += 2
-                continue
-            if quote and ch == quote:
-                quote = ""
-            elif not quote and ch in "'\"" and (not out or out[-1] in " \t:[{,-\n"):
-                quote = ch
-            elif not quote and ch == "#":  # a comment: the rest of the line is free text
-                end = text.find("\n", i)
-                end = len(text) if end < 0 else end
-                out.append(text[i:end])
-                i = end
-                continue
-            out.append(" " if ch == "\t" and not quote else ch)
-        i += 1
-    return "".join(out)
+    out = []
+    for line in text.split("\n"):
+        body = line.lstrip(" \t")
+        indent = line[: len(line) - len(body)]
+        out.append(indent + _QUOTED_OR_TAB.sub(lambda m: m.group(1) or " ", body))
+    return "\n".join(out)
 
 
 def _safe_load(text: str, path: Path) -> Any:
