@@ -1,7 +1,7 @@
 /* halteres fixed-point on-board core: gyro integration, per-row derotation (the thesis method,
  * pair reference), the Reichardt EMD and its integration, in integers only.
  *
- * Portable C99: <stdint.h> only, no float, no libm, no heap, no global state. All state lives in
+ * Portable C99: <stdint.h> (and memcpy), no float, no libm, no heap, no global state. All state lives in
  * a caller-owned ht_fx_state. A firmware loop calls ht_fx_gyro() with every gyro sample and
  * ht_fx_row() with every camera row as it arrives; a call that returns 1 has just produced the
  * result of one frame pair in state->result. Q formats, the budget and the memory map:
