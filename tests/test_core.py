@@ -71,3 +71,18 @@ def test_c_kernel_refuses_mismatched_buffers():
         fastpath._core.derot_pairs(*bad, knots, quat, rate_c, angle_c, 0, 0, 0, 2, u, u, None)
     with pytest.raises(ValueError, match="bad method"):
         fastpath._core.derot_pairs(*args, knots, quat, rate_c, angle_c, 7, 0, 0, 2, u, u, None)
+
+
+@needs_core
+def test_c_trajectory_build_matches_integrate_gyro():
+    # The C spline, its antiderivative and the knot orientations against scipy's CubicSpline and
+    # integrate_gyro's scan of Magnus steps, on unevenly spaced samples.
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.8e-3, 1.2e-3, 3000))
+    w = np.column_stack([np.sin(3 * t), 0.5 * np.cos(7 * t), 2 * np.sin(11 * t)])
+    traj = integrate_gyro(t, w)
+    quat, rate_c, angle_c = np.empty((t.size, 4)), np.empty((4, t.size - 1, 3)), np.empty((5, t.size - 1, 3))
+    fastpath._core.traj_build(t, w, quat, rate_c, angle_c)
+    np.testing.assert_allclose(rate_c, traj.rate.c, rtol=1e-12, atol=1e-12 * np.abs(traj.rate.c).max())
+    np.testing.assert_allclose(angle_c, traj.angle.c, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", quat, traj.rotations.as_quat())), 1.0, atol=1e-13)

@@ -169,8 +169,15 @@ def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.b
     A frame the gyro does not cover (after a time offset, the gyro may start a little after the
     first frame) is masked out entirely, with a warning: no flow is made up for it.
     """
-    tol = float(np.median(np.diff(traj.time_s)))  # as Trajectory: one sample beyond the ends
-    t0, t1 = float(traj.time_s[0]) - tol, float(traj.time_s[-1]) + tol
+    return _covered_span(rec, traj.time_s, stacklevel=4)
+
+
+def _covered_span(
+    rec: Recording, gyro_time_s: FloatArray, *, stacklevel: int = 3
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`_covered` for gyro samples at ``gyro_time_s`` (camera clock)."""
+    tol = float(np.median(np.diff(gyro_time_s)))  # as Trajectory: one sample beyond the ends
+    t0, t1 = float(gyro_time_s[0]) - tol, float(gyro_time_s[-1]) + tol
     rt = rec.row_time_s
     covered: NDArray[np.bool_] = np.asarray((rt.min(axis=1) >= t0) & (rt.max(axis=1) <= t1))
     if not covered.any():
@@ -183,7 +190,7 @@ def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.b
             f"{int((~covered).sum())} of {covered.size} frames lie outside the gyro's span "
             f"[{t0:.6f}, {t1:.6f}] s on the camera clock: they are masked (no derotated flow)",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=stacklevel,
         )
     return np.clip(rt, t0 + tol, t1 - tol), covered
 

@@ -18,11 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .calibrate.model import Calibration
-from .derotate import METHODS, Method, _calibrated, _covered, _pair_chunk, warp_rows
+from .derotate import METHODS, Method, _calibrated, _covered, _covered_span, _pair_chunk, warp_rows
 from .errors import ShapeError, check_choice
 from .flow.emd import emd_pairs
 from .flow.integrate import _NORMALIZE, Normalize, integrate
-from .motion import Trajectory, trajectory
+from .motion import Trajectory, remove_bias, trajectory
 from .recording import Recording
 
 __all__ = ["core_info", "derotated_integrated", "has_fused_core"]
@@ -77,6 +77,22 @@ def _trajectory_arrays(traj: Trajectory) -> tuple[FloatArray, FloatArray, FloatA
     return np.ascontiguousarray(traj.time_s, dtype=np.float64), quat, rate_c, angle_c
 
 
+def _c_trajectory(
+    rec: Recording, bias_rad_s: FloatArray | None, time_offset_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`halteres.trajectory` in the C core (the same spline and Magnus steps, see derot.h):
+    knot times on the camera clock, knot quaternions, the rate and angle splines' coefficients."""
+    off = float(time_offset_s)
+    if not np.isfinite(off):
+        raise ShapeError(f"time_offset_s must be finite; got {time_offset_s!r}")
+    t = np.ascontiguousarray(rec.gyro_time_s - off, dtype=np.float64)
+    w = rec.gyro_rad_s if bias_rad_s is None else remove_bias(rec.gyro_rad_s, bias_rad_s)
+    n = t.size
+    quat, rate_c, angle_c = np.empty((n, 4)), np.empty((4, n - 1, 3)), np.empty((5, n - 1, 3))
+    _core.traj_build(t, np.ascontiguousarray(w, dtype=np.float64), quat, rate_c, angle_c)
+    return t, quat, rate_c, angle_c
+
+
 def derotated_integrated(
     rec: Recording,
     *,
@@ -128,11 +144,15 @@ def derotated_integrated(
                 f"got {out_flow.dtype} {out_flow.shape} (C-contiguous: {out_flow.flags.c_contiguous})"
             )
     rec, bias, offset = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
-    traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
-    rt, covered = _covered(rec, traj)
-    if _core is None:  # pragma: no cover - the warned-about fallback
-        return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow)
-    knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
+    if _core is None or rec.gyro_time_s.size < 4:  # the warned-about fallback; or a tiny gyro log
+        traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
+        rt, covered = _covered(rec, traj)
+        if _core is None:  # pragma: no cover
+            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow)
+        knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
+    else:
+        knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
+        rt, covered = _covered_span(rec, knots)
     cam = rec.camera
     u = np.empty(T - 1)
     v = np.empty(T - 1)

@@ -62,6 +62,14 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        size_t p0, size_t p1, int method, int normalize,
                        double *u_int, double *v_int, float *field);
 
+/* A trajectory from n >= 4 gyro samples (times x (n,), body rates w (n, 3), rad/s): the rates'
+ * cubic spline with not-a-knot ends (scipy's CubicSpline; its tridiagonal system by elimination
+ * without pivoting, which its diagonal dominance inside allows), its antiderivative, and the
+ * orientation at every knot by one Magnus step per interval from R(x[0]) = I (as
+ * halteres.motion.integrate_gyro). Outputs: quat (n, 4), rate_c (4, n - 1, 3), angle_c (5, n - 1, 3).
+ * Returns 0, -1 if memory ran out, -2 for n < 4. */
+int ht_traj_build(size_t n, const double *x, const double *w, double *quat, double *rate_c, double *angle_c);
+
 /* Orientation matrices R(t) (row-major 3 x 3, camera axes to world) at times t (m,): the
  * trajectory query the kernel uses, exposed for tests. */
 void ht_traj_matrices(const ht_trajectory *traj, const double *t, size_t m, double *R);

@@ -214,10 +214,42 @@ done:
     return ret;
 }
 
+/* traj_build(x, w, quat, rate_c, angle_c): a trajectory from gyro samples (see derot.h). */
+static PyObject *py_traj_build(PyObject *self, PyObject *args) {
+    PyObject *ox, *ow, *oq, *orc, *oac;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOO", &ox, &ow, &oq, &orc, &oac)) return NULL;
+    bufset s = {.n = 0};
+    PyObject *ret = NULL;
+    Py_buffer *bx = take(&s, ox, "x", "d", 1, 0);
+    if (!bx) goto done;
+    Py_ssize_t n = bx->shape[0];
+    if (n < 4) { PyErr_Format(PyExc_ValueError, "traj_build needs at least 4 samples; got %zd", n); goto done; }
+    Py_buffer *bw = take(&s, ow, "w", "d", 2, 0);
+    if (!bw || !shape_is(bw, "w", n, 3, 0, 0)) goto done;
+    Py_buffer *bq = take(&s, oq, "quat", "d", 2, 1);
+    if (!bq || !shape_is(bq, "quat", n, 4, 0, 0)) goto done;
+    Py_buffer *br = take(&s, orc, "rate_c", "d", 3, 1);
+    if (!br || !shape_is(br, "rate_c", 4, n - 1, 3, 0)) goto done;
+    Py_buffer *ba = take(&s, oac, "angle_c", "d", 3, 1);
+    if (!ba || !shape_is(ba, "angle_c", 5, n - 1, 3, 0)) goto done;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = ht_traj_build((size_t)n, bx->buf, bw->buf, bq->buf, br->buf, ba->buf);
+    Py_END_ALLOW_THREADS
+    if (rc == -1) { PyErr_NoMemory(); goto done; }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    release_all(&s);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"emd_pairs", py_emd_pairs, METH_VARARGS, "EMD field of frame pairs (see emd.h)."},
     {"emd_integrate", py_emd_integrate, METH_VARARGS, "Fused EMD and integration (see emd.h)."},
     {"derot_pairs", py_derot_pairs, METH_VARARGS, "Fused derotation, masked EMD and integration (see derot.h)."},
+    {"traj_build", py_traj_build, METH_VARARGS, "Trajectory from gyro samples (see derot.h)."},
     {"traj_matrices", py_traj_matrices, METH_VARARGS, "Orientation matrices of a trajectory (see derot.h)."},
     {NULL, NULL, 0, NULL},
 };
