@@ -19,6 +19,8 @@ Tolerances
 
 from __future__ import annotations
 
+import tracemalloc
+
 import numpy as np
 import pytest
 
@@ -127,8 +129,14 @@ def test_runs_too_long_for_memory_are_refused_before_rendering(make):
     kwargs = {"duration_s": 1e7}
     if make is ht.sim.looming:
         kwargs["speed_m_s"] = 0.0  # standing still: the wall is never reached
-    with pytest.raises(ResourceError, match=r"GiB of memory.*shorten"):
-        make(**kwargs)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ResourceError, match=r"GiB of memory.*shorten"):
+            make(**kwargs)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * 2**20  # 10 MiB: the scene and the models, nothing per frame or per sample
 
 
 def test_arena_run_is_what_the_functions_build():

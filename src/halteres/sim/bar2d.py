@@ -49,8 +49,8 @@ def _render_bar(
 
 
 def _bar2d_bytes(n_frames: int, camera: Camera, supersample: int, n_gyro: float) -> float:
-    """An estimate of the memory :func:`bar2d` needs, in bytes (1.6 to 1.7 times the peaks
-    tracemalloc measured at the defaults and at 16 rays per pixel).
+    """An estimate of the memory :func:`bar2d` needs, in bytes (1.6 to 1.8 times the peaks
+    tracemalloc measured from 1 to 32 rays per pixel: the pipeline's margin).
 
     Kept at once: the run's and the twin's frames (float32) and, while the noise is added, two
     more frame-sized arrays; row times and yaw (float64, three (T, H) arrays). Per frame: the rays
