@@ -4,7 +4,7 @@ moment it finishes (atomically), so that an interrupted batch resumes where it s
 An :class:`Item` is a key and a call. :func:`run_batch` skips the items whose result file
 ``OUT/<key>.json`` already exists, runs the rest on a local cluster (``workers`` processes) or on an
 existing one (``scheduler`` address), or in this process (``workers=0``, no Dask needed), and writes
-``{"key", "result", "seconds", "worker"}`` per item from the client as each completes. A worker
+``{"key", "result", "seconds", "cpu_seconds", "worker"}`` per item from the client as each completes. A worker
 that dies takes its task with it and the scheduler runs it again elsewhere (Dask's
 ``allowed-failures``); an item whose own code raises is recorded in ``failed`` (and in
 ``OUT/<key>.error.json``) and run again on the next call.
@@ -82,10 +82,15 @@ def _write_json(path: Path, obj: Any) -> None:
 
 
 def _timed_call(func: Callable[..., Any], args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """Run on the worker: the value, its run time and the worker's pid."""
-    t0 = time.perf_counter()
+    """Run on the worker: the value, its wall and CPU time (s) and the worker's pid."""
+    t0, c0 = time.perf_counter(), time.process_time()
     value = func(*args, **dict(kwargs))
-    return {"result": value, "seconds": time.perf_counter() - t0, "worker": os.getpid()}
+    return {
+        "result": value,
+        "seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.process_time() - c0,
+        "worker": os.getpid(),
+    }
 
 
 def _record(out: Path, key: str, done: dict[str, Any]) -> Any:
@@ -186,7 +191,13 @@ def _run_dask(
     if scheduler is None:
         if workers < 1:
             raise ShapeError(f"workers must be at least 1 for a local cluster; got {workers!r}")
-        cluster = dist.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = dist.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            worker_dashboard_address=None,
+        )
         client = dist.Client(cluster)
     else:
         client = dist.Client(scheduler)

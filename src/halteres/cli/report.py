@@ -9,7 +9,8 @@ from typing import Annotated
 
 import typer
 
-from . import batch as _batch_command  # noqa: F401  (registers halteres batch: this module is the one cli/__init__ imports)
+from . import batch as _batch_command  # noqa: F401  (registers halteres batch; cli/__init__ imports this module)
+from . import reproduce as _reproduce_command  # noqa: F401  (registers halteres reproduce)
 from ._app import app
 from ._common import handled, progress, say, warn
 from ._options import output_file, output_folder, positive

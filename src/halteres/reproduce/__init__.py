@@ -1,0 +1,91 @@
+"""The thesis's experiments reproduced in simulation, one module per chapter, each number beside the
+thesis's: ``halteres reproduce NAME -o DIR`` and ``halteres reproduce all -o DIR``.
+
+Every simulated run is a :class:`halteres.batch.Item`, run on Dask (or here, ``workers=0``) and
+kept in ``DIR/_items/`` as it finishes, so an interrupted reproduction resumes where it stopped.
+Each experiment writes ``DIR/<name>/`` (CSV, Markdown, PNG, ``index.html``, ``summary.json``);
+``all`` also writes ``DIR/index.html``.
+
+Experiments: ``table3.1`` (:mod:`.chapter3`), ``table4.1`` and ``table4.2`` (:mod:`.chapter4`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ..batch import Item, Progress, run_batch
+from ..errors import HalteresError, check_choice
+from . import chapter3, chapter4
+from ._output import Experiment, write_experiment, write_index
+
+__all__ = ["EXPERIMENTS", "Experiment", "reproduce"]
+
+EXPERIMENTS: tuple[str, ...] = ("table3.1", "table4.1", "table4.2")
+
+
+def _plan(name: str, seeds: int) -> tuple[list[Item], Callable[[dict[str, object]], Experiment]]:
+    if name == "table3.1":
+        return chapter3.items(), chapter3.table
+    return chapter4.items(name, seeds=seeds), lambda res: chapter4.table(name, res, seeds=seeds)
+
+
+def reproduce(
+    name: str,
+    out_dir: str | os.PathLike[str],
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    seeds: int = 10,
+    progress: Progress | None = None,
+) -> list[Path]:
+    """Run one experiment (or ``"all"``) and write its pages; returns the pages written.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`EXPERIMENTS`, or ``"all"`` (then ``out_dir/index.html`` too).
+    out_dir : path
+    workers, scheduler : keyword-only
+        As :func:`halteres.batch.run_batch` (0 workers: in this process).
+    seeds : int, keyword-only
+        Seeds per approach angle for Tables 4.1 and 4.2 (seed 0 is the thesis's one run; the
+        rest give the spread of our own numbers), 1 to 100.
+    """
+    check_choice("name", name, (*EXPERIMENTS, "all"))
+    if not (isinstance(seeds, int) and 1 <= seeds <= 100):
+        raise HalteresError(f"seeds must be an integer in 1..100; got {seeds!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = EXPERIMENTS if name == "all" else (name,)
+    t0 = time.perf_counter()
+    plans = {n: _plan(n, seeds) for n in names}
+    # seed-major across experiments too (each item's last argument is its seed)
+    todo = sorted((it for n in names for it in plans[n][0]), key=lambda it: int(it.args[-1]))
+    res = run_batch(todo, out / "_items", workers=workers, scheduler=scheduler, progress=progress)
+    if res.failed:
+        first = next(iter(res.failed.items()))
+        raise HalteresError(f"{len(res.failed)} of {len(todo)} runs failed (kept in {out / '_items'}); first: {first}")
+    wall = time.perf_counter() - t0
+    pages, exps = [], []
+    for n in names:
+        items, build = plans[n]
+        exp = build(res.results)
+        exp.seconds = sum(_item_seconds(out / "_items", it.key, "seconds") for it in items)
+        exp.cpu_seconds = sum(_item_seconds(out / "_items", it.key, "cpu_seconds") for it in items)
+        exps.append(exp)
+        pages.append(write_experiment(exp, out))
+    if name == "all":
+        pages.append(write_index(exps, out, seconds=wall))
+    return pages
+
+
+def _item_seconds(d: Path, key: str, field: str) -> float:
+    import json
+
+    try:
+        return float(json.loads((d / f"{key}.json").read_text(encoding="utf-8")).get(field, 0.0))
+    except (OSError, ValueError):
+        return 0.0
