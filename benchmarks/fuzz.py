@@ -158,9 +158,9 @@ def _save(t: Target, seed: int, index: int, crashers: Path, kind: str) -> str:
     if kind != "escape" and _SAVED[t.name, kind] > _MAX_SAVED:
         return "(not saved)"
     rel, data = make_input(t, seed, index)
-    name = rel.replace("/", "_") if rel else t.path.name
-    ext = "".join(Path(name).suffixes) or ".bin"
-    out = crashers / f"{t.name}-{kind}-{index}{ext}"
+    # a folder's mutated file keeps its place in the name: READER-KIND-INDEX--DIR__FILE
+    name = f"{t.name}-{kind}-{index}--{rel.replace('/', '__')}" if rel else f"{t.name}-{kind}-{index}{t.path.suffix}"
+    out = crashers / name
     crashers.mkdir(parents=True, exist_ok=True)
     out.write_bytes(data)
     return str(out.relative_to(ROOT)) if out.is_relative_to(ROOT) else str(out)
