@@ -169,27 +169,29 @@ def run_bench(*, repeats: int = 7, duration_s: float = 4.0, seed: int = 0) -> li
 
 
 _PROBE = """
-import json, resource, sys
-import numpy as np
+import json, sys
 import halteres as ht
 from halteres.bench import synthetic_recording
 T, H, W, what = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 rec = synthetic_recording(T, H, W)
-def rss_mb():
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-before = rss_mb()
+def status_mb(key):
+    with open("/proc/self/status") as f:
+        return next(int(x.split()[1]) for x in f if x.startswith(key)) / 1024
+before = status_mb("VmRSS:")
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # reset the peak (VmHWM): building the recording does not count
 if what == "fused":
     ht.derotated_integrated(rec, method="exact")
 else:
     ht.integrate(ht.derotated_flow(rec, method="exact"))
-print(json.dumps({"before_mb": before, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+print(json.dumps({"before_mb": before, "peak_mb": status_mb("VmHWM:")}))
 """
 
 
 def peak_memory(n_frames: int, height: int, width: int, what: str = "fused") -> tuple[float, float]:
-    """(RSS after ``import halteres`` and building the frames, peak RSS) in MB of a fresh process
-    running ``derotated_integrated`` (``what="fused"``) or the numpy reference (``"numpy"``)."""
+    """(RSS after ``import halteres`` and building the frames, peak RSS while running) in MB of a
+    fresh Linux process running ``derotated_integrated`` (``what="fused"``) or the numpy
+    reference (``"numpy"``); the peak is reset after the frames are built."""
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     args = [sys.executable, "-c", _PROBE, str(n_frames), str(height), str(width), what]
     res = subprocess.run(args, capture_output=True, text=True, check=True, env=env, timeout=1800)
@@ -229,7 +231,7 @@ def speed_tables(*, repeats: int = 5, quick: bool = False, seed: int = 0) -> lis
         )
     )
     mem_rows = []
-    note = "RSS in a fresh process: 'before' after import halteres and building the frames; 'peak' = ru_maxrss."
+    note = "RSS of a fresh process: 'before' after import halteres and building the frames; 'peak' = VmHWM of the run."
     if quick:
         note += "\nmemory probes skipped: --quick"
     else:
