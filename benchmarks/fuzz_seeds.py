@@ -20,7 +20,8 @@ class Target:
     read: Callable[[Path], object]
 
 
-def seeds(base: Path) -> dict[str, Target]:
+def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
+    """The seeds of the readers named in ``only`` (all of them when None), written under ``base``."""
     from tests.conftest import small_recording
     from tests.io import test_rosbag
     from tests.io.test_betaflight import decode_csv
@@ -41,6 +42,9 @@ def seeds(base: Path) -> dict[str, Target]:
 
     out: dict[str, Target] = {}
 
+    def want(*names: str) -> bool:
+        return only is None or bool(set(names) & only)
+
     def file(name: str, path: Path, read: Callable[[Path], object]) -> None:
         out[name] = Target(name, path, [""], read)
 
@@ -48,61 +52,72 @@ def seeds(base: Path) -> dict[str, Target]:
         files = sorted(str(p.relative_to(path)) for p in path.rglob("*") if p.is_file())
         out[name] = Target(name, path, files, read)
 
-    (base / "board.bin").write_bytes(encode_board(ht.sim.bar2d(duration_s=0.12)))
-    file("board", base / "board.bin", lambda p: read_board(p.read_bytes(), incomplete="fill"))
-    t = np.arange(40) * 0.001
-    (base / "t.csv").write_text("t,wx,wy,wz\n" + "".join(f"{a:.3f},{np.sin(a):.5f},0.1,-0.2\n" for a in t))
-    file("table", base / "t.csv", lambda p: read_table(p.read_bytes(), "t,wx,wy,wz"))
     tg = np.arange(0.0, 0.25, 0.0025)
     wg = np.column_stack([np.sin(3 * tg), np.cos(tg), tg])
-    write_gcsv(base / "g.gcsv", tg, wg, readout_ms=10.0)
-    file("gcsv", base / "g.gcsv", read_gcsv)
-    ht.save(small_recording(T=3, H=6, W=8), base / "r.h5")
-    file("hdf5", base / "r.h5", ht.load)
-    ts = np.rint(tg * 1e6).astype(np.uint64)
-    write_ulog(base / "u.ulg", {"sensor_combined": [("uint64_t", "timestamp", ts), ("float", "gyro_rad", wg)]})
-    file("ulog", base / "u.ulg", read_ulog)
-    export(base / "rs.csv", n=60)
-    file("realsense", base / "rs.csv", read_realsense_imu)
-    decode_csv(base / "bf.csv", n=60)
-    file("betaflight", base / "bf.csv", read_betaflight)
-    make_folder(base / "frames", T=3, H=12, W=16)
-    folder(
-        "frames",
-        base / "frames",
-        partial(_read_frames, columns="t,wx,wy,wz"),
-    )
-    sim = simulated()
-    sim = sim.replace(frames=sim.frames[:3], row_time_s=sim.row_time_s[:3], truth=None, mask=None)
-    write_euroc(base / "euroc", sim)
-    folder("euroc", base / "euroc", lambda p: ht.io.read_euroc(p))
-    write_dso(base / "tumvi", sim)
-    folder("tumvi", base / "tumvi", lambda p: ht.io.read_tumvi(p))
+    if want("board"):
+        (base / "board.bin").write_bytes(encode_board(ht.sim.bar2d(duration_s=0.12)))
+        file("board", base / "board.bin", lambda p: read_board(p.read_bytes(), incomplete="fill"))
+    if want("table"):
+        t = np.arange(40) * 0.001
+        (base / "t.csv").write_text("t,wx,wy,wz\n" + "".join(f"{a:.3f},{np.sin(a):.5f},0.1,-0.2\n" for a in t))
+        file("table", base / "t.csv", lambda p: read_table(p.read_bytes(), "t,wx,wy,wz"))
+    if want("gcsv"):
+        write_gcsv(base / "g.gcsv", tg, wg, readout_ms=10.0)
+        file("gcsv", base / "g.gcsv", read_gcsv)
+    if want("hdf5"):
+        ht.save(small_recording(T=3, H=6, W=8), base / "r.h5")
+        file("hdf5", base / "r.h5", ht.load)
+    if want("ulog"):
+        ts = np.rint(tg * 1e6).astype(np.uint64)
+        write_ulog(base / "u.ulg", {"sensor_combined": [("uint64_t", "timestamp", ts), ("float", "gyro_rad", wg)]})
+        file("ulog", base / "u.ulg", read_ulog)
+    if want("realsense"):
+        export(base / "rs.csv", n=60)
+        file("realsense", base / "rs.csv", read_realsense_imu)
+    if want("betaflight"):
+        decode_csv(base / "bf.csv", n=60)
+        file("betaflight", base / "bf.csv", read_betaflight)
+    if want("frames"):
+        make_folder(base / "frames", T=3, H=12, W=16)
+        folder("frames", base / "frames", partial(_read_frames, columns="t,wx,wy,wz"))
+    if want("euroc", "tumvi"):
+        sim = simulated()
+        sim = sim.replace(frames=sim.frames[:3], row_time_s=sim.row_time_s[:3], truth=None, mask=None)
+        if want("euroc"):
+            write_euroc(base / "euroc", sim)
+            folder("euroc", base / "euroc", lambda p: ht.io.read_euroc(p))
+        if want("tumvi"):
+            write_dso(base / "tumvi", sim)
+            folder("tumvi", base / "tumvi", lambda p: ht.io.read_tumvi(p))
     rgb = test_rosbag.frames(T=3, H=8, W=10)
     imu_t = np.arange(9.99, 10.1, 0.005)
-    test_rosbag.write_bag(base / "b.bag", ros1=True, rgb=rgb, imu_t=imu_t)
-    file("ros1", base / "b.bag", test_rosbag_read)
-    test_rosbag.write_bag(base / "ros2", ros1=False, rgb=rgb, imu_t=imu_t)
-    folder("ros2-sqlite", base / "ros2", test_rosbag_read)
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    if want("ros1"):
+        test_rosbag.write_bag(base / "b.bag", ros1=True, rgb=rgb, imu_t=imu_t)
+        file("ros1", base / "b.bag", _rosbag_read)
+    if want("ros2-sqlite"):
+        test_rosbag.write_bag(base / "ros2", ros1=False, rgb=rgb, imu_t=imu_t)
+        folder("ros2-sqlite", base / "ros2", _rosbag_read)
+    if want("ros2-mcap"):
+        from rosbags.rosbag2 import StoragePlugin, Writer
 
-    real = test_rosbag.Writer2
-    test_rosbag.Writer2 = partial(Writer, storage_plugin=StoragePlugin.MCAP)  # type: ignore[misc]
-    try:
-        test_rosbag.write_bag(base / "mcap", ros1=False, rgb=rgb, imu_t=imu_t)
-    finally:
-        test_rosbag.Writer2 = real  # type: ignore[misc]
-    folder("ros2-mcap", base / "mcap", test_rosbag_read)
-    vid = np.random.default_rng(0).integers(0, 256, size=(4, 16, 24), dtype=np.uint8)
-    (base / "video").mkdir()
-    write_video(base / "video" / "v.mkv", vid)
-    write_gcsv(base / "video" / "v.gcsv", np.arange(-0.1, 0.3, 0.002), np.zeros((200, 3)))
-    out["video"] = Target(
-        "video",
-        base / "video",
-        ["v.mkv"],
-        lambda p: open_telemetry(p / "v.mkv", gyro=p / "v.gcsv", fov_deg=(60.0, 40.0)).load(),
-    )
+        real = test_rosbag.Writer2
+        test_rosbag.Writer2 = partial(Writer, storage_plugin=StoragePlugin.MCAP)  # type: ignore[misc]
+        try:
+            test_rosbag.write_bag(base / "mcap", ros1=False, rgb=rgb, imu_t=imu_t)
+        finally:
+            test_rosbag.Writer2 = real  # type: ignore[misc]
+        folder("ros2-mcap", base / "mcap", _rosbag_read)
+    if want("video"):
+        vid = np.random.default_rng(0).integers(0, 256, size=(4, 16, 24), dtype=np.uint8)
+        (base / "video").mkdir()
+        write_video(base / "video" / "v.mkv", vid)
+        write_gcsv(base / "video" / "v.gcsv", np.arange(-0.1, 0.3, 0.002), np.zeros((200, 3)))
+        out["video"] = Target(
+            "video",
+            base / "video",
+            ["v.mkv"],
+            lambda p: open_telemetry(p / "v.mkv", gyro=p / "v.gcsv", fov_deg=(60.0, 40.0)).load(),
+        )
     return out
 
 
@@ -115,7 +130,7 @@ def _read_frames(p: Path, *, columns: str) -> object:
     )  # fmt: skip
 
 
-def test_rosbag_read(p: Path) -> object:
+def _rosbag_read(p: Path) -> object:
     from halteres.io import read_rosbag
 
     return read_rosbag(p, fov_deg=(60.0, 40.0))
