@@ -139,10 +139,10 @@ def comparison_table(summaries: Sequence[dict[str, Any]]) -> str:
         f"{'correct':>7} {'late':>5} {'false':>6} {'miss':>5} {'ms/frame':>8}"
     )
     lines = [head, "-" * len(head)]
-    for s in summaries:
-        lines.append(
-            f"{s['platform']:8} {s['derotation']:10} {s['trials']:6d} {100 * s['success_rate']:7.0f}% "
-            f"{s['mean_distance_m']:7.2f} {100 * s['median_min_clearance_m']:8.1f} {s['correct']:7d} "
-            f"{s['late']:5d} {s['false']:6d} {s['miss']:5d} {s['cpu_ms_per_frame']:8.1f}"
-        )
+    lines += [
+        f"{s['platform']:8} {s['derotation']:10} {s['trials']:6d} {100 * s['success_rate']:7.0f}% "
+        f"{s['mean_distance_m']:7.2f} {100 * s['median_min_clearance_m']:8.1f} {s['correct']:7d} "
+        f"{s['late']:5d} {s['false']:6d} {s['miss']:5d} {s['cpu_ms_per_frame']:8.1f}"
+        for s in summaries
+    ]
     return "\n".join(lines)

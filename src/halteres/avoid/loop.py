@@ -166,7 +166,7 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
     ----------
     spec : TrialSpec
     arena : Arena, optional, keyword-only
-        ``make_arena(spec.arena_seed)`` unless given (it must be that arena).
+        Run in this arena instead of ``make_arena(spec.arena_seed)`` (for tests and custom rooms).
     """
     if not isinstance(spec, TrialSpec):
         raise TypeError(f"spec must be a TrialSpec; got {type(spec).__name__}")
@@ -189,7 +189,7 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
     half_fov = cam.width * cam.ifov_x_rad / 2
     ctrl = Controller(spec.gains, half_fov_rad=half_fov, max_turn_rad_s=robot.max_turn_rad_s)
     n_frames = int(np.floor(spec.duration_s * fps + 1e-9))
-    rows = np.arange(cam.height) * sensor.row_period_s
+    rows: FloatArray = np.arange(cam.height, dtype=np.float64) * float(sensor.row_period_s)
     prev: tuple[NDArray[np.float32], FloatArray] | None = None
     turn = 0.0
     detections: list[Detection] = []
@@ -210,7 +210,7 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
             collided = True
             t_end = float(ts[int(np.argmax(clear <= 0))])
             break
-        row_t = t0 + rows
+        row_t: FloatArray = rows + t0
         pos, R, _w = robot.pose(row_t)
         scene = visible_scene(arena, pos, R, half_fov_rad=half_fov)
         frame = sensor.expose(render(scene, cam, pos[None], R[None], supersample=spec.supersample), rng_cam)[0]

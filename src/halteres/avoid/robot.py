@@ -19,6 +19,7 @@ until the next, limited to ``max_turn_rad_s``; within a hold the path is an exac
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -86,7 +87,8 @@ class SteeredRobot:
         self.height_m = float(height_m)
         self.camera_offset_m = np.asarray(camera_offset_m, dtype=float)
         self.max_turn_rad_s = float(max_turn_rad_s)
-        self._segs: list[_Segment] = [_Segment(0.0, *map(float, start_xy_m), float(start_heading_rad), 0.0)]
+        x0, y0 = (float(v) for v in start_xy_m)
+        self._segs: list[_Segment] = [_Segment(0.0, x0, y0, float(start_heading_rad), 0.0)]
         self._starts = np.zeros(1)
         self._rates = np.zeros(1)
         self._t_end = 0.0
@@ -230,11 +232,12 @@ class StreamingGyro:
         ratio = model.internal_rate_hz / model.rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise ShapeError(
-                f"internal_rate_hz = {model.internal_rate_hz!r} must be an integer multiple of rate_hz = {model.rate_hz!r}"
+                f"internal_rate_hz = {model.internal_rate_hz!r} must be an integer multiple of "
+                f"rate_hz = {model.rate_hz!r}"
             )
         self.model = model
         self.rng = rng
-        self._m = int(round(ratio))
+        self._m = round(ratio)
         self._sos = (
             None
             if model.lowpass_hz is None
@@ -249,17 +252,17 @@ class StreamingGyro:
         """The stamp of the next sample."""
         return self.start_s + self._n / self.model.rate_hz
 
-    def sample_until(self, t_s: float, rate_fn: object) -> tuple[FloatArray, FloatArray]:
+    def sample_until(self, t_s: float, rate_fn: Callable[[FloatArray], FloatArray]) -> tuple[FloatArray, FloatArray]:
         """Every sample stamped before ``t_s``: stamps (n,) and measured rates (n, 3)."""
         g = self.model
         n_new = int(np.ceil((t_s - self.start_s) * g.rate_hz - 1e-9)) - self._n
         if n_new <= 0:
             return np.zeros(0), np.zeros((0, 3))
-        stamps = self.start_s + (self._n + np.arange(n_new)) / g.rate_hz
+        stamps: FloatArray = self.start_s + (self._n + np.arange(n_new)) / g.rate_hz
         fs = g.internal_rate_hz
         # internal samples ending on each output stamp: m per output sample
         grid = stamps[0] - (self._m - 1) / fs + np.arange(n_new * self._m) / fs
-        x = np.asarray(rate_fn(grid), dtype=float)  # type: ignore[operator]
+        x: FloatArray = np.asarray(rate_fn(grid), dtype=np.float64)
         if g.noise_density_rad_s > 0:
             x = x + g.noise_density_rad_s * np.sqrt(fs / 2.0) * self.rng.standard_normal(x.shape)
         if self._sos is not None:

@@ -31,6 +31,7 @@ are checked with the validators of ``_options`` so that every command applies th
 
 from __future__ import annotations
 
+from . import avoid as _avoid_commands  # noqa: F401  (avoid, bench avoid: issue 12)
 from . import bench, demo, imports, info, processing, simulate  # noqa: F401  (each registers its commands)
 from . import fixed as _fixed_commands  # noqa: F401  (fixed, bench embedded: issue 10)
 from . import report as _report_commands  # noqa: F401  (report, spectrum, batch, reproduce: issue 11)
