@@ -173,7 +173,7 @@ def _gaps(t: FloatArray) -> str:
 def describe(log: FlowSensorLog) -> list[tuple[str, str]]:
     """What ``halteres info`` shows of a flow-sensor log beyond its gyro: (field, text) rows.
 
-    Rows: ``source``; ``flow`` (samples, rate, topic); ``flow gaps`` with 3 or more samples
+    Rows: ``source``; ``flow`` (samples, rate, topic); ``flow gaps`` with 2 or more samples
     (intervals over 1.5 times the median). The gyro's rows are the same as a recording's.
     """
     if not isinstance(log, FlowSensorLog):
@@ -183,8 +183,7 @@ def describe(log: FlowSensorLog) -> list[tuple[str, str]]:
     topic = log.meta.get("flow_topic", "none")
     if ft.size > 1:
         rows.append(("flow", f"{ft.size} samples, {(ft.size - 1) / (ft[-1] - ft[0]):.1f} Hz ({topic})"))
+        rows.append(("flow gaps", _gaps(ft)))
     else:
         rows.append(("flow", f"{ft.size} samples ({topic})"))
-    if ft.size > 2:
-        rows.append(("flow gaps", _gaps(ft)))
     return rows
