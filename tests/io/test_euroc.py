@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 import halteres as ht
 from halteres.camera import VISION_TO_CAM, Intrinsics
-from halteres.errors import FormatError, NonFiniteError, ShapeError, TimestampError
-from halteres.io.euroc import read_euroc
+from halteres.errors import FormatError, HalteresError, NonFiniteError, ShapeError, TimestampError
+from halteres.io.euroc import open_euroc, read_euroc
 
 # EuRoC's published cam0 extrinsics (V1_01_easy sensor.yaml), IMU = body
 T_BS_CAM = [
@@ -231,3 +234,30 @@ def test_explicit_signature_and_resize_checks(tmp_path, sim):
     stored = np.clip(sim.frames, 0, 255).astype(np.uint8).astype(float)
     want = stored.reshape(sim.n_frames, 15, 2, 76, 2).mean(axis=(2, 4))
     np.testing.assert_allclose(small.frames, want, atol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def euroc_root(tmp_path_factory, sim) -> Path:
+    return write_euroc(tmp_path_factory.mktemp("fuzz"), sim)
+
+
+YAML_BYTES = list(b"0123456789.,-+eE :[]{}#\t\n'\"!&*|>%@`\xff\xc3")
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.sampled_from(["cam0/sensor.yaml", "imu0/sensor.yaml", "cam0/data.csv"]),
+    st.lists(st.tuples(st.integers(0, 10**6), st.sampled_from(YAML_BYTES)), min_size=1, max_size=6),
+)
+def test_mutated_calibration_files_give_only_our_errors(euroc_root, name, edits):
+    path = euroc_root / "mav0" / name
+    good = path.read_bytes()
+    b = bytearray(good)
+    for pos, val in edits:
+        b[pos % len(b)] = val
+    path.write_bytes(bytes(b))
+    try:
+        with contextlib.suppress(HalteresError):  # a TypeError, OverflowError or YAML error fails the test
+            open_euroc(euroc_root)
+    finally:
+        path.write_bytes(good)

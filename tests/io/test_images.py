@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import struct
 import zlib
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from halteres.camera import Intrinsics
-from halteres.errors import FormatError, ShapeError
+from halteres.errors import FormatError, HalteresError, ShapeError
 from halteres.io._images import (
     MAX_PIXELS,
     FramePipeline,
@@ -126,3 +129,33 @@ def test_readout_and_resize_checks():
         check_readout("0.01", t)  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="resize must be a number"):
         FramePipeline((60, 40), resize=True)  # type: ignore[arg-type]
+
+
+def _seeds() -> list[bytes]:
+    rgb = np.random.default_rng(0).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    out = []
+    for fmt, im in (("PNG", Image.fromarray(rgb)), ("JPEG", Image.fromarray(rgb)), ("TIFF", Image.fromarray(rgb))):
+        buf = io.BytesIO()
+        im.save(buf, format=fmt)
+        out.append(buf.getvalue())
+    out.append(_png(Image.fromarray(rgb[:, :, 0].astype(np.uint16) * 257)))
+    return out
+
+
+SEEDS = _seeds()
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    st.sampled_from(range(len(SEEDS))),
+    st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=8),
+    st.one_of(st.none(), st.integers(0, 10**6)),
+)
+def test_mutated_images_give_only_our_errors(which, edits, cut):
+    b = bytearray(SEEDS[which])
+    for pos, val in edits:
+        b[pos % len(b)] = val
+    data = bytes(b if cut is None else b[: cut % (len(b) + 1)])
+    with contextlib.suppress(HalteresError):  # anything else (PIL's ValueError, struct.error, ...) fails
+        g = decode_bytes(data, "mutant")
+        assert g.dtype == np.float32 and g.ndim == 2
