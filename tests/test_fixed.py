@@ -3,6 +3,7 @@ conventions, and its accuracy against the float pipeline."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -12,7 +13,7 @@ import pytest
 
 import halteres as ht
 from halteres import fixed as fx
-from halteres.errors import FormatError, MethodError, ShapeError
+from halteres.errors import FormatError, MethodError, RangeError, ShapeError
 
 VECTORS = Path(__file__).resolve().parents[1] / "embedded" / "vectors"
 NAMES = sorted(p.stem for p in VECTORS.glob("*.json"))
@@ -165,6 +166,14 @@ def test_config_refuses_uneven_rows_and_bad_types():
         fx.fixed_config(uneven)
     with pytest.raises(TypeError, match="Camera"):
         fx.fixed_config("board")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("backend", ["python", pytest.param("c", marks=needs_c)])
+def test_out_of_range_config_is_refused(backend):
+    stream, cfg, _meta = _vector("bar2d")
+    bad = dataclasses.replace(cfg, ratio_yx_q16=0)
+    with pytest.raises(RangeError, match="ratio_yx_q16"):
+        fx.run_stream(bad, stream, backend=backend)
 
 
 def test_run_stream_refuses_unknown_backend():

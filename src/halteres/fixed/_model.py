@@ -13,9 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import RangeError
 from ._config import FixedConfig
 
-__all__ = ["RESULT_FIELDS", "FixedModel", "isqrt64", "sincos_q16"]
+__all__ = ["RESULT_FIELDS", "FixedModel", "check_config", "isqrt64", "sincos_q16"]
 
 RESULT_FIELDS = (
     "frame", "u_sum", "v_sum", "u_left", "u_right", "v_left", "v_right",
@@ -70,6 +71,23 @@ def isqrt64(x: int) -> int:
     return math.isqrt(x)
 
 
+def check_config(c: FixedConfig) -> None:
+    """``cfg_ok`` of the C: the ranges its overflow bounds assume; raises :class:`RangeError`."""
+    big, b20 = 1 << 24, 1 << 20
+    limits = {
+        "bias_q4[0]": (c.bias_q4[0], -b20, b20), "bias_q4[1]": (c.bias_q4[1], -b20, b20),
+        "bias_q4[2]": (c.bias_q4[2], -b20, b20), "yaw_k": (c.yaw_k, -big, big), "pitch_k": (c.pitch_k, -big, big),
+        "roll_k": (c.roll_k, -big, big), "ratio_yx_q16": (c.ratio_yx_q16, 1, 4 * 65536),
+        "ratio_xy_q16": (c.ratio_xy_q16, 1, 4 * 65536), "cx_q16": (c.cx_q16, -big, big),
+        "cy_q16": (c.cy_q16, -big, big), "row0_q16": (c.row0_q16, -big, big),
+        "pitch_q16": (c.pitch_q16, 1, big // c.height), "inv_pitch_q16": (c.inv_pitch_q16, 1, 65536),
+        "reference": (c.reference, 0, 1),
+    }  # fmt: skip
+    for name, (v, lo, hi) in limits.items():
+        if not lo <= v <= hi:
+            raise RangeError(f"config.{name} must lie in [{lo}, {hi}]; got {v}")
+
+
 def _span(a0: int, ac: int, lim: int, width: int) -> tuple[int, int]:
     if ac == 0:
         inside = 0 <= a0 <= lim
@@ -104,6 +122,7 @@ class FixedModel:
     def __init__(self, config: FixedConfig, *, keep_warped: bool = False) -> None:
         if not isinstance(config, FixedConfig):
             raise TypeError(f"config must be a FixedConfig; got {type(config).__name__}")
+        check_config(config)
         self.cfg = config
         self.W, self.H = config.width, config.height
         self.half = (self.W - 1) // 2

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from ..errors import MethodError, check_choice
 from ._config import FixedConfig
-from ._model import RESULT_FIELDS, FixedModel
+from ._model import RESULT_FIELDS, FixedModel, check_config
 from ._stream import GYRO, EventStream
 
 try:  # the host build of src/halteres/_core/fixed (setup.py: halteres._fixedcore)
@@ -90,6 +90,7 @@ def run_stream(config: FixedConfig, stream: EventStream, *, backend: Backend = "
         raise TypeError(f"config must be a FixedConfig; got {type(config).__name__}")
     if not isinstance(stream, EventStream):
         raise TypeError(f"stream must be an EventStream; got {type(stream).__name__}")
+    check_config(config)
     if backend == "c":
         if _c is None:
             raise MethodError("backend='c' needs the compiled halteres._fixedcore (pip install -e . with a C compiler)")

@@ -73,20 +73,14 @@ uint32_t ht_fx_isqrt64(uint64_t x) {
     return (uint32_t)r;
 }
 
-static int cfg_ok(const ht_fx_config *c) {
-    const int32_t big = 1 << 24;
-    for (int a = 0; a < 3; a++)
-        if (c->bias_q4[a] < -(1 << 20) || c->bias_q4[a] > (1 << 20)) return 0;
-    if (c->yaw_k < -big || c->yaw_k > big || c->pitch_k < -big || c->pitch_k > big) return 0;
-    if (c->roll_k < -big || c->roll_k > big) return 0;
-    if (c->ratio_yx_q16 <= 0 || c->ratio_yx_q16 > 4 * 65536 || c->ratio_xy_q16 <= 0 || c->ratio_xy_q16 > 4 * 65536)
-        return 0;
-    if (c->pitch_q16 <= 0 || c->pitch_q16 > big || c->inv_pitch_q16 <= 0 || c->inv_pitch_q16 > 65536) return 0;
-    if (c->cx_q16 < -big || c->cx_q16 > big || c->cy_q16 < -big || c->cy_q16 > big) return 0;
-    if (c->row0_q16 < -big || c->row0_q16 > big) return 0;
-    if ((int64_t)c->pitch_q16 * HT_FX_H > big) return 0;
-    if (c->reference != HT_FX_REF_MEAN && c->reference != HT_FX_REF_ROW) return 0;
-    return 1;
+static int in(int32_t x, int32_t lo, int32_t hi) { return x >= lo && x <= hi; }
+static int cfg_ok(const ht_fx_config *c) { /* the ranges the overflow bounds of docs/embedded.md assume */
+    const int32_t big = 1 << 24, b20 = 1 << 20;
+    return in(c->bias_q4[0], -b20, b20) && in(c->bias_q4[1], -b20, b20) && in(c->bias_q4[2], -b20, b20) &&
+           in(c->yaw_k, -big, big) && in(c->pitch_k, -big, big) && in(c->roll_k, -big, big) &&
+           in(c->ratio_yx_q16, 1, 4 * 65536) && in(c->ratio_xy_q16, 1, 4 * 65536) && in(c->cx_q16, -big, big) &&
+           in(c->cy_q16, -big, big) && in(c->row0_q16, -big, big) && in(c->pitch_q16, 1, big / HT_FX_H) &&
+           in(c->inv_pitch_q16, 1, 65536) && in(c->reference, HT_FX_REF_MEAN, HT_FX_REF_ROW);
 }
 
 int ht_fx_init(ht_fx_state *st, const ht_fx_config *cfg) {
@@ -183,79 +177,39 @@ static HT_FX_NOINLINE void warp_row(const uint8_t *f, const row_map *m, uint16_t
     }
 }
 
+/* Sums over one field row's entries EXPR (column i) in LO .. HI, split at the halves, scaled to Q8. */
+#define EMD_SUMS(EXPR, LO, HI, LEFT, RIGHT, SQ, N, SCALE)                                            \
+    for (int h = 0; h < 2; h++) {                                                                     \
+        int32_t lo_ = imax(LO, h ? HT_FX_HALF : 0), hi_ = imin(HI, h ? HT_FX_W - 2 : HT_FX_HALF - 1); \
+        int32_t sum_ = 0; /* at most 76 entries below 2^24 */                                          \
+        uint64_t sq_ = 0;                                                                             \
+        for (int32_t i = lo_; i <= hi_; i++) {                                                        \
+            int32_t e_ = (EXPR);                                                                      \
+            sum_ += e_;                                                                               \
+            sq_ += (uint64_t)((int64_t)e_ * e_);                                                      \
+        }                                                                                             \
+        if (hi_ >= lo_) {                                                                             \
+            *(h ? &(RIGHT) : &(LEFT)) += (int64_t)sum_ * (SCALE);                                     \
+            SQ += sq_ * (uint64_t)((SCALE) * (SCALE));                                                \
+            N += (uint32_t)(hi_ - lo_ + 1);                                                           \
+        }                                                                                             \
+    }
+
 /* EMD entries of one field row from derotated rows a0 = a_j, a1 = a_j+1, b0, b1 (thesis section
  * 3.1, sign as halteres.flow.emd: u > 0 rightward, v > 0 downward): u over columns ulo .. uhi,
  * v over vlo .. vhi, added to the result's sums. */
 static HT_FX_NOINLINE void emd_row(const uint16_t *a0, const uint16_t *a1, const uint16_t *b0, const uint16_t *b1,
-                                   int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *acc) {
-    for (int h = 0; h < 2; h++) {
-        int32_t lo = imax(ulo, h ? HT_FX_HALF : 0), hi = imin(uhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
-        int32_t sum = 0; /* at most 76 entries below 2^24 */
-        uint64_t sq = 0;
-        for (int32_t i = lo; i <= hi; i++) {
-            int32_t u = b0[i + 1] * a0[i] - b0[i] * a0[i + 1];
-            sum += u;
-            sq += (uint64_t)((int64_t)u * u);
-        }
-        if (hi >= lo) {
-            if (h) acc->u_right += sum;
-            else acc->u_left += sum;
-            acc->u_sq += sq;
-            acc->n_u += (uint32_t)(hi - lo + 1);
-        }
-        lo = imax(vlo, h ? HT_FX_HALF : 0);
-        hi = imin(vhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
-        sum = 0;
-        sq = 0;
-        for (int32_t i = lo; i <= hi; i++) {
-            int32_t v = b1[i] * a0[i] - b0[i] * a1[i];
-            sum += v;
-            sq += (uint64_t)((int64_t)v * v);
-        }
-        if (hi >= lo) {
-            if (h) acc->v_right += sum;
-            else acc->v_left += sum;
-            acc->v_sq += sq;
-            acc->n_v += (uint32_t)(hi - lo + 1);
-        }
-    }
+                                   int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *r) {
+    EMD_SUMS(b0[i + 1] * a0[i] - b0[i] * a0[i + 1], ulo, uhi, r->u_left, r->u_right, r->u_sq, r->n_u, 1)
+    EMD_SUMS(b1[i] * a0[i] - b0[i] * a1[i], vlo, vhi, r->v_left, r->v_right, r->v_sq, r->n_v, 1)
 }
 
 /* The same for the ROW reference, whose first frame is the raw 8-bit rows: b Q4 times a Q0 is
- * Q4, so the sums are scaled by 16 (squares by 256) to the Q8 of emd_row. */
+ * Q4 (entries below 2^20), scaled by 16 (squares by 256) to the Q8 of emd_row. */
 static HT_FX_NOINLINE void emd_row_raw(const uint8_t *a0, const uint8_t *a1, const uint16_t *b0, const uint16_t *b1,
-                                       int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *acc) {
-    for (int h = 0; h < 2; h++) {
-        int32_t lo = imax(ulo, h ? HT_FX_HALF : 0), hi = imin(uhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
-        int32_t sum = 0; /* at most 76 entries below 2^20 */
-        uint64_t sq = 0;
-        for (int32_t i = lo; i <= hi; i++) {
-            int32_t u = b0[i + 1] * a0[i] - b0[i] * a0[i + 1];
-            sum += u;
-            sq += (uint64_t)((int64_t)u * u);
-        }
-        if (hi >= lo) {
-            if (h) acc->u_right += (int64_t)sum * 16;
-            else acc->u_left += (int64_t)sum * 16;
-            acc->u_sq += sq << 8;
-            acc->n_u += (uint32_t)(hi - lo + 1);
-        }
-        lo = imax(vlo, h ? HT_FX_HALF : 0);
-        hi = imin(vhi, h ? HT_FX_W - 2 : HT_FX_HALF - 1);
-        sum = 0;
-        sq = 0;
-        for (int32_t i = lo; i <= hi; i++) {
-            int32_t v = b1[i] * a0[i] - b0[i] * a1[i];
-            sum += v;
-            sq += (uint64_t)((int64_t)v * v);
-        }
-        if (hi >= lo) {
-            if (h) acc->v_right += (int64_t)sum * 16;
-            else acc->v_left += (int64_t)sum * 16;
-            acc->v_sq += sq << 8;
-            acc->n_v += (uint32_t)(hi - lo + 1);
-        }
-    }
+                                       int32_t ulo, int32_t uhi, int32_t vlo, int32_t vhi, ht_fx_result *r) {
+    EMD_SUMS(b0[i + 1] * a0[i] - b0[i] * a0[i + 1], ulo, uhi, r->u_left, r->u_right, r->u_sq, r->n_u, 16)
+    EMD_SUMS(b1[i] * a0[i] - b0[i] * a1[i], vlo, vhi, r->v_left, r->v_right, r->v_sq, r->n_v, 16)
 }
 
 static int32_t l2_q16(int64_t sum, uint64_t sq) {
