@@ -13,6 +13,15 @@
 #else
 #define HT_CLONES
 #endif
+
+/* With GCC or Clang on x86-64 the bilinear gather also has an AVX2 form (hardware gathers; the
+ * same float32 operations in the same order), chosen at run time; elsewhere plain C99. */
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__) && !defined(HT_NO_CLONES)
+#define HT_AVX2_GATHER 1
+#include <immintrin.h>
+#else
+#define HT_AVX2_GATHER 0
+#endif
 #define TINY 1e-10 /* as halteres.flow.integrate._TINY */
 
 /* ---- the trajectory ------------------------------------------------------------------------ */
@@ -178,6 +187,7 @@ typedef struct {
     float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
     float *q00;                  /* (4, W) the four neighbours of each sample */
+    int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */
 } geometry;
 
 /* Kept-row index of sensor row x in [s0, sN]: np.interp(x, sensor_rows, arange(H)). */
@@ -235,16 +245,17 @@ HT_CLONES static void prepare_row(const geometry *g) {
 
 /* Pass 3: the bilinear gather of one row at the prepared offsets and weights; 0 where invalid.
  * The loads are split from the arithmetic so that the blend vectorises. */
-HT_CLONES static void gather_row(const geometry *g, const float *restrict img, float *restrict o, float *restrict vo) {
+HT_CLONES static void gather_row_c(const geometry *g, const float *restrict img, float *restrict o, float *restrict vo,
+                                   size_t i0) {
     const size_t W = g->W;
     const int *restrict idx = g->idx;
     const float *restrict fcb = g->fcb, *restrict frb = g->frb, *restrict okb = g->okb;
     float *restrict q00 = g->q00, *restrict q01 = q00 + W, *restrict q10 = q01 + W, *restrict q11 = q10 + W;
-    for (size_t i = 0; i < W; ++i) {
+    for (size_t i = i0; i < W; ++i) {
         const float *p = img + idx[i];
         q00[i] = p[0]; q01[i] = p[1]; q10[i] = p[W]; q11[i] = p[W + 1];
     }
-    for (size_t i = 0; i < W; ++i) {
+    for (size_t i = i0; i < W; ++i) {
         const float fc = fcb[i], fr = frb[i];
         const float top = q00[i] * (1 - fc) + q01[i] * fc;
         const float bot = q10[i] * (1 - fc) + q11[i] * fc;
@@ -252,6 +263,37 @@ HT_CLONES static void gather_row(const geometry *g, const float *restrict img, f
         o[i] = okb[i] != 0 ? v : 0.0f;
         vo[i] = okb[i];
     }
+}
+
+#if HT_AVX2_GATHER
+__attribute__((target("avx2"))) static void gather_row_avx2(const geometry *g, const float *img, float *o, float *vo) {
+    const size_t W = g->W;
+    const __m256 one = _mm256_set1_ps(1.0f), zero = _mm256_setzero_ps();
+    size_t i = 0;
+    for (; i + 8 <= W; i += 8) {
+        const __m256i id = _mm256_loadu_si256((const __m256i *)(const void *)(g->idx + i));
+        const __m256 p00 = _mm256_i32gather_ps(img, id, 4), p01 = _mm256_i32gather_ps(img + 1, id, 4);
+        const __m256 p10 = _mm256_i32gather_ps(img + W, id, 4), p11 = _mm256_i32gather_ps(img + W + 1, id, 4);
+        const __m256 fc = _mm256_loadu_ps(g->fcb + i), fr = _mm256_loadu_ps(g->frb + i), ok = _mm256_loadu_ps(g->okb + i);
+        const __m256 ic = _mm256_sub_ps(one, fc), ir = _mm256_sub_ps(one, fr);
+        const __m256 top = _mm256_add_ps(_mm256_mul_ps(p00, ic), _mm256_mul_ps(p01, fc));
+        const __m256 bot = _mm256_add_ps(_mm256_mul_ps(p10, ic), _mm256_mul_ps(p11, fc));
+        const __m256 v = _mm256_add_ps(_mm256_mul_ps(top, ir), _mm256_mul_ps(bot, fr));
+        _mm256_storeu_ps(o + i, _mm256_and_ps(v, _mm256_cmp_ps(ok, zero, _CMP_NEQ_OQ)));
+        _mm256_storeu_ps(vo + i, ok);
+    }
+    gather_row_c(g, img, o, vo, i);
+}
+#endif
+
+static void gather_row(const geometry *g, const float *img, float *o, float *vo) {
+#if HT_AVX2_GATHER
+    if (g->avx2) {
+        gather_row_avx2(g, img, o, vo);
+        return;
+    }
+#endif
+    gather_row_c(g, img, o, vo, 0);
 }
 
 /* Frame img (mask msk or NULL) into the reference, exact method: row matrices Rrow (H, 9) and
@@ -496,6 +538,11 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     g.slo = float_bound(g.s0 - 1e-9, 1); g.shi = float_bound(g.sN + 1e-9, 0);
     g.slope = slope; g.ray_y = ray_y; g.ray_z = ray_z; g.xcol = xcol; g.cb = cb; g.sb = sb;
     g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx; g.q00 = q00;
+#if HT_AVX2_GATHER
+    g.avx2 = __builtin_cpu_supports("avx2");
+#else
+    g.avx2 = 0;
+#endif
     for (size_t j = 0; j + 1 < H; ++j) slope[j] = 1.0 / (s[j + 1] - s[j]);
     for (size_t i = 0; i < W; ++i) ray_y[i] = (float)(-((double)i - cam->cx) * cam->ifov_x);
     for (size_t i = 0; i < W; ++i) xcol[i] = ((double)i - cam->cx) * cam->ifov_x;
