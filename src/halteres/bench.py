@@ -1,7 +1,9 @@
 """Speed benchmark (``halteres bench``): time per frame pair against OpenCV, scaling, peak memory.
 
 Every timing is a median over repeats of a whole call, divided by the number of frame pairs,
-with the interquartile range as spread, one thread, in one process; OpenCV's DIS (medium and
+with the interquartile range as spread, one thread, in one process. Times are this process's
+CPU time (``time.process_time``): on a shared machine, wall time mostly measures the other
+processes' load, while every row here runs on one thread; OpenCV's DIS (medium and
 ultrafast presets; frames padded to 32 rows because DIS crashes below that) and Farneback run
 on the same frames in the same run, and ratios are taken against them. Peak memory is measured
 in a fresh subprocess (``ru_maxrss``), so nothing else the benchmark did counts. A row that
@@ -63,9 +65,9 @@ def _time(fn: Callable[[], object], pairs: int, repeats: int) -> tuple[float, fl
     fn()  # warm up
     samples = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        samples.append((time.perf_counter() - t0) / pairs * 1e6)
+        samples.append((time.process_time() - t0) / pairs * 1e6)
     q25, q50, q75 = np.percentile(samples, [25, 50, 75])
     return float(q50), float(q75 - q25)
 
@@ -206,10 +208,12 @@ def speed_tables(*, repeats: int = 5, quick: bool = False, seed: int = 0) -> lis
     head = f"core in use: {core_info()}"
     rec = bar2d(duration_s=1.0 if quick else 4.0, pixel_noise=2.0, seed=seed)
     rows, skipped = _pair_rows(rec, repeats, max(2, repeats // 2))
-    tables = [_ratio_table(f"time per frame pair, 152 x 30 (bar2d, {rec.n_frames} frames), one thread", rows, skipped)]
+    title = f"CPU time per frame pair, 152 x 30 (bar2d, {rec.n_frames} frames), one thread"
+    tables = [_ratio_table(title, rows, skipped)]
     big = synthetic_recording(3 if quick else 8, 480, 640, seed=seed)
     rows, skipped = _pair_rows(big, max(1, repeats // 2), 1)
-    tables.append(_ratio_table(f"time per frame pair, 640 x 480 ({big.n_frames} frames), one thread", rows, skipped))
+    title = f"CPU time per frame pair, 640 x 480 ({big.n_frames} frames), one thread"
+    tables.append(_ratio_table(title, rows, skipped))
     lengths = (50, 500) if quick else (50, 500, 5000)
     scale_rows = []
     base: dict[str, float] = {}
@@ -224,7 +228,7 @@ def speed_tables(*, repeats: int = 5, quick: bool = False, seed: int = 0) -> lis
             scale_rows.append((name, str(T), f"{med:.1f}", f"{iqr:.1f}", f"{med / base[name]:.2f}"))
     tables.append(
         SpeedTable(
-            "time per pair against the run's length, 152 x 30 (synthetic texture and gyro)",
+            "CPU time per pair against the run's length, 152 x 30 (synthetic texture and gyro)",
             ("method", "frames", "median (us)", "IQR (us)", "vs 50 frames"),
             scale_rows,
             "" if not quick else "5000 frames skipped: --quick",
