@@ -8,6 +8,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,3 +44,52 @@ def test_sanitized_host_build_runs_vector(driver, name):
     meta = json.loads((VECTORS / f"{name}.json").read_text())
     assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == meta["results"]
     assert lines[-1] == f"dropped {meta['frames_dropped']} refused {meta['gyro_refused']}"
+
+
+def _extreme_stream(seed: int):
+    """Frames of 0 and 255 only (the EMD's largest entries), the gyro at full scale in bursts,
+    jittered stamps across a clock wrap, a dropped row and a repeated gyro stamp."""
+    from halteres import fixed as fx
+
+    rng = np.random.default_rng(seed)
+    n_gyro, T, H, W = 420, 9, 30, 152
+    g_t = (2**32 - 150_000 + np.cumsum(rng.integers(900, 1100, n_gyro))) % 2**32
+    g_t[200] = g_t[199]  # refused: the stamp does not advance
+    gyro = rng.integers(-30, 30, (n_gyro, 3))
+    burst = slice(120, 160)
+    gyro[burst] = rng.choice([-32768, 32767], (40, 3))
+    kinds, stamps, g_rows, rownum, pixels = [], [], [], [], []
+    gi = 0
+    for k in range(T):
+        for j in range(H):
+            t_row = 5_000 + k * 40_000 + j * 1_300
+            while gi < n_gyro and (g_t[gi] - g_t[0]) % 2**32 <= t_row + 900:
+                kinds.append(0), stamps.append(int(g_t[gi])), g_rows.append(gyro[gi])
+                gi += 1
+            if (k, j) == (5, 11):
+                continue  # a dropped row
+            kinds.append(1), stamps.append(int((g_t[0] + t_row) % 2**32)), rownum.append(j)
+            pixels.append(rng.choice(np.array([0, 255], np.uint8), W))
+    return fx.EventStream(
+        np.array(kinds, np.uint8), np.array(stamps, np.uint32), np.array(g_rows, np.int16),
+        np.array(rownum, np.int32), np.array(pixels, np.uint8),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("reference", ["mean", "row"])
+def test_extreme_inputs_no_undefined_behaviour(driver, tmp_path, reference):
+    import halteres as ht
+    from halteres import fixed as fx
+
+    cfg = fx.fixed_config(ht.Camera.thesis_board(), bias_rad_s=np.array([0.5, -0.5, 1.0]), reference=reference)
+    stream = _extreme_stream(seed=4)
+    model = fx.run_stream(cfg, stream, backend="python")
+    assert model.results.shape[0] >= 3 and model.frames_dropped >= 1 and model.gyro_refused == 1
+    vec = tmp_path / "extreme.bin"
+    vec.write_bytes(fx.to_bytes(stream, cfg.words()))
+    proc = subprocess.run([str(driver), str(vec)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()
+    assert np.abs(model.field("u_sum")).max() > 0
