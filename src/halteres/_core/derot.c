@@ -6,9 +6,9 @@
 
 #define LANES 8
 
-/* On x86-64 with GCC the hot loops are also compiled for AVX2 and picked at load time (the
- * same IEEE operations in the same order, so the same results); elsewhere plain C99. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__) && !defined(HT_NO_CLONES)
+/* On x86-64 with GCC and glibc (ifunc) the hot loops are also compiled for AVX2 and picked at
+ * load time (the same IEEE operations in the same order, so the same results); elsewhere C99. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) && !defined(HT_NO_CLONES)
 #define HT_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define HT_CLONES
@@ -22,6 +22,7 @@
 #else
 #define HT_AVX2_GATHER 0
 #endif
+
 #define TINY 1e-10 /* as halteres.flow.integrate._TINY */
 
 /* ---- the trajectory ------------------------------------------------------------------------ */

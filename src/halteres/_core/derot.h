@@ -1,4 +1,5 @@
-/* Fused per-pair derotation + masked EMD + integration: portable C99, libc and libm only, no Python.
+/* Fused per-pair derotation + masked EMD + integration: portable C99, libc and libm only, no Python
+ * (on x86-64 with GCC or Clang, AVX2 forms of the hot loops are chosen at run time: derot.c).
  *
  * For the pair of frames k, k + 1 both frames are expressed in the camera orientation at frame k's
  * mean row time (halteres.derotated_flow's reference="pair"), row by row from the gyro trajectory:
