@@ -61,33 +61,76 @@ def test_unknown_choice_is_a_usage_error(run_h5: Path, tmp_path: Path, capsys):
 
 
 def test_demo_writes_figures_and_table(tmp_path: Path, capsys):
+    from PIL import Image
+
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
     out = capsys.readouterr().out
-    assert "std u_int, exact derotation" in out
-    assert "legged" in out and "dolly" in out  # the looming table
-    for name in ("bar2d_raw.png", "bar2d_derotated.png", "looming_legged.png", "looming_dolly.png", "summary.md"):
-        assert (tmp_path / "demo" / name).stat().st_size > 0
-    summary = (tmp_path / "demo" / "summary.md").read_text()
-    assert "| legged | -130.0 |" in summary
+    for name in ("bar2d_raw.png", "bar2d_derotated.png", "looming_legged.png", "looming_dolly.png"):
+        with Image.open(tmp_path / "demo" / name) as im:  # a real PNG, not just a file
+            assert im.format == "PNG" and min(im.size) >= 100
+    lines = (tmp_path / "demo" / "summary.md").read_text().splitlines()
+    bar = [ln.strip("| ").split(" | ") for ln in lines[2 : lines.index("")]]
+    assert len(bar) == 11
+    for q, v in bar:  # the printed table is the file's
+        assert q in out and v in out
+    val = {q: v for q, v in bar if "ratio" not in q}
+    ratios = [float(v) for q, v in bar if "ratio" in q]  # exact (L2, no norm), then thesis (L2, no norm)
+    # bar2d is a pure yaw of a static scene with an exact gyro (the simulator's true rate): the
+    # flow follows the yaw (thesis Fig. 4.11), and derotation leaves only the warp's resampling
+    # error, well under half of the motion, with either method and either normalisation.
+    assert float(val["corr(u_int, gyro yaw), no derotation"]) > 0.5
+    assert all(0 <= r < 0.5 for r in ratios) and len(ratios) == 4
+    # least squares minimises the RMSE over the scale, and scale 1 is a candidate: never worse
+    before, after = (float(x) for x in val["RMSE u vs yaw, unscaled -> scaled (rad/s)"].split(" -> "))
+    assert after <= before
+    # the policy gradient searches the same squared error (thesis section 3.2): the same scale
+    # within three of the least-squares fit's standard errors
+    ls, se = (float(x) for x in val["scale s_u, least squares"].split(" +- "))
+    pg = float(val["scale s_u, policy gradient"].split()[0])
+    assert abs(pg - ls) <= 3 * se
+    loom = {row[0]: row for row in (ln.strip("| ").split(" | ") for ln in lines) if row[0] in ("legged", "dolly")}
+    std = {k: [float(c.split(" ± ")[1]) for c in row[2:6]] for k, row in loom.items()}  # w_z, u, derot, sim
+    assert loom["legged"][1] == "-130.0" and "legged" in out and "dolly" in out
+    # thesis Tables 4.1/4.2: the legged robot's yaw rate std (0.41 .. 1.01 rad/s) is over 20 times
+    # the dolly's (0.01 .. 0.02), and derotation lowers the legged robot's flow std in every run
+    assert std["legged"][0] > 3 * std["dolly"][0]
+    assert std["legged"][2] < std["legged"][1]
 
 
-def test_bench_table_prints(capsys):
+def test_bench_rows_are_times_per_pair():
     from halteres.bench import run_bench
 
     rows = run_bench(repeats=1, duration_s=0.4)
-    names = [r.name for r in rows]
-    assert any(n.startswith("EMD + integration") for n in names)
-    assert any("derotated_flow exact" in n for n in names)
-    assert any("DIS medium" in n for n in names)  # opencv-python-headless is a test dependency
-    assert all(r.median_us > 0 for r in rows)
+    emd = next(r for r in rows if r.name.startswith("EMD + integration"))
+    dis = next(r for r in rows if r.name.startswith("OpenCV DIS medium"))  # opencv-python-headless: a test dependency
+    assert any("derotated_flow exact" in r.name for r in rows)
+    # 152 x 30 = 4560 pixels: a few operations each take microseconds, a call's overhead tens of
+    # microseconds; a pair under 1 us or over 1 s is a unit error (s or ns for us) or a wrong division
+    for r in rows:
+        assert 1 < r.median_us < 1e6 and r.iqr_us >= 0, r
+        # the speed-up column: DIS medium's time over the row's own
+        assert r.ratio_to_dis == pytest.approx(dis.median_us / r.median_us, rel=1e-9)
+    assert emd.ratio_to_dis is not None and dis.ratio_to_dis == pytest.approx(1.0)
 
 
-def test_render_bench_reports_both_sampling_rates():
+def test_render_bench_slows_with_the_rays():
     from halteres.bench import run_render_bench
 
     rows = run_render_bench(repeats=1, n_frames=3)
     assert [r.rays_per_pixel for r in rows] == [4, 16]
-    assert all(r.fps > 0 for r in rows)
+    # 16 rays per pixel cast four times the rays of 4: slower, whatever the machine
+    assert 0 < rows[1].fps < rows[0].fps
+
+
+def test_bench_prints_its_tables(capsys, monkeypatch):
+    import halteres.bench as b
+
+    table = b.SpeedTable("time per frame pair, test", ("method", "median (us)"), [("EMD", "12.5")], note="a note")
+    monkeypatch.setattr(b, "speed_tables", lambda **kw: [table])
+    monkeypatch.setattr(b, "run_render_bench", lambda **kw: [b.RenderRow("arena, 2x2", 4, 250.0, 3.0)])
+    assert main(["bench", "--repeats", "1"]) == 0  # plain `halteres bench`: the speed tables
+    out = " ".join(capsys.readouterr().out.split())  # the narrow table wraps its title
+    assert "time per frame pair, test" in out and "12.5" in out and "a note" in out and "250" in out
 
 
 def test_simulate_looming_and_translation(tmp_path: Path, capsys):

@@ -1,13 +1,15 @@
-"""``halteres bench [speed|accuracy]``: the speed tables (plain ``halteres bench``) and the accuracy tables.
+"""``halteres bench [speed|accuracy]``: print the benchmarks' tables (plain ``halteres bench``: speed).
 
-The numbers come from :mod:`halteres.bench` and :mod:`halteres.bench_accuracy`; this module only
-prints them. Other benchmarks join the group from their own module (see ``halteres.cli``).
+The numbers come from :func:`halteres.bench.speed_tables`, :func:`halteres.bench.run_render_bench`
+and :func:`halteres.bench_accuracy.run_accuracy`; this module only prints them. Other benchmarks
+join the group from their own module (see ``halteres.cli``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Protocol
 
 import typer
 from rich.table import Table
@@ -17,36 +19,54 @@ from ._common import console, handled, progress
 from ._options import at_least
 
 RepeatsOpt = Annotated[int, typer.Option(callback=at_least(1), help="Repeats per timing.")]
+QuickOpt = Annotated[bool, typer.Option(help="Fewer repeats and shorter runs (a smoke run, not the numbers).")]
+
+
+class Printable(Protocol):
+    """What the benchmark modules' tables have (``SpeedTable``, ``AccuracyTable``)."""
+
+    @property
+    def title(self) -> str: ...
+    @property
+    def columns(self) -> Sequence[str]: ...
+    @property
+    def rows(self) -> Sequence[Sequence[str]]: ...
+    @property
+    def note(self) -> str: ...
+
+
+def print_tables(tables: Sequence[Printable]) -> None:
+    """Each table with its title, and its note below it."""
+    for t in tables:
+        table = Table(title=t.title)
+        for c in t.columns:
+            table.add_column(c)
+        for r in t.rows:
+            table.add_row(*r)
+        console.print(table)
+        if t.note:
+            console.print(t.note, markup=False, highlight=False)
 
 
 @bench_app.callback(invoke_without_command=True)
 @handled
-def bench(ctx: typer.Context, repeats: RepeatsOpt = 7) -> None:
+def bench(ctx: typer.Context, repeats: RepeatsOpt = 5, quick: QuickOpt = False) -> None:
     """Benchmarks; with no name, the speed tables (as ``halteres bench speed``)."""
     if ctx.invoked_subcommand is None:
-        speed(repeats=repeats)
+        speed(repeats=repeats, quick=quick)
 
 
 @bench_app.command()
 @handled
-def speed(repeats: RepeatsOpt = 7) -> None:
-    """Time per frame pair at 152 x 30 (EMD, derotation, OpenCV DIS / Farneback) and render speed."""
-    from ..bench import run_bench, run_render_bench
+def speed(repeats: RepeatsOpt = 5, quick: QuickOpt = False) -> None:
+    """Time per frame pair (EMD, derotation, OpenCV DIS / Farneback), scaling, peak memory, render speed."""
+    from ..bench import run_render_bench, speed_tables
 
     with progress() as p:
         p.add_task("benchmarking", total=None)
-        rows = run_bench(repeats=repeats)
-        render_rows = run_render_bench(repeats=repeats)
-    table = Table(title="time per frame pair, 152 x 30 px, one thread (median over repeats)")
-    table.add_column("method")
-    table.add_column("median (us)", justify="right")
-    table.add_column("IQR (us)", justify="right")
-    table.add_column("speed-up vs DIS", justify="right")
-    for r in rows:
-        table.add_row(
-            r.name, f"{r.median_us:.1f}", f"{r.iqr_us:.1f}", "" if r.ratio_to_dis is None else f"{r.ratio_to_dis:.1f}x"
-        )
-    console.print(table)
+        tables = speed_tables(repeats=repeats, quick=quick)
+        render_rows = run_render_bench(repeats=repeats, n_frames=5 if quick else 25)
+    print_tables(tables)
     rt = Table(title="rendering the arena at 152 x 30 px, one pose per kept row, one thread (median)")
     rt.add_column("scene")
     rt.add_column("rays per pixel", justify="right")
@@ -69,12 +89,4 @@ def accuracy(
     with progress() as p:
         task = p.add_task("accuracy", total=None)
         tables = run_accuracy(quick=quick, data=data, progress=lambda m: p.update(task, description=m))
-    for t in tables:
-        table = Table(title=t.title)
-        for c in t.columns:
-            table.add_column(c)
-        for r in t.rows:
-            table.add_row(*r)
-        console.print(table)
-        if t.note:
-            console.print(t.note)
+    print_tables(tables)

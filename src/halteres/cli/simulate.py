@@ -91,7 +91,7 @@ StrideOpt = Annotated[
 ]
 TerrainOpt = Annotated[str, choice_option(TERRAINS, "Legged robot's terrain.")]
 SpeedOpt = Annotated[
-    float | None, typer.Option(callback=positive, help="Forward speed in m/s (default: the platform's).")
+    float | None, typer.Option(callback=non_negative, help="Forward speed in m/s (default: the platform's).")
 ]
 SuperOpt = Annotated[int, typer.Option(callback=at_least(1), help="Rays per pixel along each axis.")]
 BiasOpt = Annotated[str | None, bias_option("Gyro bias in rad/s, camera axes (default: the ITG-3200 model's).")]
