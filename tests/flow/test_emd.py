@@ -91,9 +91,15 @@ def test_shapes_and_shift_response():
 
 
 def test_pyramid_raises_the_measurable_shift():
-    # A fine texture (sigma 0.5 px): the plain EMD's response fades with the shift and turns
-    # negative (aliasing) by 4 px; with 2 and 3 levels it stays positive over 0.5..6 px and is
-    # several times stronger at 3 px. Numbers measured with this seed when the test was written.
+    # A fine texture: white noise blurred by a Gaussian of sigma = 0.5 px, autocorrelation
+    # C(t) ~ exp(-t**2 / (4 sigma**2)) = exp(-t**2). The EMD's expected response to a shift d is
+    # C(d - 1) - C(d + 1): 0.68 C(0) at 0.5 px, 0.018 C(0) at 3 px and 1e-4 C(0) beyond 4 px, under
+    # the sampling noise of one 29 x 151 field (about 1 / sqrt(29 * 151) = 1.5% of C(0)): the plain
+    # EMD's sign is the realisation's, and over eight shifts of 2.5..6 px some come out negative.
+    # The next level blurs by the 5-tap binomial (variance 1 px**2) and halves the grid: 3 px is
+    # 1.5 coarse px on a texture of sigma sqrt(0.25 + 1) / 2 = 0.56 coarse px, expected response
+    # C(0.5) - C(2.5) = exp(-0.2) - exp(-5) = 0.81 of C(0); it dominates the normalised average of
+    # the levels: positive at every shift and stronger than the plain EMD alone.
     shifts = np.arange(0.5, 6.01, 0.5)
     resp = {
         levels: np.array(
@@ -127,12 +133,20 @@ def test_integrate_is_sum_over_l2_norm():
 
 
 def test_invalid_entries_are_left_out():
+    # u: the finite entries 3 and 4 by the thesis's definition, sum over L2 norm, 7 / 5; the NaN
+    # entry counts in neither. v: no finite entry at all, nothing measured: NaN, not 0 ("no motion").
     flow = np.zeros((1, 1, 3, 2))
     flow[0, 0, :, 0] = [3.0, np.nan, 4.0]
     flow[0, 0, :, 1] = np.nan
     u, v = ht.integrate(flow)
-    assert u[0] == pytest.approx(7 / 5)
-    assert v[0] == 0
+    assert u[0] == pytest.approx((3.0 + 4.0) / np.hypot(3.0, 4.0))
+    assert np.isnan(v[0])
+    u_raw, v_raw = ht.integrate(flow, normalize="none")
+    assert u_raw[0] == pytest.approx(3.0 + 4.0)
+    assert np.isnan(v_raw[0])
+    # valid zeros are a measurement of no motion: 0, not NaN
+    flow[0, 0, :, 1] = 0.0
+    assert ht.integrate(flow)[1][0] == 0
 
 
 def test_mask_marks_flow_invalid():
