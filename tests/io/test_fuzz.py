@@ -7,6 +7,7 @@ subclass naming what is wrong); no IndexError, struct.error, UnicodeDecodeError 
 from __future__ import annotations
 
 import contextlib
+import warnings
 from functools import cache
 
 import numpy as np
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 
 import halteres as ht
 from halteres.errors import HalteresError
+from halteres.gyrolog import GyroGapWarning
 from halteres.io._table import read_table
 from halteres.io.board import SAMPLE_BYTES, encode_board, read_board
 from halteres.io.telemetry import read_gcsv
@@ -136,7 +138,9 @@ def test_ulog_mutated(tmp_path_factory, edits, cut):
 
     path = tmp_path_factory.mktemp("u") / "x.ulg"
     path.write_bytes(mutate(valid_ulog(), edits, cut))
-    only_our_errors(read_ulog, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GyroGapWarning)  # a mutated stamp makes a gap: warned, not an error
+        only_our_errors(read_ulog, path)
 
 
 @FUZZ
@@ -146,7 +150,9 @@ def test_ulog_random_tail(tmp_path_factory, tail):
 
     path = tmp_path_factory.mktemp("u") / "x.ulg"
     path.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(8) + tail)
-    only_our_errors(read_ulog, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GyroGapWarning)
+        only_our_errors(read_ulog, path)
 
 
 CSV_BYTES = list(b"0123456789.,-+eE naNinfGyroAccel:\n\t\xff")
@@ -171,9 +177,6 @@ def valid_exports() -> tuple[bytes, bytes]:
     st.booleans(),
 )
 def test_gyro_exports_mutated(tmp_path_factory, edits, cut, realsense):
-    import warnings
-
-    from halteres.gyrolog import GyroGapWarning
     from halteres.io.betaflight import read_betaflight
     from halteres.io.realsense import read_realsense_imu
 

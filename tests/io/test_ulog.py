@@ -7,6 +7,7 @@ import pytest
 
 import halteres as ht
 from halteres.errors import EmptyRecordingError, FormatError, NonFiniteError, TimestampError
+from halteres.gyrolog import GyroGapWarning
 from tests.conftest import SHARED_DATA
 
 pytest.importorskip("pyulog")
@@ -54,7 +55,9 @@ def sensor_optical_flow(t_f, flow, ang, dt, *, with_available=True):
 def test_sample_log_gyro():
     if not SAMPLE.is_file():
         pytest.skip("../shared/data/px4_ulog/sample.ulg is absent")
-    log = read_ulog(SAMPLE)
+    with pytest.warns(GyroGapWarning, match=r"sample\.ulg sensor_combined: 6 gap\(s\)"):
+        log = read_ulog(SAMPLE)  # the sample's logger dropped 7 to 15 samples six times
+    assert log.meta["gyro_gaps"] == 6
     assert log.meta["gyro_topic"] == "sensor_combined" and log.meta["flow_topic"] == "none"
     assert log.gyro_time_s.size == 17070
     assert np.median(np.diff(log.gyro_time_s)) == pytest.approx(0.004)  # 250 Hz

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from .._validate import check_increasing
 from ..errors import FormatError, NonFiniteError
+from ..gyrolog import warn_gaps
 from ..recording import FlowSensorLog
 from ._common import require_file
 
@@ -231,7 +232,9 @@ def read_ulog(
     if bad.size:
         i, j = (int(v) for v in bad[0])
         raise NonFiniteError(f"{str(p)!r}: {g_name}.{fields[j]} is {float(g[i, j])!r} at sample {i}")
+    gaps = warn_gaps(gt, f"{p.name} {g_name}")  # a power-starved logger drops samples: say so at import
     meta: dict[str, Any] = {"source": "PX4 ULog", "ulog": str(p), "gyro_topic": g_name, "ulog_truncated": cut}
+    meta["gyro_gaps"] = len(gaps)
     if scan.corrupt_at is not None:
         meta["ulog_damaged_at_byte"] = scan.corrupt_at
         meta["note"] = f"a damaged message at byte {scan.corrupt_at}: the log is read up to it"
