@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import typer
 
-from ..sim import PLATFORMS
+from ..sim import PLATFORMS, ArenaRun
 from ..sim.motion_models import TERRAINS
 from ._app import simulate_app
 from ._common import console, handled, progress
@@ -99,11 +101,54 @@ OffsetOpt = Annotated[float, typer.Option(callback=finite, help="Gyro clock minu
 IdealOpt = Annotated[bool, typer.Option(help="A perfect gyro (no noise, bias, filter or quantisation).")]
 
 
+# The options every arena run shares, as ArenaRun's fields: (annotation, default) by parameter name.
+ARENA_OPTIONS: dict[str, tuple[Any, Any]] = {
+    "platform": (PlatformOpt, "legged"),
+    "speed_m_s": (SpeedOpt, None),
+    "stride_hz": (StrideOpt, 5.0),
+    "terrain": (TerrainOpt, "tile"),
+    "supersample": (SuperOpt, 4),
+    "gyro_bias": (BiasOpt, None),
+    "time_offset_s": (OffsetOpt, 0.0),
+    "ideal_gyro": (IdealOpt, False),
+    "seed": (SeedOpt, 0),
+}
+
+
+def arena_options(fn: Callable[..., None]) -> Callable[..., None]:
+    """Give the command ``fn(..., arena)`` the options of :data:`ARENA_OPTIONS` (declared once, for
+    every arena command); it receives them as one :class:`halteres.sim.ArenaRun`, checked before
+    any rendering."""
+    sig = inspect.signature(fn, eval_str=True)
+    own = [p for p in sig.parameters.values() if p.name != "arena"]
+    shared = [
+        inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a)
+        for n, (a, d) in ARENA_OPTIONS.items()
+    ]
+
+    @functools.wraps(fn)
+    def command(**kw: Any) -> None:
+        o = {n: kw.pop(n) for n in ARENA_OPTIONS}
+        arena = ArenaRun(
+            platform=cast("Platform", o["platform"]),
+            speed_m_s=o["speed_m_s"],
+            stride_hz=o["stride_hz"],
+            terrain=cast("Terrain", o["terrain"]),
+            supersample=o["supersample"],
+            gyro=_gyro_model(o["gyro_bias"], o["time_offset_s"], o["ideal_gyro"]),
+            seed=o["seed"],
+        )
+        fn(arena=arena, **kw)
+
+    command.__signature__ = sig.replace(parameters=[*own, *shared])  # type: ignore[attr-defined]
+    return command
+
+
 @simulate_app.command("looming")
 @handled
+@arena_options
 def simulate_looming(
     out: OutOpt,
-    platform: PlatformOpt = "legged",
     angle_deg: Annotated[
         float, typer.Option(callback=finite, help="Approach angle (-90: head-on; thesis -51..-142).")
     ] = -130.0,
@@ -111,71 +156,28 @@ def simulate_looming(
         float, typer.Option(callback=positive, help="Start distance to the checkerboard, m.")
     ] = 0.4,
     end_distance_m: Annotated[float, typer.Option(callback=positive, help="Stop at this distance, m.")] = 0.1,
-    speed_m_s: SpeedOpt = None,
-    stride_hz: StrideOpt = 5.0,
-    terrain: TerrainOpt = "tile",
-    supersample: SuperOpt = 4,
-    gyro_bias: BiasOpt = None,
-    time_offset_s: OffsetOpt = 0.0,
-    ideal_gyro: IdealOpt = False,
-    seed: SeedOpt = 0,
+    *,
+    arena: ArenaRun,
 ) -> None:
     """Approach the checkerboard wall of the thesis arena (Tables 4.1, 4.2)."""
-    from ..sim import looming
-
-    gyro = _gyro_model(gyro_bias, time_offset_s, ideal_gyro)  # a bad bias fails before any work
     _write_simulated(
         "looming",
         out,
-        lambda: looming(
-            platform=cast("Platform", platform),
-            angle_deg=angle_deg,
-            start_distance_m=start_distance_m,
-            end_distance_m=end_distance_m,
-            speed_m_s=speed_m_s,
-            stride_hz=stride_hz,
-            terrain=cast("Terrain", terrain),
-            supersample=supersample,
-            gyro=gyro,
-            seed=seed,
-        ),
+        lambda: arena.looming(angle_deg=angle_deg, start_distance_m=start_distance_m, end_distance_m=end_distance_m),
     )
 
 
 @simulate_app.command("translation")
 @handled
+@arena_options
 def simulate_translation(
     out: OutOpt,
-    platform: PlatformOpt = "legged",
     heading_deg: Annotated[
         float, typer.Option(callback=finite, help="Direction of travel (90: away from the board).")
     ] = 90.0,
     duration_s: Annotated[float, typer.Option(callback=positive, help="Length of the run in s.")] = 3.0,
-    speed_m_s: SpeedOpt = None,
-    stride_hz: StrideOpt = 5.0,
-    terrain: TerrainOpt = "tile",
-    supersample: SuperOpt = 4,
-    gyro_bias: BiasOpt = None,
-    time_offset_s: OffsetOpt = 0.0,
-    ideal_gyro: IdealOpt = False,
-    seed: SeedOpt = 0,
+    *,
+    arena: ArenaRun,
 ) -> None:
     """Move across the arena toward the distant laboratory background (section 4.4)."""
-    from ..sim import translation
-
-    gyro = _gyro_model(gyro_bias, time_offset_s, ideal_gyro)  # a bad bias fails before any work
-    _write_simulated(
-        "translation",
-        out,
-        lambda: translation(
-            platform=cast("Platform", platform),
-            heading_deg=heading_deg,
-            duration_s=duration_s,
-            speed_m_s=speed_m_s,
-            stride_hz=stride_hz,
-            terrain=cast("Terrain", terrain),
-            supersample=supersample,
-            gyro=gyro,
-            seed=seed,
-        ),
-    )
+    _write_simulated("translation", out, lambda: arena.translation(heading_deg=heading_deg, duration_s=duration_s))
