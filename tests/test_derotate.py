@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -7,10 +9,16 @@ import halteres as ht
 from halteres.analysis import compare_flow_gyro
 from halteres.derotate import warp_rows
 from halteres.errors import MethodError
+from halteres.io.hdf5 import iter_pairs
 from halteres.motion import integrate_gyro
 
-# Tolerances (issue 2, "must show"): derotation keeps at most 5% of the raw flow's spread,
-# and the raw flow correlates with the yaw gyro by at least 0.8.
+# Tolerances. bar2d's only motion is the yaw the gyro measures, so what derotation leaves is the
+# renderer's: its bar edges move in 1 / supersample px steps while the camera turns smoothly, and
+# bilinear resampling blurs them, 0.02..0.04 px/frame (test_pixel_flow_residual_is_the_renders),
+# against a raw motion of 1 deg at 3 Hz, 0.33 rad/s or 2.5 px/frame at its peak (1 px = 5.2 mrad
+# at 25 fps is 0.13 rad/s): about 2% of the raw spread, bounded here by 5%. The raw integrated
+# flow follows the yaw rate but not linearly (an edge's EMD response saturates near 1 px/frame,
+# the integration is sum / L2 norm): monotone, not proportional, so a correlation of 0.8, not 1.
 MAX_STD_RATIO = 0.05
 MIN_CORR = 0.8
 
@@ -85,10 +93,14 @@ def test_pixel_flow_residual_is_the_renders(bar, bar_fine):
 
 
 def test_motionless_recording_derotates_to_exactly_zero_flow(bar):
+    # The motionless twin's gyro reads exactly 0: every warp is the identity, so every pixel
+    # samples itself (valid, no NaN) and identical frames give an EMD of exactly 0.
     still = bar.truth.smooth
+    assert np.all(still.gyro_rad_s == 0)
     for method in ("exact", "thesis"):
         f = ht.derotated_flow(still, method=method)
-        assert np.all(np.nan_to_num(f) == 0)
+        assert np.isfinite(f).all()
+        assert np.all(f == 0)
 
 
 def test_exact_and_thesis_agree_near_the_centre():
@@ -149,3 +161,88 @@ def test_unknown_method_or_reference_raises(bar):
         ht.derotated_flow(bar, reference="world")
     with pytest.raises(MethodError, match="reference"):
         ht.derotate(bar, reference="pair")
+
+
+def _summed_u_std(flow: np.ndarray) -> float:
+    return float(_raw_sum(flow).std())
+
+
+def test_time_offset_moves_the_gyro_by_that_much(bar):
+    # Gyro stamps moved 20 ms ahead of the camera: time_offset_s = 20 ms moves them back, so the
+    # derotation sees the very samples of the unshifted recording at the same camera times.
+    offset = 0.02
+    shifted = bar.replace(gyro_time_s=bar.gyro_time_s + offset)
+    reference = ht.derotated_flow(bar)
+    np.testing.assert_allclose(ht.derotated_flow(shifted, time_offset_s=offset), reference, rtol=0, atol=1e-3)
+    # Without it the derotation turns each pair by the rotation of 20 ms earlier: for a sine of
+    # frequency f the error is |1 - exp(-2 pi i f offset)| = 2 sin(pi f offset) = 0.37 of the
+    # motion at 3 Hz, far above the 5% derotation leaves. (The gyro then starts 20 ms after the
+    # first frame, which is masked with a warning.)
+    with pytest.warns(RuntimeWarning, match="outside the gyro's span"):
+        wrong = ht.derotated_flow(shifted)
+    before = _summed_u_std(ht.emd_flow(bar))
+    assert _summed_u_std(reference) <= MAX_STD_RATIO * before
+    assert _summed_u_std(wrong) >= 0.3 * before
+
+
+def _still_grating(fps: float = 25.0, T: int = 4) -> ht.Recording:
+    """A motionless camera (thesis board) before two vertical gratings, periods 4 and 32 px, gyro 0."""
+    cam = ht.Camera.thesis_board()
+    x = np.arange(cam.width)
+    img = 100 + 40 * np.cos(np.pi / 2 * x) + 40 * np.cos(2 * np.pi * x / 32)
+    gyro_t = np.arange(0.0, T / fps + 0.1, 1e-3)
+    return ht.Recording(
+        frames=np.broadcast_to(img, (T, cam.height, cam.width)).astype(np.float32),
+        row_time_s=0.05 + np.arange(T)[:, None] / fps + cam.sensor_rows[None, :] * 5e-4,
+        gyro_time_s=gyro_t,
+        gyro_rad_s=np.zeros((gyro_t.size, 3)),
+        camera=cam,
+        meta={"source": "test"},
+    )
+
+
+@pytest.mark.parametrize("levels", [2, 3])
+def test_levels_agree_on_slow_motion_and_fix_the_fast(levels):
+    # A still camera derotated with a false yaw bias b turns each frame by b / fps: a residual
+    # image motion of d = b / (fps * ifov_x) px per frame, leftward (the derotation undoes the
+    # rightward scene motion a positive yaw would cause), so u_int < 0. The EMD of a grating of
+    # wavenumber k goes as sin(k) sin(k d): the 4 px grating (k = pi / 2) dominates at full
+    # resolution, right-signed at d = 0.3 px (sin(0.47) > 0) and wrong at d = 3 px (sin(3 pi / 2)
+    # = -1). The pyramid's first blur passes it at cos(pi / 4)**4 = 1/4 and the decimation puts it
+    # on the Nyquist frequency (k = pi, no response); the 32 px grating measures d / 2 = 1.5 px
+    # there with the right sign (sin(pi / 8) sin(3 pi / 16) > 0).
+    rec = _still_grating()
+    for d, plain_right in ((0.3, True), (3.0, False)):
+        b = d * 25.0 * rec.camera.ifov_x_rad
+        plain, _ = ht.integrate(ht.derotated_flow(rec, bias_rad_s=np.array([0.0, 0.0, -b])))
+        pyr, _ = ht.integrate(ht.derotated_flow(rec, bias_rad_s=np.array([0.0, 0.0, -b]), levels=levels))
+        assert np.all(pyr < 0), (d, pyr)
+        assert np.all((plain < 0) == plain_right), (d, plain)
+
+
+def test_smoothed_reference_keeps_what_is_slower_than_its_cutoff(bar):
+    # The smoothed path is a zero-phase 2nd-order Butterworth (forward and back): its gain at f is
+    # 1 / (1 + (f / fc)**4). bar2d's 3 Hz yaw through fc = 0.3 Hz: gain 1e-4, the motion is taken
+    # out as with the fixed 'sequence' reference (the renderer's floor is left, the same for
+    # both); through fc = 20 Hz: gain 0.9995, the path follows the camera, each frame is expressed
+    # in its own orientation and the frame-to-frame motion stays in the flow, as raw.
+    raw = _raw_sum(ht.emd_flow(bar))
+    sequence = _summed_u_std(ht.derotated_flow(bar, reference="sequence"))
+    low = _summed_u_std(ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=0.3))
+    high = _raw_sum(ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=20.0))
+    assert low <= 1.5 * sequence
+    assert low <= 2 * MAX_STD_RATIO * raw.std()
+    assert 0.9 <= high.std() / raw.std() <= 1.1
+    assert np.corrcoef(high, raw)[0, 1] > 0.99
+
+
+def test_iter_pairs_pieces_give_the_whole_recordings_pairs(bar, tmp_path):
+    # 100 frames in pieces of 8 (7 pairs each, seams at every 7th frame): each pair in one piece,
+    # so per-pair flows concatenate to the whole recording's, seams included, bit for bit.
+    path = ht.save(bar, tmp_path / "bar.h5")
+    pieces = list(iter_pairs(path, chunk=7))
+    assert sum(p.n_frames - 1 for p in pieces) == bar.n_frames - 1
+    for a, b in itertools.pairwise(pieces):
+        np.testing.assert_array_equal(a.frames[-1], b.frames[0])
+    np.testing.assert_array_equal(np.concatenate([ht.emd_flow(p) for p in pieces]), ht.emd_flow(bar))
+    np.testing.assert_array_equal(np.concatenate([ht.derotated_flow(p) for p in pieces]), ht.derotated_flow(bar))
