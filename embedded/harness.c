@@ -8,7 +8,7 @@
 
 #define VECTOR_IN ((const uint8_t *)0x60000000u)
 #define RESULTS_OUT ((volatile uint32_t *)0x70000000u)
-#define N_OUT 13
+#define N_OUT 17
 
 static ht_fx_state st; /* the core's whole state: the RAM it needs besides the stack */
 
@@ -49,6 +49,10 @@ __attribute__((noinline)) void emit(uint32_t k, const ht_fx_result *r) {
     PUT(10, (int64_t)r->v_l2_q16);
     PUT(11, (int64_t)r->n_u);
     PUT(12, (int64_t)r->n_v);
+    PUT(13, (int64_t)r->u_px_q16);
+    PUT(14, r->u_csum);
+    PUT(15, r->u_ra);
+    PUT(16, r->u_rb);
 #undef PUT
 }
 
@@ -77,6 +81,7 @@ int main(void) {
     cfg.pitch_q16 = w[11];
     cfg.inv_pitch_q16 = w[12];
     cfg.reference = w[13];
+    cfg.contrast = w[14];
     if (ht_fx_init(&st, &cfg) != HT_FX_OK) {
         RESULTS_OUT[0] = 0xFFFFFFFFu;
         return 1;

@@ -1,5 +1,5 @@
 /* Host driver for the fixed-point core: runs a test vector (embedded/vectors/NAME.bin) and prints
- * one line of 13 integers per frame pair, then "dropped N refused M". Built with
+ * one line of 17 integers per frame pair, then "dropped N refused M". Built with
  * -fsanitize=undefined,address by tests/test_fixed_sanitize.py and `make fixed-sanitize`. */
 #include <stdint.h>
 #include <stdio.h>
@@ -31,7 +31,7 @@ int main(int argc, char **argv) {
     uint32_t E = rd32(buf + 8);
     int32_t w[HT_FX_CONFIG_WORDS];
     for (int i = 0; i < HT_FX_CONFIG_WORDS; i++) w[i] = (int32_t)rd32(buf + 24 + 4 * i);
-    ht_fx_config cfg = {{w[0], w[1], w[2]}, w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11], w[12], w[13]};
+    ht_fx_config cfg = {{w[0], w[1], w[2]}, w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11], w[12], w[13], w[14]};
     ht_fx_state *st = malloc(sizeof *st);
     if (!st || ht_fx_init(st, &cfg) != HT_FX_OK) {
         fprintf(stderr, "configuration refused\n");
@@ -54,11 +54,12 @@ int main(int argc, char **argv) {
         if (r == HT_FX_ETIME) refused++;
         if (r == HT_FX_RESULT) {
             const ht_fx_result *q = &st->result;
-            printf("%lu %lld %lld %lld %lld %lld %lld %llu %llu %ld %ld %lu %lu\n", (unsigned long)q->frame,
+            printf("%lu %lld %lld %lld %lld %lld %lld %llu %llu %ld %ld %lu %lu %ld %lld %lld %lld\n", (unsigned long)q->frame,
                    (long long)q->u_sum, (long long)q->v_sum, (long long)q->u_left, (long long)q->u_right,
                    (long long)q->v_left, (long long)q->v_right, (unsigned long long)q->u_sq,
                    (unsigned long long)q->v_sq, (long)q->u_l2_q16, (long)q->v_l2_q16, (unsigned long)q->n_u,
-                   (unsigned long)q->n_v);
+                   (unsigned long)q->n_v, (long)q->u_px_q16, (long long)q->u_csum, (long long)q->u_ra,
+                   (long long)q->u_rb);
         }
     }
     printf("dropped %lu refused %u\n", (unsigned long)st->frames_bad, refused);

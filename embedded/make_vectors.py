@@ -30,7 +30,7 @@ def _board_stream() -> tuple[fx.EventStream, fx.FixedConfig, str]:
     data = encode_board(rec, start_us=(1 << 32) - 120_000, drop_rows=drop)  # wraps 120 ms in
     assert len(ROW_NUMBERS) == rec.frames.shape[1]
     desc = "legged looming (seed 3) as a board dump: clock wraps 120 ms in, rows 7 and 8 of frame 2 dropped"
-    return fx.stream_from_board(data), fx.fixed_config(rec.camera), desc
+    return fx.stream_from_board(data), fx.fixed_config(rec.camera, contrast=True), desc
 
 
 def vectors() -> dict[str, tuple[fx.EventStream, fx.FixedConfig, str]]:
@@ -40,8 +40,13 @@ def vectors() -> dict[str, tuple[fx.EventStream, fx.FixedConfig, str]]:
     return {
         "bar2d": (
             fx.stream_from_recording(bar),
-            fx.fixed_config(bar.camera),
-            "ht.sim.bar2d(duration_s=0.24), 6 frames",
+            fx.fixed_config(bar.camera, contrast=True),
+            "ht.sim.bar2d(duration_s=0.24), 6 frames, with the contrast-normalised u",
+        ),
+        "bar2d_row": (
+            fx.stream_from_recording(bar),
+            fx.fixed_config(bar.camera, reference="row", contrast=True),
+            "as bar2d, with the per-row reference (reference='row')",
         ),
         "legged_looming": (
             fx.stream_from_recording(leg, start_us=5_000),

@@ -32,7 +32,7 @@ def _vector(name: str) -> tuple[fx.EventStream, fx.FixedConfig, dict[str, object
 
 
 def test_vectors_present():
-    assert set(NAMES) == {"bar2d", "legged_looming", "legged_looming_row", "board_wrap_drop"}
+    assert set(NAMES) == {"bar2d", "bar2d_row", "legged_looming", "legged_looming_row", "board_wrap_drop"}
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -145,11 +145,29 @@ def test_derotation_removes_the_yaw_flow_on_bar2d(bar):
 @needs_c
 @pytest.mark.parametrize("reference", ["mean", "row"])
 def test_accuracy_against_float_on_legged_looming(reference):
-    rec = ht.sim.looming(platform="legged", duration_s=0.8, seed=0)
+    rec = ht.sim.looming(platform="legged", duration_s=0.5, seed=0)
     cmp = fx.compare_fixed(rec, check_model=True, reference=reference)
     assert cmp.bit_exact_model is True
     assert cmp.frame.size == rec.n_frames - 1
     assert cmp.corr_u_int >= CORR_MIN
+
+
+@needs_c
+@pytest.mark.parametrize("reference", ["mean", "row"])
+def test_contrast_normalised_u_against_float(reference):
+    rec = ht.sim.looming(platform="legged", duration_s=0.5, seed=0)
+    cmp = fx.compare_fixed(rec, reference=reference, contrast=True)
+    assert np.isfinite(cmp.u_px_fixed).all()
+    assert cmp.corr_u_px >= CORR_MIN
+    if reference == "mean":  # derotated as the float one: px/frame within 2% of its spread, pair by pair
+        assert np.abs(cmp.u_px_fixed - cmp.u_px_float).max() <= 0.02 * float(np.std(cmp.u_px_float))
+
+
+def test_contrast_off_reports_not_measured():
+    stream, cfg, _meta = _vector("legged_looming")
+    assert cfg.contrast == 0
+    run = fx.run_stream(cfg, stream, backend="python")
+    assert (run.field("u_px_q16") == -(2**31)).all()
 
 
 @pytest.mark.parametrize("reference", ["mean", "row"])

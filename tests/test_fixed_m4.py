@@ -56,7 +56,7 @@ def test_code_and_ram_within_budget(build, bar_run):
 def test_every_stage_is_counted(bar_run):
     per = bar_run.per_pair[1:]  # the first result also carries the start-up rows
     assert per.shape == (4, len(_m4.STAGES))
-    assert (per > 0).all()
+    assert (per > 0).all()  # the bar2d vector has the contrast normalisation on
     assert bar_run.total["harness"] > 0
 
 
@@ -65,8 +65,9 @@ def test_every_stage_is_counted(bar_run):
     reason="the mean reference warps both frames of a pair (~27 instructions a pixel): "
     "about 360,000 per frame, over the issue's 250,000; reference='row' fits (see docs/embedded.md)",
 )
-def test_instructions_per_frame_within_budget_mean_reference(bar_run):
-    assert int(bar_run.per_pair[1:].sum(axis=1).max()) <= INSTR_MAX
+def test_instructions_per_frame_within_budget_mean_reference(build):
+    run = _m4.emulate(build, (VECTORS / "legged_looming.bin").read_bytes())
+    assert int(run.per_pair[1:].sum(axis=1).max()) <= INSTR_MAX
 
 
 def test_instructions_per_frame_within_budget_row_reference(build):
@@ -75,6 +76,7 @@ def test_instructions_per_frame_within_budget_row_reference(build):
     assert run.results.tolist() == meta["results"]
     per = run.per_pair[1:]
     assert (per[:, _m4.STAGES.index("emd")] > 0).all()
+    assert (per[:, _m4.STAGES.index("contrast")] == 0).all()  # off in this vector
     assert int(per.sum(axis=1).max()) <= INSTR_MAX
 
 

@@ -29,6 +29,7 @@ def fixed(
     backend: Annotated[str, choice_option(BACKENDS, "c: the host build of the C; python: the model.")] = "c",
     bias: Annotated[str | None, typer.Option(help="Gyro bias to remove, rad/s: 'x,y,z'.")] = None,
     check_model: Annotated[bool, typer.Option(help="Also run the Python model and compare its integers.")] = False,
+    contrast: Annotated[bool, typer.Option(help="Also the contrast-normalised u (px/frame) on board.")] = False,
     csv: Annotated[Path | None, typer.Option(help="Write the per-pair numbers to this CSV file.")] = None,
 ) -> None:
     """Run a recording through the fixed-point core and compare it with the float pipeline."""
@@ -48,6 +49,7 @@ def fixed(
             check_model=check_model,
             start_us=start,
             reference=reference,  # type: ignore[arg-type]
+            contrast=contrast,
         )
     table = Table(title=f"{run}: fixed-point core ({backend}, reference={reference}) vs float (thesis, pair)")
     table.add_column("quantity")
@@ -57,13 +59,16 @@ def fixed(
     table.add_row("corr(u_int fixed, u_int float)", f"{cmp.corr_u_int:.4f}")
     table.add_row("std(sum u) fixed / float", f"{cmp.std_u_sum_fixed:.4g} / {cmp.std_u_sum_float:.4g}")
     table.add_row("ratio", f"{cmp.residual_ratio:.3f}")
+    if contrast:
+        table.add_row("corr(u_px fixed, u_px float)", f"{cmp.corr_u_px:.4f}")
     if cmp.bit_exact_model is not None:
         table.add_row("Python model bit-exact with the C", "yes" if cmp.bit_exact_model else "NO")
     console.print(table)
     if csv is not None:
-        cols = np.column_stack([cmp.frame, cmp.u_int_fixed, cmp.u_int_float, cmp.u_sum_fixed, cmp.u_sum_float])
-        np.savetxt(csv, cols, delimiter=",", header="frame,u_int_fixed,u_int_float,u_sum_fixed,u_sum_float",
-                   comments="", fmt=["%d", "%.6f", "%.6f", "%.6g", "%.6g"])  # fmt: skip
+        cols = np.column_stack([cmp.frame, cmp.u_int_fixed, cmp.u_int_float, cmp.u_sum_fixed, cmp.u_sum_float,
+                                cmp.u_px_fixed, cmp.u_px_float])  # fmt: skip
+        np.savetxt(csv, cols, delimiter=",", comments="", fmt=["%d", "%.6f", "%.6f", "%.6g", "%.6g", "%.6f", "%.6f"],
+                   header="frame,u_int_fixed,u_int_float,u_sum_fixed,u_sum_float,u_px_fixed,u_px_float")  # fmt: skip
         console.print(f"wrote {csv}")
 
 
@@ -85,7 +90,7 @@ def embedded(
         title="fixed-point core on an emulated Cortex-M4 (Thumb-2, -O2): instructions per 152 x 30 frame "
         f"(median per stage, worst total; budget {FRAME_BUDGET:,})"
     )
-    heads = {"derotation": "derot.", "integration": "integr."}
+    heads = {"derotation": "derot.", "integration": "integr.", "contrast": "contr."}
     for col in ("vector", "ref.", "pairs", "C=model", "M4=C", *(heads.get(s, s) for s in STAGES), "worst", "budget"):
         t.add_column(col, justify="left" if col in ("vector", "ref.") else "right")
     for r in res.vectors:
@@ -106,8 +111,11 @@ def embedded(
     )
     if res.accuracy:
         a = Table(title="against the float pipeline (thesis method, pair reference), same 8-bit input")
-        for col in ("scenario", "core reference", "pairs", "corr(u_int)", "std(sum u) fixed / float"):
+        for col in ("scenario", "core reference", "pairs", "corr(u_int)", "std(sum u) fixed / float", "corr(u_px)"):
             a.add_column(col, justify="left" if col in ("scenario", "core reference") else "right")
         for acc in res.accuracy:
-            a.add_row(acc.scenario, acc.reference, str(acc.pairs), f"{acc.corr_u_int:.4f}", f"{acc.residual_ratio:.3f}")
+            a.add_row(
+                acc.scenario, acc.reference, str(acc.pairs), f"{acc.corr_u_int:.4f}", f"{acc.residual_ratio:.3f}",
+                f"{acc.corr_u_px:.4f}",
+            )  # fmt: skip
         console.print(a)

@@ -48,6 +48,7 @@ class AccuracyRow:
     pairs: int
     corr_u_int: float
     residual_ratio: float
+    corr_u_px: float
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,7 @@ def embedded_bench(*, work_dir: Path | None = None, accuracy: bool = True) -> Em
         scenes = {"legged looming": looming(platform="legged", seed=0), "bar2d": bar2d()}
         for name, rec in scenes.items():
             for ref in REFERENCES:
-                c = compare_fixed(rec, reference=ref, backend="c" if has_fixed_core() else "python")  # type: ignore[arg-type]
-                acc.append(AccuracyRow(name, ref, int(c.frame.size), c.corr_u_int, c.residual_ratio))
+                backend = "c" if has_fixed_core() else "python"
+                c = compare_fixed(rec, reference=ref, backend=backend, contrast=True)  # type: ignore[arg-type]
+                acc.append(AccuracyRow(name, ref, int(c.frame.size), c.corr_u_int, c.residual_ratio, c.corr_u_px))
     return EmbeddedBench(rows, acc, build)

@@ -7,11 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..derotate import derotated_flow
+from ..derotate import derotated_flow, warp_rows
 from ..errors import EmptyRecordingError
+from ..flow.emd import emd_pairs
 from ..flow.integrate import integrate
+from ..motion import trajectory
 from ..recording import Recording
 from ._config import Reference, fixed_config
+from ._model import NOT_MEASURED
 from ._run import Backend, FixedRun, run_stream
 from ._stream import EventStream, quantised, stream_from_recording
 
@@ -37,6 +40,12 @@ class FixedComparison:
     bit_exact_model : bool or None
         Whether the Python model gave the same integers as the C (None when not checked).
     run : FixedRun
+    u_px_fixed, u_px_float : ndarray, shape (P,)
+        The contrast-normalised u in px/frame (NaN where unmeasurable, or everywhere when the
+        core's ``contrast`` is off); the float one is ``integrate(normalize="contrast")`` of each
+        pair's derotated frames.
+    corr_u_px : float
+        Pearson correlation of the two (over pairs where both are finite; NaN without contrast).
     """
 
     frame: NDArray[np.int64]
@@ -49,6 +58,9 @@ class FixedComparison:
     std_u_sum_float: float
     bit_exact_model: bool | None
     run: FixedRun
+    u_px_fixed: NDArray[np.float64]
+    u_px_float: NDArray[np.float64]
+    corr_u_px: float
 
     @property
     def residual_ratio(self) -> float:
@@ -74,6 +86,27 @@ def _frame_of_seq(stream: EventStream, rec: Recording) -> NDArray[np.int64]:
     return np.asarray(frame_of_row[starts], dtype=np.int64)
 
 
+def _corr(x: NDArray[np.float64], y: NDArray[np.float64]) -> float:
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3 or np.std(x[ok]) == 0 or np.std(y[ok]) == 0:
+        return float("nan")
+    return float(np.corrcoef(x[ok], y[ok])[0, 1])
+
+
+def _float_u_px(q: Recording, bias_rad_s: NDArray[np.float64] | None, frames: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``integrate(normalize="contrast")`` of each pair's derotated frames (thesis method, pair reference)."""
+    traj = trajectory(q, bias_rad_s=bias_rad_s)
+    rt = q.row_time_s
+    out = np.full(frames.size, np.nan)
+    for n, k in enumerate(frames.tolist()):
+        ref = rt[k : k + 1].mean(axis=1)
+        a, va = warp_rows(q.frames[k : k + 1], rt[k : k + 1], ref, q.camera, traj, method="thesis")
+        b, vb = warp_rows(q.frames[k + 1 : k + 2], rt[k + 1 : k + 2], ref, q.camera, traj, method="thesis")
+        flow = emd_pairs(a, b, mask0=va, mask1=vb)
+        out[n] = integrate(flow, normalize="contrast", frames=np.concatenate([a, b]))[0][0]
+    return out
+
+
 def compare_fixed(
     rec: Recording,
     *,
@@ -82,6 +115,7 @@ def compare_fixed(
     check_model: bool = False,
     start_us: int = 0,
     reference: Reference = "mean",
+    contrast: bool = False,
 ) -> FixedComparison:
     """Run ``rec`` through the fixed-point core and the float pipeline and compare them.
 
@@ -101,6 +135,8 @@ def compare_fixed(
     reference : {"mean", "row"}, keyword-only
         The core's reference (:class:`~halteres.fixed.FixedConfig`); the float side is always
         the pair reference.
+    contrast : bool, keyword-only
+        Also the contrast-normalised u (the core's ``contrast``), compared with the float one.
 
     Returns
     -------
@@ -110,7 +146,7 @@ def compare_fixed(
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "compare_fixed")
     q = quantised(rec)
-    cfg = fixed_config(q.camera, bias_rad_s=bias_rad_s, reference=reference)
+    cfg = fixed_config(q.camera, bias_rad_s=bias_rad_s, reference=reference, contrast=contrast)
     stream = stream_from_recording(q, start_us=start_us)
     run = run_stream(cfg, stream, backend=backend)
     exact = None
@@ -126,7 +162,10 @@ def compare_fixed(
     s_float, _sv = integrate(flow, normalize="none")
     uf, ufl = run.u_int, u_float[frames]
     sf, sfl = run.field("u_sum") / 256.0, s_float[frames]
-    corr = float(np.corrcoef(uf, ufl)[0, 1]) if uf.size >= 3 and uf.std() > 0 and ufl.std() > 0 else float("nan")
+    corr = _corr(uf, np.asarray(ufl, dtype=float))
+    px = run.field("u_px_q16")
+    px_fixed = np.where(px == NOT_MEASURED, np.nan, px / 65536.0)
+    px_float = _float_u_px(q, bias_rad_s, frames) if cfg.contrast else np.full(frames.size, np.nan)
     return FixedComparison(
         frame=frames,
         u_int_fixed=uf,
@@ -138,4 +177,7 @@ def compare_fixed(
         std_u_sum_float=float(np.std(sfl)),
         bit_exact_model=exact,
         run=run,
+        u_px_fixed=px_fixed,
+        u_px_float=px_float,
+        corr_u_px=_corr(px_fixed, px_float) if cfg.contrast else float("nan"),
     )

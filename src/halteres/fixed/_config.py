@@ -44,6 +44,9 @@ class FixedConfig:
         time, as ``derotated_flow(reference="pair")``; 1 (``"row"``): row ``j`` of the second
         frame in the orientation of row ``j`` of the first, which stays as captured (one warp
         per pair instead of two).
+    contrast : int
+        1: also the contrast-normalised u (``u_px_q16``), as ``integrate(normalize="contrast")``
+        along the rows; 0: not (it costs about 90,000 instructions a frame).
     width, height : int
         Pixels per row and rows (the C core is compiled for 152 x 30).
     """
@@ -60,22 +63,23 @@ class FixedConfig:
     pitch_q16: int
     inv_pitch_q16: int
     reference: int = 0
+    contrast: int = 0
     width: int = 152
     height: int = 30
 
     def words(self) -> NDArray[np.int32]:
-        """The 14 int32 words of ``ht_fx_config``, in the struct's order."""
-        vals = list(self.bias_q4) + list(astuple(self)[1:12])
+        """The 15 int32 words of ``ht_fx_config``, in the struct's order."""
+        vals = list(self.bias_q4) + list(astuple(self)[1:13])
         return np.asarray(vals, dtype=np.int32)
 
     @classmethod
     def from_words(cls, words: NDArray[np.int32] | list[int], width: int = 152, height: int = 30) -> FixedConfig:
         """Inverse of :meth:`words`."""
         w = [int(x) for x in words]
-        if len(w) != 14:
-            raise ShapeError(f"a fixed-point configuration has 14 words; got {len(w)}")
-        a, b, c, d, e, f, g, h, i, j, k = w[3:14]
-        return cls((w[0], w[1], w[2]), a, b, c, d, e, f, g, h, i, j, k, width, height)
+        if len(w) != 15:
+            raise ShapeError(f"a fixed-point configuration has 15 words; got {len(w)}")
+        a, b, c, d, e, f, g, h, i, j, k, m = w[3:15]
+        return cls((w[0], w[1], w[2]), a, b, c, d, e, f, g, h, i, j, k, m, width, height)
 
 
 def _q(name: str, value: float, scale: float, lim: int) -> int:
@@ -86,7 +90,11 @@ def _q(name: str, value: float, scale: float, lim: int) -> int:
 
 
 def fixed_config(
-    camera: Camera, *, bias_rad_s: NDArray[np.float64] | None = None, reference: Reference = "mean"
+    camera: Camera,
+    *,
+    bias_rad_s: NDArray[np.float64] | None = None,
+    reference: Reference = "mean",
+    contrast: bool = False,
 ) -> FixedConfig:
     """The core's constants for ``camera`` (kept rows evenly spaced) and a gyro bias.
 
@@ -98,6 +106,8 @@ def fixed_config(
         Subtracted from the rates (camera axes), rounded to 1/16 LSB.
     reference : {"mean", "row"}, keyword-only
         See :class:`FixedConfig`.
+    contrast : bool, keyword-only
+        Also compute the contrast-normalised u (see :class:`FixedConfig`).
 
     Returns
     -------
@@ -129,6 +139,7 @@ def fixed_config(
         pitch_q16=_q("sensor row spacing", spacing, 65536.0, big // camera.height),
         inv_pitch_q16=_q("1 / sensor row spacing", 1.0 / spacing, 65536.0, 65536),
         reference=REFERENCES.index(reference),
+        contrast=int(bool(contrast)),
         width=camera.width,
         height=camera.height,
     )

@@ -24,7 +24,7 @@ from ._model import RESULT_FIELDS
 
 __all__ = ["STAGES", "M4Build", "M4Run", "build_m4", "embedded_dir", "emulate"]
 
-STAGES = ("gyro", "ingest", "derotation", "emd", "integration")
+STAGES = ("gyro", "ingest", "derotation", "emd", "integration", "contrast")
 _STAGE_OF = {
     "ht_fx_gyro": "gyro",
     "resolve": "gyro",
@@ -35,6 +35,7 @@ _STAGE_OF = {
     "emd_row": "emd",
     "emd_row_raw": "emd",
     "finish": "integration",
+    "contrast_row": "contrast",
 }
 _HARNESS = ("_start", "main", "emit", "halt", "memcpy", "memset")
 CFLAGS = ["-mcpu=cortex-m4", "-mthumb", "-O2", "-std=c99", "-ffreestanding", "-nostdlib", "-Wall", "-Wextra",
@@ -125,7 +126,7 @@ class M4Run:
     results : ndarray of int64, shape (P, 13)
         As :attr:`halteres.fixed.FixedRun.results`.
     frames_dropped, gyro_refused : int
-    per_pair : ndarray of int64, shape (P, 5)
+    per_pair : ndarray of int64, shape (P, 6)
         Instructions executed per stage (:data:`STAGES`) since the previous result: one frame's
         rows and gyro samples and one pair's derotation, EMD and integration.
     total : dict of str to int

@@ -20,8 +20,9 @@ __all__ = ["RESULT_FIELDS", "FixedModel", "check_config", "isqrt64", "sincos_q16
 
 RESULT_FIELDS = (
     "frame", "u_sum", "v_sum", "u_left", "u_right", "v_left", "v_right",
-    "u_sq", "v_sq", "u_l2_q16", "v_l2_q16", "n_u", "n_v",
+    "u_sq", "v_sq", "u_l2_q16", "v_l2_q16", "n_u", "n_v", "u_px_q16", "u_csum", "u_ra", "u_rb",
 )  # fmt: skip
+NOT_MEASURED = -(2**31)  # u_px_q16 when not computed or unmeasurable (INT32_MIN)
 RING = 20
 MAX_GAP_US = 32767
 MAX_SPAN_US = 16777216
@@ -81,7 +82,7 @@ def check_config(c: FixedConfig) -> None:
         "ratio_xy_q16": (c.ratio_xy_q16, 1, 4 * 65536), "cx_q16": (c.cx_q16, -big, big),
         "cy_q16": (c.cy_q16, -big, big), "row0_q16": (c.row0_q16, -big, big),
         "pitch_q16": (c.pitch_q16, 1, big // c.height), "inv_pitch_q16": (c.inv_pitch_q16, 1, 65536),
-        "reference": (c.reference, 0, 1),
+        "reference": (c.reference, 0, 1), "contrast": (c.contrast, 0, 1),
     }  # fmt: skip
     for name, (v, lo, hi) in limits.items():
         if not lo <= v <= hi:
@@ -349,7 +350,33 @@ class FixedModel:
         for c in ("u", "v"):
             n = isqrt64(r[f"{c}_sq"])
             r[f"{c}_l2_q16"] = _tdiv(r[f"{c}_sum"] * 65536, n) if n else 0
+        r.update(self._contrast(a, b, u, np.maximum(lo_a, lo_b)[:-1], np.minimum(hi_a, hi_b)[:-1] - 1))
         self.result = r
+
+    def _contrast(
+        self, a: NDArray[np.int64], b: NDArray[np.int64], u: NDArray[np.int64], ulo: NDArray[np.int64],
+        uhi: NDArray[np.int64],
+    ) -> dict[str, int]:  # fmt: skip
+        """``contrast_row`` and its part of ``finish``: u over entries two pixels inside each row's u run."""
+        out = {"u_px_q16": NOT_MEASURED, "u_csum": 0, "u_ra": 0, "u_rb": 0}
+        if not self.cfg.contrast:
+            return out
+        W = self.W
+        i = np.arange(W - 1, dtype=np.int64)[None, :]
+        ok = (i >= ulo + 2) & (i <= uhi - 2)
+        for name, x in (("u_ra", a[:-1]), ("u_rb", b[:-1])):
+            d = np.zeros_like(x)
+            d[:, 2:-2] = 8 * (x[:, 3:-1] - x[:, 1:-3]) - (x[:, 4:] - x[:, :-4])
+            resp = d[:, :-1] * x[:, 1:] - d[:, 1:] * x[:, :-1]
+            out[name] = int(np.where(ok, resp, 0).sum())
+        out["u_csum"] = int(np.where(ok, u, 0).sum())
+        ra, rb = out["u_ra"], out["u_rb"]
+        if ra > 0 and rb > 0:
+            den = isqrt64(ra) * isqrt64(rb)
+            if den:
+                q = _tdiv(out["u_csum"] * 12 * 65536, den)
+                out["u_px_q16"] = max(-(2**31 - 1), min(2**31 - 1, q))
+        return out
 
     def result_row(self) -> list[int]:
         """The last result as the 13 integers of :data:`RESULT_FIELDS`."""

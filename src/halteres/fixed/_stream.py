@@ -160,17 +160,17 @@ def to_bytes(stream: EventStream, config_words: NDArray[np.int32]) -> bytes:
 
 
 def from_bytes(data: bytes) -> tuple[EventStream, NDArray[np.int32]]:
-    """Inverse of :func:`to_bytes`: the stream and the 14 configuration words."""
+    """Inverse of :func:`to_bytes`: the stream and the 15 configuration words."""
     if data[:8] != MAGIC:
         raise FormatError(f"not a fixed-point test vector (magic {data[:8]!r}, expected {MAGIC!r})")
     E, N, R, W = struct.unpack_from("<4I", data, 8)
-    cfg = np.frombuffer(data, dtype="<i4", count=14, offset=24).astype(np.int32)
+    cfg = np.frombuffer(data, dtype="<i4", count=15, offset=24).astype(np.int32)
     kinds = np.zeros(E, np.uint8)
     stamps = np.zeros(E, np.uint32)
     gyro = np.zeros((N, 3), np.int16)
     rownum = np.zeros(R, np.int32)
     pixels = np.zeros((R, W), np.uint8)
-    off, gi, ri = 24 + 56, 0, 0
+    off, gi, ri = 24 + 60, 0, 0
     for e in range(E):
         if off >= len(data):
             raise FormatError(f"test vector truncated at event {e} of {E}")

@@ -3,7 +3,7 @@
 #include <Python.h>
 #include "ht_fixed.h"
 
-#define N_OUT 13 /* int64 fields per result, the order of halteres.fixed.RESULT_FIELDS */
+#define N_OUT 17 /* int64 fields per result, the order of halteres.fixed.RESULT_FIELDS */
 
 static int get_buf(PyObject *obj, Py_buffer *view, const char *name, const char *fmt, int ndim, int writable) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -33,9 +33,13 @@ static void ht_fx_pack_result(const ht_fx_result *r, int64_t *o) {
     o[10] = r->v_l2_q16;
     o[11] = r->n_u;
     o[12] = r->n_v;
+    o[13] = r->u_px_q16;
+    o[14] = r->u_csum;
+    o[15] = r->u_ra;
+    o[16] = r->u_rb;
 }
 
-/* run(config i32[14], kinds u8[E], stamps u32[E], gyro i16[N,3], rownum i32[R], pixels u8[R,W], out i64[P,13])
+/* run(config i32[15], kinds u8[E], stamps u32[E], gyro i16[N,3], rownum i32[R], pixels u8[R,W], out i64[P,17])
  * -> (results written, frames dropped, gyro samples refused). Event e is a gyro sample (kind 0) or a
  * row (kind 1); each kind takes the next entry of its arrays. */
 static PyObject *py_run(PyObject *self, PyObject *args) {
@@ -62,7 +66,7 @@ static PyObject *py_run(PyObject *self, PyObject *args) {
                 PyErr_NoMemory();
             } else {
                 const int32_t *c = b[0].buf;
-                ht_fx_config cfg = {{c[0], c[1], c[2]}, c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13]};
+                ht_fx_config cfg = {{c[0], c[1], c[2]}, c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14]};
                 int rc = ht_fx_init(st, &cfg);
                 if (rc != HT_FX_OK) {
                     PyErr_SetString(PyExc_ValueError, "run: configuration out of range (ht_fx_init refused it)");

@@ -80,7 +80,7 @@ static int cfg_ok(const ht_fx_config *c) { /* the ranges the overflow bounds of 
            in(c->yaw_k, -big, big) && in(c->pitch_k, -big, big) && in(c->roll_k, -big, big) &&
            in(c->ratio_yx_q16, 1, 4 * 65536) && in(c->ratio_xy_q16, 1, 4 * 65536) && in(c->cx_q16, -big, big) &&
            in(c->cy_q16, -big, big) && in(c->row0_q16, -big, big) && in(c->pitch_q16, 1, big / HT_FX_H) &&
-           in(c->inv_pitch_q16, 1, 65536) && in(c->reference, HT_FX_REF_MEAN, HT_FX_REF_ROW);
+           in(c->inv_pitch_q16, 1, 65536) && in(c->reference, HT_FX_REF_MEAN, HT_FX_REF_ROW) && in(c->contrast, 0, 1);
 }
 
 int ht_fx_init(ht_fx_state *st, const ht_fx_config *cfg) {
@@ -212,6 +212,32 @@ static HT_FX_NOINLINE void emd_row_raw(const uint8_t *a0, const uint8_t *a1, con
     EMD_SUMS(b1[i] * a0[i] - b0[i] * a1[i], vlo, vhi, r->v_left, r->v_right, r->v_sq, r->n_v, 16)
 }
 
+/* Contrast normalisation of u (halteres.integrate(normalize="contrast")): over the entries at
+ * least two pixels inside the row's u run, the field sum and each frame's response to a shift,
+ * sum(D[i] I[i+1] - D[i+1] I[i]) with the five-point slope D (times 12). A raw 8-bit first frame
+ * (ROW reference) counts 16x (responses 256x), as its Q4 copy would. */
+#define SLOPE12(x, i) (8 * ((int32_t)(x)[(i) + 1] - (x)[(i) - 1]) - ((int32_t)(x)[(i) + 2] - (x)[(i) - 2]))
+#define RESPONSE(x, lo, hi, out)                                                                    \
+    for (int32_t i = lo; i <= hi; i++)                                                              \
+        out += (int64_t)SLOPE12(x, i) * (x)[i + 1] - (int64_t)SLOPE12(x, i + 1) * (x)[i];
+static HT_FX_NOINLINE void contrast_row(const uint16_t *a, const uint8_t *a_raw, const uint16_t *b, int32_t lo,
+                                        int32_t hi, ht_fx_result *r) {
+    int64_t sum = 0, ra = 0, rb = 0;
+    if (a_raw) {
+        for (int32_t i = lo; i <= hi; i++) sum += b[i + 1] * a_raw[i] - b[i] * a_raw[i + 1];
+        RESPONSE(a_raw, lo, hi, ra)
+        sum *= 16;
+        ra *= 256;
+    } else {
+        for (int32_t i = lo; i <= hi; i++) sum += b[i + 1] * a[i] - b[i] * a[i + 1];
+        RESPONSE(a, lo, hi, ra)
+    }
+    RESPONSE(b, lo, hi, rb)
+    r->u_csum += sum;
+    r->u_ra += ra;
+    r->u_rb += rb;
+}
+
 static int32_t l2_q16(int64_t sum, uint64_t sq) {
     uint32_t n = ht_fx_isqrt64(sq);
     return n ? (int32_t)(sum * 65536 / (int64_t)n) : 0;
@@ -223,6 +249,12 @@ static HT_FX_NOINLINE void finish(ht_fx_result *r, uint32_t frame) {
     r->v_sum = r->v_left + r->v_right;
     r->u_l2_q16 = l2_q16(r->u_sum, r->u_sq);
     r->v_l2_q16 = l2_q16(r->v_sum, r->v_sq);
+    r->u_px_q16 = INT32_MIN;
+    if (r->u_ra > 0 && r->u_rb > 0) { /* sqrt(ra rb) as a product of roots: ra rb may pass 2^64 */
+        int64_t den = (int64_t)ht_fx_isqrt64((uint64_t)r->u_ra) * ht_fx_isqrt64((uint64_t)r->u_rb);
+        int64_t q = den ? r->u_csum * (12 * 65536) / den : 0;
+        r->u_px_q16 = den ? (int32_t)(q > INT32_MAX ? INT32_MAX : q < -INT32_MAX ? -INT32_MAX : q) : INT32_MIN;
+    }
 }
 
 /* Derotate frames A and B to A's reference row by row, two rows kept, and run the EMD on them. */
@@ -233,6 +265,7 @@ static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
     row_map m;
     int32_t lo[4] = {0, 0, 0, 0}, hi[4] = {0, 0, 0, 0}; /* spans of a_j-1, a_j, b_j-1, b_j */
     r->u_left = r->u_right = r->v_left = r->v_right = 0;
+    r->u_csum = r->u_ra = r->u_rb = 0;
     r->u_sq = r->v_sq = 0;
     r->n_u = r->n_v = 0;
     if (st->cfg.reference == HT_FX_REF_ROW) {
@@ -247,6 +280,8 @@ static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
             if (j > 0)
                 emd_row_raw(fa + (j - 1) * HT_FX_W, fa + j * HT_FX_W, st->warp[3 - k], st->warp[2 + k], lo[2],
                             hi[2] - 1, imax(lo[2], lo[3]), imin(imin(hi[2], hi[3]), HT_FX_W - 2), r);
+            if (j > 0 && st->cfg.contrast)
+                contrast_row(0, fa + (j - 1) * HT_FX_W, st->warp[3 - k], lo[2] + 2, hi[2] - 3, r);
         }
         finish(r, A->seq);
         return;
@@ -269,6 +304,8 @@ static HT_FX_NOINLINE void process(ht_fx_state *st, int ia, int ib) {
             emd_row(st->warp[1 - k], st->warp[k], st->warp[3 - k], st->warp[2 + k], imax(lo[0], lo[2]),
                     imin(hi[0], hi[2]) - 1, imax(imax(lo[0], lo[1]), imax(lo[2], lo[3])),
                     imin(imin(imin(hi[0], hi[1]), imin(hi[2], hi[3])), HT_FX_W - 2), r);
+        if (j > 0 && st->cfg.contrast)
+            contrast_row(st->warp[1 - k], 0, st->warp[3 - k], imax(lo[0], lo[2]) + 2, imin(hi[0], hi[2]) - 3, r);
     }
     finish(r, A->seq);
 }

@@ -55,9 +55,10 @@ typedef struct {
     int32_t pitch_q16;     /* sensor rows between kept rows */
     int32_t inv_pitch_q16; /* kept rows per sensor row */
     int32_t reference;     /* HT_FX_REF_MEAN or HT_FX_REF_ROW */
+    int32_t contrast;      /* 1: also the contrast-normalised u (u_px_q16), 0: not */
 } ht_fx_config;
 
-#define HT_FX_CONFIG_WORDS 14
+#define HT_FX_CONFIG_WORDS 15
 /* References. MEAN: both frames of a pair in the orientation at the mean row time of the first
  * (halteres.derotated_flow's reference="pair"); two warps per pair. ROW: row j of the second frame
  * in the orientation of row j of the first, which is left as captured; one warp per pair. */
@@ -74,6 +75,8 @@ typedef struct {
     uint32_t frame;             /* sequence number of the pair's first frame (0 = first frame seen) */
     int32_t u_l2_q16, v_l2_q16; /* sum / sqrt(sum of squares), 0 for an empty or zero field */
     uint32_t n_u, n_v;          /* valid entries */
+    int32_t u_px_q16;           /* contrast-normalised u, px/frame Q16; INT32_MIN: not computed or unmeasurable */
+    int64_t u_csum, u_ra, u_rb; /* its field sum (Q8) and the two frames' shift responses (x 12, Q8) */
 } ht_fx_result;
 
 typedef struct {
