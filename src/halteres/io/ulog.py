@@ -195,7 +195,8 @@ def _vec(d: dict[str, NDArray[Any]], names: list[str], topic: str) -> FloatArray
     missing = [n for n in names if n not in d]
     if missing:
         raise FormatError(f"topic {topic!r} has no field {missing[0]!r} (fields: {', '.join(sorted(d))})")
-    return np.stack([np.asarray(d[n], dtype=float) for n in names], axis=-1)
+    with np.errstate(invalid="ignore", over="ignore"):  # a signalling NaN: the finite checks name it
+        return np.stack([np.asarray(d[n], dtype=float) for n in names], axis=-1)
 
 
 def read_ulog(
@@ -226,7 +227,7 @@ def read_ulog(
     fields = ["gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"] if g_name == "sensor_combined" else ["x", "y", "z"]
     g = _vec(gyro_d, fields, g_name) * _FRD_TO_FLU
     tkey = "timestamp_sample" if "timestamp_sample" in gyro_d else "timestamp"
-    gt = np.asarray(gyro_d[tkey], dtype=float) * 1e-6
+    gt = _vec(gyro_d, [tkey], g_name)[:, 0] * 1e-6
     check_increasing(f"{g_name}.{tkey}", gt)
     bad = np.argwhere(~np.isfinite(g))
     if bad.size:
@@ -256,7 +257,7 @@ def read_ulog(
         delta = _vec(flow_d, ["gyro_x_rate_integral", "gyro_y_rate_integral", "gyro_z_rate_integral"], f_name)
         dt = _vec(flow_d, ["integration_timespan"], f_name)[:, 0] * 1e-6
     quality = _vec(flow_d, ["quality"], f_name)[:, 0]
-    ft = np.asarray(flow_d.get("timestamp_sample", flow_d["timestamp"]), dtype=float) * 1e-6
+    ft = _vec(flow_d, ["timestamp_sample" if "timestamp_sample" in flow_d else "timestamp"], f_name)[:, 0] * 1e-6
     check_increasing(f"{f_name} timestamp", ft)
     bad = np.argwhere(~np.isfinite(flow))
     if bad.size:
