@@ -25,7 +25,11 @@ EXTENSIONS = [
     ),
     Extension(  # the integer on-board core (also cross-compiled for the MCU: embedded/)
         "halteres._fixedcore",
-        sources=["src/halteres/_core/fixed/ht_fixed.c", "src/halteres/_core/fixed/binding.c"],
+        sources=[
+            "src/halteres/_core/fixed/ht_fixed.c",
+            "src/halteres/_core/fixed/ht_fixed_frame.c",
+            "src/halteres/_core/fixed/binding.c",
+        ],
         extra_compile_args=["-O2", "-std=c99", "-Wall", "-Wextra"],
     ),
 ]

@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 VECTORS = ROOT / "embedded" / "vectors"
 CORE = ROOT / "src" / "halteres" / "_core" / "fixed"
 CC = shutil.which("gcc") or shutil.which("cc")
+SOURCES = [str(CORE / "ht_fixed.c"), str(CORE / "ht_fixed_frame.c")]
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def driver(tmp_path_factory):
     flags = ["-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-fsanitize=undefined,address",
              "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]  # fmt: skip
     proc = subprocess.run(
-        [CC, *flags, f"-I{CORE}", str(ROOT / "embedded" / "host_run.c"), str(CORE / "ht_fixed.c"), "-o", str(exe)],
+        [CC, *flags, f"-I{CORE}", str(ROOT / "embedded" / "host_run.c"), *SOURCES, "-o", str(exe)],
         capture_output=True,
         text=True,
     )

@@ -29,7 +29,7 @@ _STAGE_OF = {
     "ht_fx_gyro": "gyro",
     "resolve": "gyro",
     "ht_fx_row": "ingest",
-    "process": "derotation",
+    "ht_fx__process": "derotation",
     "map_row": "derotation",
     "warp_row": "derotation",
     "emd_row": "emd",
@@ -38,6 +38,7 @@ _STAGE_OF = {
     "contrast_row": "contrast",
 }
 _HARNESS = ("_start", "main", "emit", "halt", "memcpy", "memset")
+CORE_SOURCES = ("ht_fixed", "ht_fixed_frame")
 CFLAGS = ["-mcpu=cortex-m4", "-mthumb", "-O2", "-std=c99", "-ffreestanding", "-nostdlib", "-Wall", "-Wextra",
           "-ffunction-sections", "-fdata-sections"]  # fmt: skip
 FLASH, RAM, RAM_SIZE = 0x08000000, 0x20000000, 64 * 1024
@@ -56,7 +57,7 @@ def embedded_dir() -> Path:
 class M4Build:
     """A cross-compiled harness: the ELF, and the sizes (bytes) ``arm-none-eabi-size`` reports.
 
-    ``core_text`` is the core's object alone (code and constants), ``linked_core_text`` the
+    ``core_text`` is the core's objects alone (code and constants), ``linked_core_text`` the
     linked image without the harness (the core plus the libgcc routines it calls),
     ``state_bytes`` the core's state (``sizeof(ht_fx_state)``: its RAM besides the stack).
     """
@@ -102,15 +103,17 @@ def build_m4(out_dir: Path, *, cc: str = "arm-none-eabi-gcc") -> M4Build:
     emb = embedded_dir()
     core = emb.parent / "src" / "halteres" / "_core" / "fixed"
     out_dir.mkdir(parents=True, exist_ok=True)
-    obj, elf = out_dir / "ht_fixed.o", out_dir / "harness.elf"
-    subprocess.run([exe, *CFLAGS, f"-I{core}", "-c", str(core / "ht_fixed.c"), "-o", str(obj)], check=True)
+    objs = [out_dir / f"{name}.o" for name in CORE_SOURCES]
+    for name, obj in zip(CORE_SOURCES, objs, strict=True):
+        subprocess.run([exe, *CFLAGS, f"-I{core}", "-c", str(core / f"{name}.c"), "-o", str(obj)], check=True)
+    elf = out_dir / "harness.elf"
     subprocess.run(
-        [exe, *CFLAGS, f"-I{core}", "-T", str(emb / "m4.ld"), str(emb / "harness.c"), str(obj), "-lgcc",
+        [exe, *CFLAGS, f"-I{core}", "-T", str(emb / "m4.ld"), str(emb / "harness.c"), *map(str, objs), "-lgcc",
          "-Wl,--gc-sections", "-o", str(elf)],
         check=True,
     )  # fmt: skip
-    sized = subprocess.run([size_exe, str(obj)], check=True, capture_output=True, text=True).stdout
-    text, data, bss = (int(x) for x in sized.splitlines()[1].split()[:3])
+    sized = subprocess.run([size_exe, *map(str, objs)], check=True, capture_output=True, text=True).stdout
+    text, data, bss = (sum(int(ln.split()[k]) for ln in sized.splitlines()[1:]) for k in range(3))
     syms = _elf_symbols(elf.read_bytes())
     funcs = {n: s for n, (a, s) in syms.items() if FLASH <= a < RAM}
     linked = sum(s for n, s in funcs.items() if n not in _HARNESS)

@@ -134,6 +134,9 @@ int ht_fx_gyro(ht_fx_state *st, uint32_t t_us, const int16_t raw[3]);
  * Returns HT_FX_OK, HT_FX_RESULT or HT_FX_EROW. */
 int ht_fx_row(ht_fx_state *st, int32_t row, uint32_t t_us, const uint8_t *pixels);
 
+/* Internal (ht_fixed_frame.c): derotate the frames in slots ia and ib, EMD, integrate into st->result. */
+void ht_fx__process(ht_fx_state *st, int ia, int ib);
+
 /* Building blocks, public for tests and for the Python model's checks. */
 void ht_fx_sincos(uint32_t bam, int32_t *s_q16, int32_t *c_q16);
 uint32_t ht_fx_isqrt64(uint64_t x);
