@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import as_array, check_finite
+from ._validate import as_array, check_finite, check_int, check_positive
 from .errors import HalteresError, ShapeError
 
 __all__ = ["PolicyGradientResult", "policy_gradient"]
@@ -30,9 +30,25 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class PolicyGradientResult:
-    theta: FloatArray  # (p,) the final parameters
-    evaluations: int  # calls of J
-    history: FloatArray  # (iterations + 1, p + 1): theta and J(theta) after each update
+    """What :func:`policy_gradient` found.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (p,)
+        The final parameters, in the units of ``theta0``.
+    evaluations : int
+        How many times ``J`` was called (the cost of the fit).
+    history : ndarray, shape (updates + 1, p + 1)
+        Row ``i`` is ``theta`` after update ``i`` (row 0: ``theta0``) followed by ``J(theta)``
+        there, in ``J``'s units. With the step halving, the last column never decreases, but
+        for the final step (shorter than ``threshold``, taken as it is).
+    converged : bool
+        Whether a step shorter than ``threshold`` ended the loop (False: ``max_iterations`` did).
+    """
+
+    theta: FloatArray
+    evaluations: int
+    history: FloatArray
     converged: bool
 
 
@@ -51,23 +67,57 @@ def policy_gradient(
     Parameters
     ----------
     J : callable
-        Return of a parameter vector of shape (p,); larger is better.
+        Return of a parameter vector of shape (p,); larger is better. A non-finite return is an error.
     theta0 : ndarray, shape (p,), or float
+        The starting parameters.
     alpha : float, keyword-only
-        Learning rate (the thesis uses 1).
+        Learning rate, positive (the thesis uses 1).
     threshold : float, keyword-only
-        Stop when the step's length is below this (the thesis uses 1e-5).
+        Stop when the step's length is below this, in the units of ``theta`` (the thesis uses 1e-5).
     perturbation : float, keyword-only
         Size of the increments, relative to ``max(|theta_i|, 1)``.
     max_iterations : int, keyword-only
+        Most updates (0: evaluate ``theta0`` only).
     seed : int, keyword-only
-        Seeds the perturbation signs.
+        Seeds the perturbation signs (0 or more).
+
+    Returns
+    -------
+    PolicyGradientResult
+
+    Raises
+    ------
+    TypeError
+        ``J`` is not callable, or a setting is of the wrong type (a float for ``max_iterations``).
+    RangeError
+        ``alpha``, ``threshold`` or ``perturbation`` is not positive, or a count is negative.
+    NonFiniteError
+        ``theta0`` or a setting is NaN or infinite.
+    HalteresError
+        ``J`` returned NaN or infinity.
+
+    Examples
+    --------
+    >>> import numpy as np, halteres as ht
+    >>> res = ht.policy_gradient(lambda th: -float(np.sum((th - [1.0, -2.0]) ** 2)), np.zeros(2))
+    >>> bool(res.converged), np.round(res.theta, 3).tolist()
+    (True, [1.0, -2.0])
     """
+    if not callable(J):
+        raise TypeError(f"J must be callable; got {type(J).__name__}")
+    if isinstance(theta0, str | bytes):
+        raise TypeError(f"theta0 must be a number or a vector of numbers; got {type(theta0).__name__} {theta0!r}")
+    if np.ndim(theta0) > 1:
+        raise ShapeError(f"theta0 must be a number or a vector (p,); got shape {np.shape(theta0)}")
     theta = np.atleast_1d(as_array("theta0", theta0, ndim=np.ndim(theta0))).astype(float).ravel()
+    if theta.size == 0:
+        raise ShapeError("theta0 must hold at least one parameter; got none")
     check_finite("theta0", theta)
-    for name, value in (("alpha", alpha), ("threshold", threshold), ("perturbation", perturbation)):
-        if not (np.isfinite(value) and value > 0):
-            raise ShapeError(f"{name} must be positive; got {value!r}")
+    alpha = check_positive("alpha", alpha)
+    threshold = check_positive("threshold", threshold)
+    perturbation = check_positive("perturbation", perturbation)
+    max_iterations = check_int("max_iterations", max_iterations, lo=0)
+    seed = check_int("seed", seed, lo=0)
     p = theta.size
     rng = np.random.default_rng(seed)
     evaluations = 0
