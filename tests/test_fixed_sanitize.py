@@ -82,7 +82,8 @@ def test_extreme_inputs_no_undefined_behaviour(driver, tmp_path, reference):
     import halteres as ht
     from halteres import fixed as fx
 
-    cfg = fx.fixed_config(ht.Camera.thesis_board(), bias_rad_s=np.array([0.5, -0.5, 1.0]), reference=reference)
+    cam = ht.Camera.thesis_board()
+    cfg = fx.fixed_config(cam, bias_rad_s=np.array([0.5, -0.5, 1.0]), reference=reference, contrast=True)
     stream = _extreme_stream(seed=4)
     model = fx.run_stream(cfg, stream, backend="python")
     assert model.results.shape[0] >= 3 and model.frames_dropped >= 1 and model.gyro_refused == 1
@@ -94,3 +95,4 @@ def test_extreme_inputs_no_undefined_behaviour(driver, tmp_path, reference):
     lines = proc.stdout.strip().splitlines()
     assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()
     assert np.abs(model.field("u_sum")).max() > 0
+    assert (model.field("u_px_q16") != -(2**31)).any()  # the contrast path ran
