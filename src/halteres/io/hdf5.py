@@ -60,7 +60,12 @@ _FLOWLOG_FIELDS = (
     "delta_angle_rad",
     "quality",
 )
-_COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+# Blosc with Zstandard level 1 and bit shuffle (hdf5plugin registers the filter on import): on
+# karma 5.5x faster to write and 2x faster to read than gzip 4 + shuffle, for 6% more bytes
+# (docs/format.md, "Frame compression"). Files written with gzip still load.
+import hdf5plugin  # noqa: E402
+
+_COMPRESSION: dict[str, Any] = dict(hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.BITSHUFFLE))
 
 
 def save(rec: Recording, path: str | os.PathLike[str]) -> Path:
