@@ -25,8 +25,16 @@ registers the command)::
     @handled                         # halteres.errors and OSError -> one ``error:`` line, exit 2
     def report(...) -> None: ...
 
-Keep the work in a library function; the command module parses options and prints. Option values
-are checked with the validators of ``_options`` so that every command applies the same rules.
+Keep the work in a library function; the command module parses options and prints. Check option
+values with ``_options`` so that every command applies the same rules while the command line is
+read, before any work: ``callback=positive`` (``non_negative``, ``finite``, ``at_least(n)``,
+``in_range(a, b)``) on numbers, ``out_option(help)`` for ``-o/--out`` (``output_folder`` for a
+folder), ``fov_option`` / ``bias_option`` for the comma-separated lists (``--fov H,V``), and
+``grouped_options`` for options several commands share (as ``simulate``'s arena options and the
+derotating commands' ``calibration_options`` do).
+
+Exit codes: 0 done; 2 a usage error or bad input (one ``error:`` line); 1 a bug of ours (one
+``error:`` line naming the crash file with the traceback, see ``_main``).
 """
 
 from __future__ import annotations

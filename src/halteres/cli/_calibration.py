@@ -5,6 +5,7 @@ the frames the gyro covers once the calibration moves it."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -14,7 +15,16 @@ import typer
 from ..calibrate.model import readout_fraction
 from ..errors import HalteresError, MethodError, TimestampError
 from ._common import progress, say, warn, warnings_as_lines
-from ._options import at_least, bias_option, bias_triple, finite, fov_option, fov_pair, non_negative
+from ._options import (
+    at_least,
+    bias_option,
+    bias_triple,
+    finite,
+    fov_option,
+    fov_pair,
+    grouped_options,
+    non_negative,
+)
 from ._tables import fov_deg, ifov_from_fov
 
 if TYPE_CHECKING:
@@ -54,6 +64,57 @@ FitFramesOpt = Annotated[
     ),
 ]
 FIT_BYTES = 1 << 30  # frames read for the automatic calibration: the whole recording up to this size
+
+
+@dataclass(frozen=True)
+class CalibrationChoice:
+    """The derotating commands' calibration options as given (None: not given), checked together."""
+
+    calibration: Path | None = None
+    no_calibrate: bool = False
+    time_offset_s: float | None = None
+    gyro_bias: str | None = None
+    fov: str | None = None
+    check_frames: int = 100
+    fit_frames: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.calibration is not None and self.no_calibrate:
+            raise MethodError("--calibration and --no-calibrate exclude each other")
+        if self.fit_frames is not None and not self.fit:
+            raise MethodError(
+                "--fit-frames applies only to the automatic calibration (not --calibration, --no-calibrate)"
+            )
+
+    @property
+    def fit(self) -> bool:
+        """Whether the calibration is fitted to the recording (neither a file nor --no-calibrate)."""
+        return self.calibration is None and not self.no_calibrate
+
+    def given(self) -> list[str]:
+        """The options given that only a derotating run uses (``flow`` without derotation refuses them)."""
+        values = (
+            ("--calibration", self.calibration),
+            ("--no-calibrate", self.no_calibrate or None),
+            ("--time-offset-s", self.time_offset_s),
+            ("--gyro-bias", self.gyro_bias),
+            ("--fov", self.fov),
+            ("--fit-frames", self.fit_frames),
+        )
+        return [o for o, v in values if v is not None]
+
+
+CALIBRATION_OPTIONS: dict[str, tuple[Any, Any]] = {
+    "calibration": (CalibrationOpt, None),
+    "no_calibrate": (NoCalibrateOpt, False),
+    "time_offset_s": (TimeOffsetOpt, None),
+    "gyro_bias": (GyroBiasOpt, None),
+    "fov": (FovOpt, None),
+    "check_frames": (CheckOpt, 100),
+    "fit_frames": (FitFramesOpt, None),
+}
+calibration_options = grouped_options("options", CALIBRATION_OPTIONS, CalibrationChoice)
+"""Gives a command the calibration options; it receives them as one :class:`CalibrationChoice`, ``options``."""
 
 
 def head_frames(path: Path, n: int) -> Recording:
@@ -111,33 +172,19 @@ def covered_range(row_time_s: np.ndarray, camera: Camera, gyro_time_s: np.ndarra
 
 
 def calibration_for(
-    path: Path,
-    T: int,
-    frame_bytes: int,
-    check_frames: int,
-    *,
-    calibration: Path | None,
-    no_calibrate: bool,
-    time_offset_s: float | None,
-    gyro_bias: str | None,
-    fov: str | None,
-    fit_frames: int | None,
+    path: Path, T: int, frame_bytes: int, options: CalibrationChoice, *, check: bool = True
 ) -> tuple[Calibration, Recording]:
-    """The calibration of a derotating command, and the frames read for it and for the motion check
-    (the whole recording up to FIT_BYTES; two frames when nothing is fitted or checked)."""
-    if calibration is not None and no_calibrate:
-        raise MethodError("--calibration and --no-calibrate exclude each other")
-    bias, fov_hv = bias_triple(gyro_bias), fov_pair(fov)  # checked as the command line was read
-    fit = calibration is None and not no_calibrate
-    if fit_frames is not None and not fit:
-        raise MethodError("--fit-frames applies only to the automatic calibration (not --calibration, --no-calibrate)")
+    """The calibration of a derotating command, and the frames read for it and (``check``) for the
+    motion check: the whole recording up to FIT_BYTES; two frames when nothing is fitted or checked."""
+    o = options
+    bias, fov_hv = bias_triple(o.gyro_bias), fov_pair(o.fov)  # checked as the command line was read
     n_read = max(8, FIT_BYTES // frame_bytes)  # the whole recording, as a rule
-    n_fit = (fit_frames or n_read) if fit else 2
-    rec = head_frames(path, max(n_fit, n_read if check_frames else 2))
-    sub = frames_range(rec, 0, n_fit) if fit else rec
+    n_fit = (o.fit_frames or n_read) if o.fit else 2
+    rec = head_frames(path, max(n_fit, n_read if check and o.check_frames else 2))
+    sub = frames_range(rec, 0, n_fit) if o.fit else rec
     note = f" on {sub.n_frames} frames" + (f" (the first of {T})" if sub.n_frames < T else "")
     cal = derotation_calibration(
-        sub, path=calibration, fit=fit, time_offset_s=time_offset_s, gyro_bias=bias, fov=fov_hv, fitted_on=note
+        sub, path=o.calibration, fit=o.fit, time_offset_s=o.time_offset_s, gyro_bias=bias, fov=fov_hv, fitted_on=note
     )
     return cal, rec
 

@@ -7,6 +7,8 @@ command line is read, before any work."""
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -207,3 +209,29 @@ def output_folder(value: Path | None) -> Path | None:
 def out_option(text: str) -> Any:
     """The ``-o/--out`` option of a command that writes one file (checked by :func:`output_file`)."""
     return typer.Option("-o", "--out", callback=output_file, help=text)
+
+
+def grouped_options(
+    name: str, options: dict[str, tuple[Any, Any]], build: Callable[..., Any]
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A decorator that gives a command the ``options`` (parameter name: (annotation, default)),
+    declared once for every command that takes them; the command receives ``build(**values)`` as
+    its keyword-only parameter ``name`` instead (its own signature names ``name``, typer never sees it)."""
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        sig = inspect.signature(fn, eval_str=True)
+        own = [p for p in sig.parameters.values() if p.name != name]
+        shared = [
+            inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a)
+            for n, (a, d) in options.items()
+        ]
+
+        @functools.wraps(fn)
+        def command(*args: Any, **kw: Any) -> Any:
+            values = {n: kw.pop(n) for n in options}
+            return fn(*args, **kw, **{name: build(**values)})
+
+        command.__signature__ = sig.replace(parameters=[*own, *shared])  # type: ignore[attr-defined]
+        return command
+
+    return decorate

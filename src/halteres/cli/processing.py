@@ -18,14 +18,9 @@ from ..errors import HalteresError, MethodError
 from ..io._common import atomic_write
 from ._app import app
 from ._calibration import (
-    CalibrationOpt,
-    CheckOpt,
-    FitFramesOpt,
-    FovOpt,
-    GyroBiasOpt,
-    NoCalibrateOpt,
-    TimeOffsetOpt,
+    CalibrationChoice,
     calibration_for,
+    calibration_options,
     covered_range,
     fit_calibration,
     fit_warnings,
@@ -47,6 +42,7 @@ AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
 
 @app.command()
 @handled
+@calibration_options
 def flow(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, out_option("Output CSV (time_s, u_int, v_int, ..., gyro rates; NaN where none).")],
@@ -59,13 +55,8 @@ def flow(
         choice_option(REFERENCES, "Orientation the pairs are expressed in."),
     ] = "pair",
     levels: Annotated[int, typer.Option(callback=at_least(1), help="Gaussian pyramid levels.")] = 1,
-    calibration: CalibrationOpt = None,
-    no_calibrate: NoCalibrateOpt = False,
-    time_offset_s: TimeOffsetOpt = None,
-    gyro_bias: GyroBiasOpt = None,
-    fov: FovOpt = None,
-    check_frames: CheckOpt = 100,
-    fit_frames: FitFramesOpt = None,
+    *,
+    options: CalibrationChoice,
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV.
 
@@ -92,25 +83,12 @@ def flow(
     cal = None
     head = None
     if derotate == "none":
-        given = [o for o, v in (("--calibration", calibration), ("--time-offset-s", time_offset_s)) if v is not None]
-        given += [o for o, v in (("--gyro-bias", gyro_bias), ("--fov", fov)) if v is not None]
-        if given or no_calibrate:
-            raise MethodError(f"{', '.join(given or ['--no-calibrate'])} applies only with --derotate exact or thesis")
+        if options.given():
+            raise MethodError(f"{', '.join(options.given())} applies only with --derotate exact or thesis")
     else:
         if derotate == "thesis" and reference == "smoothed":
             raise MethodError("reference 'smoothed' needs --derotate exact (the thesis method has no orientation path)")
-        cal, head = calibration_for(
-            path,
-            h.n_frames,
-            H * W * 4,
-            check_frames,
-            calibration=calibration,
-            no_calibrate=no_calibrate,
-            time_offset_s=time_offset_s,
-            gyro_bias=gyro_bias,
-            fov=fov,
-            fit_frames=fit_frames,
-        )
+        cal, head = calibration_for(path, h.n_frames, H * W * 4, options)
     lo, hi = (0, h.n_frames) if cal is None else covered_range(h.row_time_s, h.camera, h.gyro_time_s, cal)
     per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
     chunk = max(2, (256 << 20) // per_frame)
@@ -148,6 +126,7 @@ def flow(
         np.column_stack([t, u, v, ul, ur, w[:, 2], w[:, 1]]),
     )
     console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {np.nanstd(u):.3f}, std v_int {np.nanstd(v):.3f}")
+    check_frames = options.check_frames
     if cal is not None and head is not None and check_frames > 0:
         # "pair" warps each pair to its own orientation; whole frames are compared in the run's start's
         ref = "sequence" if reference == "pair" else reference
@@ -268,6 +247,7 @@ def _calibrate_flow_sensor(path: Path) -> None:
 
 @app.command("derotate")
 @handled
+@calibration_options
 def derotate_cmd(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
     out: Annotated[Path, out_option("Output HDF5 file.")],
@@ -279,13 +259,8 @@ def derotate_cmd(
         str,
         choice_option(DEROTATE_REFERENCES, "Orientation the frames are expressed in."),
     ] = "sequence",
-    calibration: CalibrationOpt = None,
-    no_calibrate: NoCalibrateOpt = False,
-    time_offset_s: TimeOffsetOpt = None,
-    gyro_bias: GyroBiasOpt = None,
-    fov: FovOpt = None,
-    check_frames: CheckOpt = 100,
-    fit_frames: FitFramesOpt = None,
+    *,
+    options: CalibrationChoice,
 ) -> None:
     """Write a recording with stabilised frames (invalid pixels masked).
 
@@ -300,18 +275,7 @@ def derotate_cmd(
         raise MethodError("reference 'smoothed' needs --method exact (the thesis method has no orientation path)")
     h = load_header(path)
     H, W = h.shape
-    cal, head = calibration_for(
-        path,
-        h.n_frames,
-        H * W * 4,
-        0,
-        calibration=calibration,
-        no_calibrate=no_calibrate,
-        time_offset_s=time_offset_s,
-        gyro_bias=gyro_bias,
-        fov=fov,
-        fit_frames=fit_frames,
-    )
+    cal, head = calibration_for(path, h.n_frames, H * W * 4, options, check=False)
     rec = head if head.n_frames == h.n_frames else load(path)
     lo, hi = covered_range(rec.row_time_s, rec.camera, rec.gyro_time_s, cal)
     with progress() as p, warnings_as_lines("derotation"):
@@ -329,7 +293,7 @@ def derotate_cmd(
         save(der, out)
     valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
     console.print(f"wrote {out}: {der.n_frames} frames, {valid:.1f}% valid pixels")
-    if check_frames > 0:
-        blocks = check_blocks(lo, hi, check_frames)
+    if options.check_frames > 0:
+        blocks = check_blocks(lo, hi, options.check_frames)
         pairs = [(frames_range(rec, a, b), frames_range(der, a, b)) for a, b in blocks]
         report_motion(pairs, check_label(blocks, rec.n_frames, f"{method}/{reference}"))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, cast
@@ -20,6 +18,7 @@ from ._options import (
     bias_triple,
     choice_option,
     finite,
+    grouped_options,
     in_range,
     non_negative,
     out_option,
@@ -115,33 +114,31 @@ ARENA_OPTIONS: dict[str, tuple[Any, Any]] = {
 }
 
 
-def arena_options(fn: Callable[..., None]) -> Callable[..., None]:
-    """Give the command ``fn(..., arena)`` the options of :data:`ARENA_OPTIONS` (declared once, for
-    every arena command); it receives them as one :class:`halteres.sim.ArenaRun`, checked before
-    any rendering."""
-    sig = inspect.signature(fn, eval_str=True)
-    own = [p for p in sig.parameters.values() if p.name != "arena"]
-    shared = [
-        inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a)
-        for n, (a, d) in ARENA_OPTIONS.items()
-    ]
+def _arena(
+    *,
+    platform: str,
+    speed_m_s: float | None,
+    stride_hz: float,
+    terrain: str,
+    supersample: int,
+    gyro_bias: str | None,
+    time_offset_s: float,
+    ideal_gyro: bool,
+    seed: int,
+) -> ArenaRun:
+    """The arena run of the shared options (checked here, before any rendering)."""
+    return ArenaRun(
+        platform=cast("Platform", platform),
+        speed_m_s=speed_m_s,
+        stride_hz=stride_hz,
+        terrain=cast("Terrain", terrain),
+        supersample=supersample,
+        gyro=_gyro_model(gyro_bias, time_offset_s, ideal_gyro),
+        seed=seed,
+    )
 
-    @functools.wraps(fn)
-    def command(**kw: Any) -> None:
-        o = {n: kw.pop(n) for n in ARENA_OPTIONS}
-        arena = ArenaRun(
-            platform=cast("Platform", o["platform"]),
-            speed_m_s=o["speed_m_s"],
-            stride_hz=o["stride_hz"],
-            terrain=cast("Terrain", o["terrain"]),
-            supersample=o["supersample"],
-            gyro=_gyro_model(o["gyro_bias"], o["time_offset_s"], o["ideal_gyro"]),
-            seed=o["seed"],
-        )
-        fn(arena=arena, **kw)
 
-    command.__signature__ = sig.replace(parameters=[*own, *shared])  # type: ignore[attr-defined]
-    return command
+arena_options = grouped_options("arena", ARENA_OPTIONS, _arena)
 
 
 @simulate_app.command("looming")
