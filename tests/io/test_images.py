@@ -159,3 +159,13 @@ def test_mutated_images_give_only_our_errors(which, edits, cut):
     with contextlib.suppress(HalteresError):  # anything else (PIL's ValueError, struct.error, ...) fails
         g = decode_bytes(data, "mutant")
         assert g.dtype == np.float32 and g.ndim == 2
+
+
+def test_png_chunk_longer_than_the_file_is_refused_before_pil_reads_it(tmp_path):
+    # PIL reads a chunk's declared length in one allocation (up to 2 GiB for a 300-byte file)
+    good = bytearray(_png(Image.fromarray(np.zeros((12, 16), np.uint8))))
+    at = 8 + 12 + 13  # after the signature and the IHDR chunk: the IDAT chunk's length
+    good[at : at + 4] = (0x7F000000).to_bytes(4, "big")
+    (tmp_path / "long.png").write_bytes(bytes(good))
+    with pytest.raises(FormatError, match=r"long.png.* PNG chunk at byte 33 declares 2130706432 bytes; too long"):
+        decode_file(tmp_path / "long.png")

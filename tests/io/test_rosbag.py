@@ -38,6 +38,7 @@ def write_bag(
     rgb=None,
     extra_image_topic: bool = False,
     short_data: bool = False,
+    mcap: bool = False,
     K_info: np.ndarray = K,
     D_info: tuple[float, ...] = (0.0,) * 5,
     info_model: str = "plumb_bob",
@@ -56,7 +57,12 @@ def write_bag(
         return T["std_msgs/msg/Header"](stamp=stamp, frame_id="cam", **extra)
 
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    writer = Writer1(path) if ros1 else Writer2(path, version=9)
+    if ros1:
+        writer = Writer1(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin
+
+        writer = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3)
     with writer as w:
         img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
         c_img = w.add_connection("/cam/image_raw", img_type, typestore=ts)
@@ -173,7 +179,7 @@ def test_malformed_bags(tmp_path):
     with pytest.raises(FormatError, match=r"message 0: image of 60 x 40 \(rgb8, step 180\) needs 7200 bytes; got 7190"):
         read_rosbag(write_bag(tmp_path / "g", ros1=False, short_data=True))
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
-    with pytest.raises(FormatError, match="cannot be read"):
+    with pytest.raises(FormatError, match=r"junk.bag.*: the record at byte 13 has no one-byte 'op' field"):
         read_rosbag(tmp_path / "junk.bag")
     with pytest.raises(FormatError, match="does not exist"):
         read_rosbag(tmp_path / "missing.bag")
@@ -268,3 +274,30 @@ def test_damaged_and_foreign_bags_are_our_errors(tmp_path):
     (tmp_path / "x.db3").write_bytes(b"SQLite format 3\x00" + b"\x00" * 200)
     with pytest.raises(FormatError, match="cannot be read"):
         read_rosbag(tmp_path / "x.db3")
+
+
+def test_damaged_lengths_and_offsets_are_refused_before_rosbags_allocates(tmp_path):
+    # rosbags allocates the length a record declares before it finds the bytes missing; the walk of the
+    # bag's records (ROS bag 2.0 and MCAP layouts) refuses a length past the end of the file first.
+    rgb = frames()
+    mcap = write_bag(tmp_path / "m", ros1=False, mcap=True, rgb=rgb)
+    np.testing.assert_allclose(read_rosbag(mcap).frames, grey(rgb))  # a valid MCAP bag walks clean
+    bag = write_bag(tmp_path / "a.bag", ros1=True, rgb=rgb)
+    data = bytearray(bag.read_bytes())
+    index_pos = int.from_bytes(data[data.index(b"index_pos=") + 10 :][:8], "little")
+    data[index_pos : index_pos + 4] = (0x7FFFFFF0).to_bytes(4, "little")  # the first index record's header length
+    (tmp_path / "b.bag").write_bytes(bytes(data))
+    with pytest.raises(FormatError, match=r"declares a 2147483632-byte header; too long"):
+        read_rosbag(tmp_path / "b.bag")
+    data = bytearray(bag.read_bytes())
+    at = data.index(b"index_pos=") + 10
+    data[at : at + 8] = (index_pos + 3).to_bytes(8, "little")  # an index that starts inside a record
+    (tmp_path / "c.bag").write_bytes(bytes(data))
+    with pytest.raises(FormatError, match=rf"points to byte {index_pos + 3}, not a record start"):
+        read_rosbag(tmp_path / "c.bag")
+    m = next(mcap.glob("*.mcap"))
+    data = bytearray(m.read_bytes())
+    data[9:17] = (1 << 62).to_bytes(8, "little")  # the first record's length (after the 8-byte magic and its op)
+    m.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match=r"MCAP record at byte 8 declares 4611686018427387904 bytes"):
+        read_rosbag(mcap)

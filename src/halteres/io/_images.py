@@ -154,19 +154,36 @@ def _grey(im: PILImage.Image, where: str) -> Frame:
     return np.asarray(im.convert("L"), dtype=np.float32)
 
 
-def _decode(source: Path | io.BytesIO, where: str) -> Frame:
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_png(data: bytes, where: str) -> None:
+    """Every PNG chunk (``<u32 length><type><data><u32 crc>``) must fit in the file: PIL reads the length
+    a damaged chunk declares (up to 2 GiB) in one allocation."""
+    pos = len(_PNG_MAGIC)
+    while pos + 12 <= len(data):
+        n = int(struct.unpack(">I", data[pos : pos + 4])[0])
+        if n > len(data) - pos - 12:
+            raise FormatError(f"{where} does not decode: its PNG chunk at byte {pos} declares {n} bytes; too long")
+        if data[pos + 4 : pos + 8] == b"IEND":
+            return
+        pos += 12 + n
+
+
+def _decode(data: bytes, where: str) -> Frame:
     from PIL import Image
 
+    if data.startswith(_PNG_MAGIC):
+        _check_png(data, where)
     errors = _pil_errors()
     with warnings.catch_warnings():
         _pil_warnings(Image.DecompressionBombWarning)
         try:
-            im = Image.open(source)
+            im = Image.open(io.BytesIO(data))
         except errors as exc:
             raise FormatError(f"{where} does not decode: {exc}") from None
         with im:
-            nbytes = source.getbuffer().nbytes if isinstance(source, io.BytesIO) else _file_size(source)
-            _check_pixels(int(im.size[0]), int(im.size[1]), where, nbytes)
+            _check_pixels(int(im.size[0]), int(im.size[1]), where, len(data))
             try:
                 im.load()
             except errors as exc:
@@ -183,12 +200,17 @@ def _file_size(path: Path) -> int | None:
 
 def decode_file(path: str | os.PathLike[str]) -> Frame:
     """Grey float32 image (H, W), 0..255, of an image file (PNG, JPEG, or anything PIL reads)."""
-    return _decode(Path(path), f"image {str(path)!r}")
+    where = f"image {str(path)!r}"
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise FormatError(f"{where} cannot be read: {exc}") from None
+    return _decode(data, where)
 
 
 def decode_bytes(data: bytes, where: str) -> Frame:
     """Grey float32 image (H, W), 0..255, of an encoded image held in memory (``where`` names it)."""
-    return _decode(io.BytesIO(data), where)
+    return _decode(bytes(data), where)
 
 
 def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:

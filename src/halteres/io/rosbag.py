@@ -30,6 +30,7 @@ from .._validate import check_increasing
 from ..camera import DistortionModel, Intrinsics
 from ..errors import EmptyRecordingError, FormatError, NonFiniteError, ShapeError
 from ..recording import Recording
+from ._bagcheck import check_bag
 from ._common import axis_map_meta, image_camera, pinhole, reader_axis_map
 from ._images import FramePipeline, check_readout, decode_bytes, grey_from_buffer
 from ._source import Chunk, Source
@@ -364,6 +365,7 @@ def _open(p: Path) -> Any:
 
     if p.is_file() and p.suffix.lower() not in (".bag", ".db3", ".mcap"):
         raise FormatError(f"{str(p)!r} is not a bag: a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap file")
+    check_bag(p)  # every declared length and index offset, before rosbags allocates what they say
     reader = _call(p, AnyReader, [p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
     _call(p, reader.open)
     return reader
