@@ -21,7 +21,7 @@ from scipy import ndimage
 
 import halteres as ht
 from halteres.analysis import MotionReduction, global_motion, global_motion_rms, motion_reduction
-from halteres.errors import EmptyRecordingError, MethodError, NonFiniteError, ShapeError
+from halteres.errors import EmptyRecordingError, MethodError, NonFiniteError, RangeError, ShapeError
 
 SIZES = [(30, 152), (120, 160)]  # the thesis board's kept frame, and a larger camera's
 SHIFTS_XY = [(0.3, -1.7), (2.25, 0.5), (-1.1, 0.35)]
@@ -167,13 +167,17 @@ def test_bad_input_raises_naming_the_argument():
         global_motion(bad)
     with pytest.raises(ShapeError, match="mask must have shape"):
         global_motion(good, mask=np.ones((2, 30, 151), dtype=bool))
-    with pytest.raises(ShapeError, match="mask must be boolean"):
+    with pytest.raises(TypeError, match="mask must be boolean"):
         global_motion(good, mask=np.ones(good.shape))
     with pytest.raises(MethodError, match=r"window.*'hamming'"):
         global_motion(good, window="hamming")  # type: ignore[arg-type]
-    with pytest.raises(ShapeError, match=r"upsample.*0"):
+    with pytest.raises(RangeError, match=r"upsample.*0"):
         global_motion(good, upsample=0)
-    with pytest.raises(ShapeError, match=r"min_valid.*1.5"):
+    with pytest.raises(TypeError, match=r"upsample.*2.5"):
+        global_motion(good, upsample=2.5)  # type: ignore[arg-type]
+    with pytest.raises(RangeError, match=r"min_valid.*1.5"):
         global_motion(good, min_valid=1.5)
+    with pytest.raises(NonFiniteError, match="min_psr"):
+        global_motion(good, min_psr=float("nan"))
     with pytest.raises(ShapeError, match="shifts must have shape"):
         global_motion_rms(np.zeros((3, 3)))

@@ -5,10 +5,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import halteres as ht
-from halteres.errors import EmptyRecordingError, TimestampError
+from halteres.errors import EmptyRecordingError, NonFiniteError, ShapeError, TimestampError
 from halteres.motion import estimate_bias, integrate_gyro, remove_bias
 
-# Tolerances: 1e-9 rad is the bound for exact input; 4th-order Magnus at 1 kHz gives ~1e-12.
+# Tolerances: 1e-9 rad, six orders under a thesis-board pixel (5.2e-3 rad), so that integration
+# never shows in an image; 4th-order Magnus at 1 kHz errs by ~(w dt)**5 per step, ~1e-12 here.
 TOL_ANALYTIC_RAD = 1e-9
 
 
@@ -63,6 +64,10 @@ def test_bias_from_still_interval_and_removal():
         estimate_bias(t, w, still_s=(5.0, 6.0))
     with pytest.raises(TimestampError, match="start < stop"):
         estimate_bias(t, w, still_s=(1.0, 0.5))
+    with pytest.raises(NonFiniteError, match="still_s start"):
+        estimate_bias(t, w, still_s=(np.nan, 0.5))
+    with pytest.raises(ShapeError, match="still_s"):
+        estimate_bias(t, w, still_s=(0.0, 0.5, 1.0))  # type: ignore[arg-type]
 
 
 def test_times_outside_the_gyro_raise():
@@ -78,3 +83,9 @@ def test_trajectory_applies_time_offset(bar):
     a = ht.trajectory(late, time_offset_s=0.01).at(np.array([1.0]))
     b = ht.trajectory(bar).at(np.array([1.0]))
     assert (a.inv() * b).magnitude()[0] < 1e-12
+    with pytest.raises(NonFiniteError, match="time_offset_s"):
+        ht.trajectory(bar, time_offset_s=float("nan"))
+    with pytest.raises(TypeError, match="time_offset_s"):
+        ht.trajectory(bar, time_offset_s="0.01")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="rec must be a Recording"):
+        ht.trajectory(bar.frames)  # type: ignore[arg-type]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import as_array, check_increasing, check_shape
+from ._validate import as_array, check_increasing, check_positive, check_shape
 from .errors import EmptyRecordingError, ShapeError
 from .globalmotion import MotionReduction, global_motion, global_motion_rms, motion_reduction
 from .recording import Recording
@@ -63,23 +63,40 @@ def flow_at_gyro(
     return np.asarray(np.interp(g[sel], t, v)), sel
 
 
-def correlation(a: FloatArray, b: FloatArray) -> float:
-    """Pearson correlation; 0 when either signal is constant."""
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
+def _signals(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``a`` and ``b`` as float arrays of one shape (TypeError for non-numbers)."""
+    a = as_array("a", a, ndim=np.ndim(a))
+    b = as_array("b", b, ndim=np.ndim(b))
     if a.shape != b.shape:
         raise ShapeError(f"signals must have equal shapes; got {a.shape} and {b.shape}")
+    return a, b
+
+
+def correlation(a: FloatArray, b: FloatArray) -> float:
+    """Pearson correlation; 0 when either signal is constant.
+
+    Examples
+    --------
+    >>> from halteres.analysis import correlation
+    >>> correlation([1.0, 2.0, 3.0], [1.0, 3.0, 2.0])  # deviations (-1, 0, 1), (-1, 1, 0)
+    0.5
+    """
+    a, b = _signals(a, b)
     da, db = a - a.mean(), b - b.mean()
     den = float(np.sqrt((da * da).sum() * (db * db).sum()))
     return float((da * db).sum() / den) if den > 0 else 0.0
 
 
 def rmse(a: FloatArray, b: FloatArray) -> float:
-    """Root-mean-square difference."""
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    if a.shape != b.shape:
-        raise ShapeError(f"signals must have equal shapes; got {a.shape} and {b.shape}")
+    """Root-mean-square difference, in the signals' units.
+
+    Examples
+    --------
+    >>> from halteres.analysis import rmse
+    >>> rmse([0.0, 0.0], [3.0, 4.0])  # sqrt((9 + 16) / 2)
+    3.5355339059327378
+    """
+    a, b = _signals(a, b)
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
@@ -146,7 +163,7 @@ def rate_spectrum(
     w = as_array("rate_rad_s", rate_rad_s, ndim=2)
     check_shape("rate_rad_s", w, (t.size, 3))
     check_increasing("time_s", t)
-    keep = t >= t[0] + float(discard_s)
+    keep = t >= t[0] + check_positive("discard_s", discard_s, allow_zero=True)
     if keep.sum() < 16:
         raise EmptyRecordingError(
             f"rate_spectrum needs at least 16 samples after discard_s = {discard_s!r}; got {int(keep.sum())}"

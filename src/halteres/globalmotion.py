@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from ._validate import as_array, check_finite, check_positive, check_shape
+from ._validate import as_array, check_finite, check_finite_scalar, check_int, check_positive, check_shape
 from .errors import EmptyRecordingError, ShapeError, check_choice
 from .recording import Recording
 
@@ -48,7 +48,7 @@ def _motion_inputs(
         return arr, np.ones(arr.shape, dtype=bool)
     m = np.asarray(mask)
     if m.dtype != np.bool_:
-        raise ShapeError(f"mask must be boolean; got dtype {m.dtype}")
+        raise TypeError(f"mask must be boolean; got dtype {m.dtype}")
     check_shape("mask", m, arr.shape)
     return arr, m
 
@@ -259,10 +259,13 @@ def global_motion(
     Raises
     ------
     ShapeError
-        ``frames`` is not 3-D or smaller than 8 x 8, ``mask`` is not boolean of the frames' shape,
-        or a tuning value is out of range.
+        ``frames`` is not 3-D or smaller than 8 x 8, or ``mask`` does not have the frames' shape.
+    TypeError
+        ``mask`` is not boolean, or a tuning value is of the wrong type (a float for ``upsample``).
+    RangeError
+        A tuning value is out of its range (``min_valid`` outside 0..1, ``upsample`` below 1).
     NonFiniteError
-        ``frames`` holds NaN or infinity (mask the pixels instead).
+        ``frames`` or a tuning value holds NaN or infinity (mask the pixels instead).
     EmptyRecordingError
         Fewer than 2 frames.
     MethodError
@@ -280,16 +283,12 @@ def global_motion(
     """
     arr, valid = _motion_inputs(frames, mask)
     check_choice("window", window, MOTION_WINDOWS)
-    if isinstance(upsample, bool) or int(upsample) != upsample or upsample < 1:
-        raise ShapeError(f"upsample must be a positive integer; got {upsample!r}")
-    if isinstance(refine, bool) or int(refine) != refine or refine < 0:
-        raise ShapeError(f"refine must be a non-negative integer; got {refine!r}")
+    upsample = check_int("upsample", upsample, lo=1)
+    refine = check_int("refine", refine, lo=0)
     regularization = check_positive("regularization", regularization, allow_zero=True)
     min_psr = check_positive("min_psr", min_psr, allow_zero=True)
     taper_px = check_positive("taper_px", taper_px)
-    min_valid = check_positive("min_valid", min_valid, allow_zero=True)
-    if min_valid > 1:
-        raise ShapeError(f"min_valid must lie in 0..1; got {min_valid!r}")
+    min_valid = check_finite_scalar("min_valid", min_valid, lo=0.0, hi=1.0)
     T, H, W = arr.shape
     win = np.outer(np.hanning(H), np.hanning(W)) if window == "hann" else np.ones((H, W))
     filled = np.stack([_fill_invalid(arr[k], valid[k]) for k in range(T)])
@@ -301,9 +300,9 @@ def global_motion(
             valid[k],
             valid[k + 1],
             win,
-            upsample=int(upsample),
+            upsample=upsample,
             regularization=regularization,
-            refine=int(refine),
+            refine=refine,
             min_valid=min_valid,
             min_psr=min_psr,
             taper_px=taper_px,

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
-from ._validate import as_array, check_finite, check_increasing, check_shape
+from ._validate import as_array, check_finite, check_finite_scalar, check_increasing, check_shape
 from .errors import EmptyRecordingError, ShapeError, TimestampError
 from .recording import Recording
 
@@ -42,7 +42,10 @@ def estimate_bias(time_s: FloatArray, rate_rad_s: FloatArray, *, still_s: tuple[
     t = as_array("time_s", time_s, ndim=1)
     w = as_array("rate_rad_s", rate_rad_s, ndim=2)
     check_shape("rate_rad_s", w, (t.size, 3))
-    start, stop = float(still_s[0]), float(still_s[1])
+    if isinstance(still_s, str | bytes) or np.shape(still_s) != (2,):
+        raise ShapeError(f"still_s must be (start, stop) in s; got {still_s!r}")
+    start = check_finite_scalar("still_s start", still_s[0])
+    stop = check_finite_scalar("still_s stop", still_s[1])
     if not start < stop:
         raise TimestampError(f"still_s must be (start, stop) with start < stop; got {still_s!r}")
     sel = (t >= start) & (t <= stop)
@@ -191,8 +194,6 @@ def trajectory(rec: Recording, *, bias_rad_s: FloatArray | None = None, time_off
     so the samples are moved to ``gyro_time_s - time_offset_s``.
     """
     if not isinstance(rec, Recording):
-        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
-    off = float(time_offset_s)
-    if not np.isfinite(off):
-        raise ShapeError(f"time_offset_s must be finite; got {time_offset_s!r}")
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
+    off = check_finite_scalar("time_offset_s", time_offset_s)
     return integrate_gyro(rec.gyro_time_s - off, rec.gyro_rad_s, bias_rad_s=bias_rad_s)

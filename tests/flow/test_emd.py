@@ -5,7 +5,7 @@ import pytest
 from scipy import ndimage
 
 import halteres as ht
-from halteres.errors import EmptyRecordingError, MethodError, ShapeError
+from halteres.errors import EmptyRecordingError, MethodError, RangeError, ShapeError
 from halteres.flow import emd as emd_mod
 
 
@@ -177,7 +177,11 @@ def test_bad_inputs_raise():
         ht.emd_flow(np.zeros((4, 4)))
     with pytest.raises(ht.errors.NonFiniteError, match="frames"):
         ht.emd_flow(np.full((2, 4, 4), np.nan))
-    with pytest.raises(ShapeError, match="levels"):
+    with pytest.raises(RangeError, match="levels"):
         ht.emd_flow(np.zeros((2, 4, 4)), levels=0)
+    with pytest.raises(TypeError, match="levels"):
+        ht.emd_flow(np.zeros((2, 4, 4)), levels=True)
+    with pytest.raises(RangeError, match="levels=3 needs frames of at least 8 pixels"):
+        ht.emd_flow(np.zeros((2, 4, 4)), levels=3)
     with pytest.raises(ShapeError, match="flow must have shape"):
         ht.integrate(np.zeros((2, 3, 4)))

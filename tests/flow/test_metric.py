@@ -8,10 +8,12 @@ import pytest
 from scipy import ndimage
 
 import halteres as ht
-from halteres.errors import ShapeError
+from halteres.errors import MethodError, NonFiniteError, RangeError, ShapeError
 from tests.conftest import square_camera
 
-# Issue 8: metric flow within 0.05 px of known shifts up to the pyramid's range.
+# A twentieth of a pixel: on the thesis board 0.26 mrad per frame, 2% of the 2.5 px/frame peak of
+# its 1 deg, 3 Hz yaw, fine enough to check a gyro's scale against the images to a few percent.
+# The shifts are exact (Fourier shifts of a band-limited texture), so the fit alone is measured.
 SHIFT_TOL_PX = 0.05
 
 
@@ -47,10 +49,12 @@ def test_metric_flow_blank_pair_is_nan_and_mask_is_honoured():
     mask = np.ones(frames.shape, bool)
     mask[:, :, 45:] = False
     np.testing.assert_allclose(ht.metric_flow(spoiled, levels=2, mask=mask)[0], [0.8, -0.4], atol=SHIFT_TOL_PX)
-    with pytest.raises(ShapeError, match="levels"):
+    with pytest.raises(RangeError, match="levels"):
         ht.metric_flow(frames, levels=9)
-    with pytest.raises(ShapeError, match="iterations"):
+    with pytest.raises(RangeError, match="iterations"):
         ht.metric_flow(frames, levels=2, iterations=0)
+    with pytest.raises(TypeError, match="levels"):
+        ht.metric_flow(frames, levels=2.0)  # type: ignore[arg-type]
 
 
 def test_rotation_flow_recovers_a_known_roll():
@@ -77,3 +81,22 @@ def test_rotation_flow_follows_the_simulated_yaw(bar):
     assert np.corrcoef(got[:, 2], true[:, 2])[0, 1] > 0.99
     fit = float(got[:, 2] @ true[:, 2] / (true[:, 2] @ true[:, 2]))
     assert fit == pytest.approx(1.0, abs=0.01)
+
+
+def test_rotation_flow_refuses_bad_arguments_by_kind():
+    cam = square_camera(30, 40)
+    frames = np.stack([_texture(3)[:30, :40]] * 2).astype(np.float32)
+    with pytest.raises(MethodError, match="needs a camera"):
+        ht.rotation_flow(frames)
+    with pytest.raises(TypeError, match=r"camera must be a halteres\.Camera"):
+        ht.rotation_flow(frames, "board")  # type: ignore[arg-type]
+    with pytest.raises(RangeError, match="bands"):
+        ht.rotation_flow(frames, cam, bands=16)
+    with pytest.raises(TypeError, match="bands"):
+        ht.rotation_flow(frames, cam, bands=1.0)  # type: ignore[arg-type]
+    with pytest.raises(RangeError, match="finest_level"):
+        ht.rotation_flow(frames, cam, levels=2, finest_level=2)
+    with pytest.raises(NonFiniteError, match="prior"):
+        ht.rotation_flow(frames, cam, prior=np.full((1, 30, 3), np.nan))
+    with pytest.raises(ShapeError, match="initial"):
+        ht.rotation_flow(frames, cam, initial=np.zeros((1, 2, 3)))

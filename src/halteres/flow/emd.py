@@ -12,8 +12,9 @@ negate it so that positive ``u`` is image motion toward growing column (rightwar
 ``v`` motion toward growing row (downward), as in every other optical-flow code. With the camera
 axes of :mod:`halteres.recording` this is what the thesis states for its board (Fig. 3.3): ``u``
 follows the yaw sign (turning left moves the scene right) and ``v`` is inverted with respect to
-pitch (nose down moves the scene up). ``tests/flow/test_emd.py::test_convention_emd_sign_*``
-pins both with the simulator.
+pitch (nose down moves the scene up). The simulator pins both end to end: yaw on bar2d in
+``tests/flow/test_emd.py::test_convention_emd_sign_yaw_left_gives_positive_u``, and yaw, pitch and
+roll through a rendered arena in ``tests/sim/test_convention_signs.py``.
 
 References
 ----------
@@ -29,7 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from ..errors import EmptyRecordingError, ShapeError
+from .._validate import check_int
+from ..errors import EmptyRecordingError, RangeError, ShapeError
 from ..recording import Recording
 from ._frames import _frames_and_mask
 from .integrate import integrate, integrate_halves
@@ -179,11 +181,10 @@ def emd_flow(
     arr, m = _frames_and_mask(frames, mask)
     if arr.shape[0] < 2:
         raise EmptyRecordingError(f"emd_flow needs at least 2 frames; got {arr.shape[0]}")
-    if isinstance(levels, bool) or not isinstance(levels, int | np.integer) or levels < 1:
-        raise ShapeError(f"levels must be a positive integer; got {levels!r}")
+    levels = check_int("levels", levels, lo=1)
     _T, H, W = arr.shape
     if min(H, W) < 2 ** (levels - 1) * 2:
-        raise ShapeError(f"levels={levels} needs frames of at least {2**levels} pixels; got {H} x {W}")
+        raise RangeError(f"levels={levels} needs frames of at least {2**levels} pixels; got {H} x {W}")
     flow = emd_pairs(arr[:-1], arr[1:], mask0=None if m is None else m[:-1], mask1=None if m is None else m[1:])
     if levels == 1:
         return flow

@@ -38,7 +38,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from ..errors import EmptyRecordingError, ShapeError
+from .._validate import check_int
+from ..errors import EmptyRecordingError, RangeError
 from ..recording import Recording
 from ._frames import _frames_and_mask
 from .emd import _pyramid_down
@@ -56,11 +57,10 @@ _ORDER = 3
 
 
 def _check_levels(levels: int, H: int, W: int) -> int:
-    if isinstance(levels, bool) or not isinstance(levels, int | np.integer) or levels < 1:
-        raise ShapeError(f"levels must be a positive integer; got {levels!r}")
+    levels = check_int("levels", levels, lo=1)
     if min(H, W) < 4 * 2 ** (levels - 1):
-        raise ShapeError(f"levels={levels} needs frames of at least {4 * 2 ** (levels - 1)} pixels; got {H} x {W}")
-    return int(levels)
+        raise RangeError(f"levels={levels} needs frames of at least {4 * 2 ** (levels - 1)} pixels; got {H} x {W}")
+    return levels
 
 
 def _gauss_newton(
@@ -169,11 +169,9 @@ def _fit_model(
     if T < 2:
         raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
     levels = _check_levels(levels, H, W)
-    for name, value in (("iterations", iterations), ("min_valid", min_valid)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ShapeError(f"{name} must be a positive integer; got {value!r}")
-    if not 0 <= finest < levels:
-        raise ShapeError(f"finest_level must lie in [0, levels - 1 = {levels - 1}]; got {finest!r}")
+    iterations = check_int("iterations", iterations, lo=1)
+    min_valid = check_int("min_valid", min_valid, lo=1)
+    finest = check_int(f"finest_level (levels = {levels})", finest, lo=0, hi=levels - 1)
     out = np.full((T - 1, n_params), np.nan)
     cov = np.full((T - 1, n_params, n_params), np.nan)
     rows = np.full((T - 1, n_params, H), np.nan)

@@ -15,7 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ..errors import ShapeError
+from .._validate import as_array, check_finite, check_int, check_shape
+from ..errors import MethodError, ShapeError
 from ..recording import Camera, Recording
 from ._frames import _frames_and_mask
 from .metric import Displace, _fit_model
@@ -146,15 +147,16 @@ def rotation_flow(
     """
     if camera is None:
         if not isinstance(frames, Recording):
-            raise ShapeError("rotation_flow needs a camera when frames is an array")
+            raise MethodError("rotation_flow needs a camera when frames is an array; got camera=None")
         camera = frames.camera
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a halteres.Camera; got {type(camera).__name__}")
     arr, m = _frames_and_mask(frames, mask)
     if arr.shape[1:] != (camera.height, camera.width):
         raise ShapeError(f"frames are {arr.shape[1:]} pixels but the camera is {(camera.height, camera.width)}")
-    if isinstance(bands, bool) or not isinstance(bands, int | np.integer) or not 1 <= bands <= camera.height // 2:
-        raise ShapeError(f"bands must be an integer in [1, {camera.height // 2}]; got {bands!r}")
+    bands = check_int(f"bands (camera height {camera.height})", bands, lo=1, hi=camera.height // 2)
     full = rotation_basis(camera)
-    hats = _hats(camera.sensor_rows, int(bands))
+    hats = _hats(camera.sensor_rows, bands)
     basis_full = (hats[:, None, :, None, None] * full[None]).reshape(-1, camera.height, camera.width, 2)
     if expansion:
         rr, cc = np.meshgrid(camera.sensor_rows, np.arange(camera.width, dtype=float), indexing="ij")
@@ -168,9 +170,9 @@ def rotation_flow(
     nb3 = 3 * hats.shape[0]
     pri = None
     if prior is not None:
-        pri = np.asarray(prior, dtype=float)
-        if pri.shape != (arr.shape[0] - 1, H, 3) or not np.isfinite(pri).all():
-            raise ShapeError(f"prior must be finite with shape {(arr.shape[0] - 1, H, 3)}; got {pri.shape}")
+        pri = as_array("prior", prior, ndim=3)
+        check_shape("prior", pri, (arr.shape[0] - 1, H, 3))
+        check_finite("prior", pri)
 
     def basis(level: int, Hl: int, Wl: int, pairs: slice) -> tuple[FloatArray, Displace]:
         if level not in cache:
@@ -203,12 +205,11 @@ def rotation_flow(
 
         return B, displace
 
-    k = 3 * int(bands)
+    k = 3 * bands
     start = None
     if initial is not None:
-        init = np.asarray(initial, dtype=float)
-        if init.shape != (arr.shape[0] - 1, int(bands), 3):
-            raise ShapeError(f"initial must have shape {(arr.shape[0] - 1, int(bands), 3)}; got {init.shape}")
+        init = as_array("initial", initial, ndim=3)
+        check_shape("initial", init, (arr.shape[0] - 1, bands, 3))
         start = np.zeros((init.shape[0], n))
         start[:, :k] = init.reshape(init.shape[0], k)
     p, cov, rows = _fit_model(
@@ -220,11 +221,11 @@ def rotation_flow(
         iterations=iterations,
         min_valid=min_valid,
         initial=start,
-        finest=int(finest_level),
+        finest=finest_level,
     )
     return RotationFlow(
-        rotation=p[:, :k].reshape(-1, int(bands), 3),
+        rotation=p[:, :k].reshape(-1, bands, 3),
         covariance=cov[:, :k, :k],
-        row_weights=rows[:, :k].reshape(-1, int(bands), 3, camera.height),
+        row_weights=rows[:, :k].reshape(-1, bands, 3, camera.height),
         expansion=p[:, k] if expansion else np.full(p.shape[0], np.nan),
     )
