@@ -38,7 +38,7 @@ SeedOpt = Annotated[int, typer.Option(callback=non_negative, help="Random seed."
 def simulate_bar2d(
     out: OutOpt,
     duration_s: Annotated[float, typer.Option(callback=positive, help="Video length in s.")] = 4.0,
-    yaw_freq_hz: Annotated[float, typer.Option(callback=non_negative, help="Yaw oscillation frequency, Hz.")] = 3.0,
+    yaw_freq_hz: Annotated[float, typer.Option(callback=positive, help="Yaw oscillation frequency, Hz.")] = 3.0,
     yaw_amplitude_deg: Annotated[
         float, typer.Option(callback=non_negative, help="Yaw oscillation amplitude, degrees.")
     ] = 1.0,
