@@ -86,8 +86,38 @@ class CalibrationStderr:
 class Calibration:
     """Camera-gyro calibration (see the module docstring for every field's convention).
 
-    ``estimated`` names the fields fitted to data; ``reasons`` says, for each field that was not,
-    why; ``diagnostics`` holds fit figures (residuals, the axis map's margin, the roll gain).
+    Attributes
+    ----------
+    time_offset_s : float
+        Gyro clock minus camera clock, in s (the gyro's filter delay included).
+    bias_rad_s : ndarray, shape (3,)
+        Gyro bias in camera axes, rad/s, subtracted from the gyro.
+    scale_u, scale_v : float
+        rad/s per unit of ``u_int`` (against ``w_z``) and of ``v_int`` (against ``-w_y``).
+    ifov_x_rad, ifov_y_rad : float
+        Pixel field of view in rad per column and per sensor row.
+    axis_map : str
+        Gyro channels to camera axes, the readers' ``"x,y,z"`` notation.
+    readout_s : float
+        Rolling-shutter time from the first kept row to the last, in s (0: a global shutter;
+        NaN: unknown).
+    lever_arm_m : ndarray, shape (3,)
+        Offset between the camera and the gyro in m (NaN where not estimated: it needs the
+        scene's depth).
+    stderr : CalibrationStderr
+        Standard error of each estimated field, in the field's units (NaN where assumed).
+    method : str
+        The scale fit's method (``"least_squares"`` or ``"policy_gradient"``).
+    evaluations : dict of str to int
+        Reward evaluations per fitted scale.
+    estimated : tuple of str
+        The fields fitted to data.
+    reasons : dict of str to str
+        For each field that was not fitted, why.
+    fits : dict of str to ScaleFit
+        The scale fits per axis (``"u"``, ``"v"``).
+    diagnostics : dict of str to float
+        Fit figures (residuals, the axis map's margin, the roll gain).
     """
 
     time_offset_s: float

@@ -36,9 +36,27 @@ SCALE_METHODS: tuple[str, ...] = ("least_squares", "policy_gradient")
 
 @dataclass(frozen=True)
 class ScaleFit:
+    """The fit of ``rate ~ scale * flow`` (:func:`fit_scale`), over the samples finite in both.
+
+    Attributes
+    ----------
+    scale : float
+        Rate per unit of flow: rad/s per unit of ``u_int`` (or ``v_int``) for the thesis's
+        integrated flow, rad/s per pixel/frame for a contrast-normalised one.
+    stderr : float
+        Standard error of ``scale``, in its units, from the residual over ``effective_n``
+        independent samples.
+    evaluations : int
+        Reward evaluations (1 for the closed form, ``least_squares``).
+    rmse_unscaled : float
+        RMSE of ``flow`` itself against ``rate``, in rad/s (flow taken as a rate).
+    rmse_scaled : float
+        RMSE of ``scale * flow`` against ``rate``, in rad/s.
+    """
+
     scale: float
     stderr: float
-    evaluations: int  # reward evaluations (1 for the closed form)
+    evaluations: int
     rmse_unscaled: float
     rmse_scaled: float
 
