@@ -12,8 +12,10 @@ from .derotate import compensate_flow, derotate, derotated_flow, remove_rate_fol
 from .fastpath import core_info, derotated_integrated
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated
+from .flow.integrate import valid_fraction
 from .flow.metric import metric_flow
 from .flow.rotation import rotation_flow
+from .gyrolog import GyroLog
 from .io import load, save
 from .motion import integrate_gyro, trajectory
 from .optim import policy_gradient
@@ -26,6 +28,7 @@ __all__ = [
     "Camera",
     "FlowSensorCalibration",
     "FlowSensorLog",
+    "GyroLog",
     "Pose",
     "Recording",
     "Truth",
@@ -52,4 +55,5 @@ __all__ = [
     "save",
     "sim",
     "trajectory",
+    "valid_fraction",
 ]
