@@ -73,7 +73,7 @@ def cluster() -> Iterator[Any]:
     import cloudpickle
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers need not import tests/
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as c:
         with distributed.Client(c) as client:
             client.run(looming_numbers, 0)  # warm: each worker imports halteres once, outside the timed tests
         yield c

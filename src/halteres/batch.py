@@ -195,8 +195,8 @@ def _run_dask(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
-            worker_dashboard_address=None,
+            dashboard_address=":0",  # a free port: never a clash with another cluster (a warning)
+            worker_dashboard_address=":0",
         )
         client = dist.Client(cluster)
     else:

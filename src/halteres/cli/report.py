@@ -44,7 +44,8 @@ def report(
     src = load_source(path)
     with progress() as p:
         p.add_task("calibrating and drawing" if cal is None and not no_calibrate else "drawing", total=None)
-        r = make_report(src, out, calibration=cal, estimate_calibration=not no_calibrate)
+        title = f"{path.name} ({src.meta.get('source', 'recording')})"
+        r = make_report(src, out, calibration=cal, estimate_calibration=not no_calibrate, title=title)
     for w in r.data.get("warnings", []):
         warn(w)
     say(f"wrote {r.html_path} ({len(r.figures)} figures: {', '.join(r.figures)}) and {r.json_path}")

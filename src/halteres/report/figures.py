@@ -30,9 +30,9 @@ __all__ = [
 ]
 
 
-def _row_image(ax: Any, rec: Recording, row: int, title: str) -> None:
-    """Kept row ``row`` of every frame, stacked over time (the thesis's video plots)."""
-    tf = rec.frame_time_s
+def _row_image(ax: Any, rec: Recording, row: int, title: str, *, t0_s: float = 0.0) -> None:
+    """Kept row ``row`` of every frame, stacked over time (the thesis's video plots), times minus ``t0_s``."""
+    tf = rec.frame_time_s - t0_s
     img = rec.frames[:, row, :].T
     ax.imshow(
         img,
@@ -179,8 +179,8 @@ def video_strip_figure(recs: dict[str, Recording], *, row: int | None = None, ti
     fig, axes = plt.subplots(len(recs), 1, figsize=(8, 1.9 * len(recs) + 0.6), sharex=True, squeeze=False)
     for ax, (label, rec) in zip(axes[:, 0], recs.items(), strict=True):
         r = rec.camera.height // 2 if row is None else min(max(int(row), 0), rec.camera.height - 1)
-        _row_image(ax, rec, r, f"{title}: {label}" if title else label)
-    axes[-1, 0].set_xlabel("time (s)")
+        _row_image(ax, rec, r, f"{title}: {label}" if title else label, t0_s=float(rec.frame_time_s[0]))
+    axes[-1, 0].set_xlabel("time from the first frame (s)")
     return fig
 
 
@@ -198,9 +198,10 @@ def flow_gyro_compare_figure(
     Pitch flow is drawn as ``-scale_v * v_int`` so that it lies on the pitch rate (image v is
     inverted with respect to pitch, :mod:`halteres.analysis`).
     """
-    tf = rec.frame_time_s
-    tp = pair_time_s(rec)
-    g = rec.gyro_time_s
+    t0 = float(rec.frame_time_s[0])
+    tf = rec.frame_time_s - t0
+    tp = pair_time_s(rec) - t0
+    g = rec.gyro_time_s - t0
     sel = (g >= tf[0]) & (g <= tf[-1])
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.2), sharex=True)
     for ax, axis, sign, scale, name in ((axes[0], 2, 1.0, scale_u, "yaw"), (axes[1], 1, -1.0, scale_v, "pitch")):
@@ -212,7 +213,7 @@ def flow_gyro_compare_figure(
         ax.legend(loc="upper right", fontsize=8, frameon=False)
         ax.grid(alpha=0.3)
     axes[0].set_title(title or f"gyro against scaled flow (s_u = {scale_u:.4g}, s_v = {scale_v:.4g})")
-    axes[1].set_xlabel("time (s)")
+    axes[1].set_xlabel("time from the first frame (s)")
     return fig
 
 

@@ -163,8 +163,9 @@ def _fit_or_nan(axis: str, flow: FloatArray, rate: FloatArray, notes: list[str])
         return math.nan
 
 
-def _flow_sections(rec: Recording, cal: Calibration | None, data: dict[str, Any], figs: list[Figure]) -> list[Section]:
-    name = str(rec.meta.get("source", "recording"))
+def _flow_sections(
+    rec: Recording, cal: Calibration | None, data: dict[str, Any], figs: list[Figure], name: str
+) -> list[Section]:
     u_raw, v_raw = emd_integrated(rec)
     u_der, v_der = integrate(derotated_flow(rec, calibration=cal))
     notes: list[str] = []
@@ -295,7 +296,7 @@ def report(
                 "duration_s": rec.duration_s,
             }
             cal, cal_section = _calibration(rec, calibration, estimate_calibration, data)
-            flow = _flow_sections(rec, cal, data, figs)
+            flow = _flow_sections(rec, cal, data, figs, name)
             sections = [flow[0], sections[0], cal_section, *flow[1:]]
         else:
             missing = (

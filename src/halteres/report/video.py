@@ -1,6 +1,7 @@
 """The raw and the stabilised frames side by side, as a video file (PyAV): what people look at first.
 
-``halteres derotate RUN.h5 -o out.mp4`` calls :func:`write_side_by_side`.
+``halteres derotate RUN.h5 -o out.mp4`` calls :func:`write_video` with the frames it derotated
+(or :func:`write_side_by_side`, which derotates first).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from ..errors import FormatError, ShapeError, check_choice
 from ..io._common import atomic_write
 from ..recording import Recording
 
-__all__ = ["VideoInfo", "side_by_side_frames", "write_side_by_side"]
+__all__ = ["VideoInfo", "side_by_side_frames", "write_side_by_side", "write_video"]
 
 _GAP_PX = 4  # grey column between the two halves (stored pixels, before upscaling)
 _MIN_HEIGHT_PX = 240  # small sensors (the thesis board keeps 30 rows) are enlarged to at least this
@@ -95,17 +96,33 @@ def write_side_by_side(
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     check_choice("method", method, ("exact", "thesis"))
     check_choice("reference", reference, ("sequence", "smoothed"))
+    if rec.n_frames < 2:
+        raise ShapeError(f"a video needs at least 2 frames; got {rec.n_frames}")
+    stab = derotate(rec, method=method, reference=reference, calibration=calibration)
+    return write_video(rec, stab, path, fps=fps, upscale=upscale, codec=codec)
+
+
+def write_video(
+    raw: Recording,
+    stabilised: Recording,
+    path: str | os.PathLike[str],
+    *,
+    fps: float | None = None,
+    upscale: int | None = None,
+    codec: str = "libx264",
+) -> VideoInfo:
+    """Write ``raw | stabilised`` (already derotated, e.g. by :func:`halteres.derotate`) side by
+    side to a video file, atomically; options as :func:`write_side_by_side`."""
     try:
         import av
     except ImportError as exc:  # the 'cameras' extra
         raise ImportError("writing video needs PyAV: pip install 'halteres[cameras]'") from exc
-    if rec.n_frames < 2:
-        raise ShapeError(f"a video needs at least 2 frames; got {rec.n_frames}")
-    rate = float(fps) if fps is not None else float(1.0 / np.median(np.diff(rec.frame_time_s)))
+    if raw.n_frames < 2:
+        raise ShapeError(f"a video needs at least 2 frames; got {raw.n_frames}")
+    rate = float(fps) if fps is not None else float(1.0 / np.median(np.diff(raw.frame_time_s)))
     if not (math.isfinite(rate) and 0 < rate <= 1000):
         raise ShapeError(f"fps must lie in (0, 1000]; got {fps!r} (recording: {rate!r})")
-    stab = derotate(rec, method=method, reference=reference, calibration=calibration)
-    img = side_by_side_frames(rec, stab, upscale=upscale)
+    img = side_by_side_frames(raw, stabilised, upscale=upscale)
     out = Path(path)
     suffix = out.suffix or ".mp4"
 
