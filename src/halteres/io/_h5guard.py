@@ -63,7 +63,7 @@ def _allowed_filters() -> dict[int, str]:
         h5py.h5z.FILTER_LZF: "lzf",
     }
     try:  # registered filters only when the plugin package is installed
-        import hdf5plugin  # type: ignore[import-not-found]
+        import hdf5plugin
     except ImportError:
         return allowed
     for name in ("Blosc", "Blosc2", "LZ4", "Zstd"):
