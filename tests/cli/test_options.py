@@ -132,3 +132,15 @@ def test_our_errors_and_usage_errors_stay_one_line_without_a_crash_file(tmp_path
     assert "not a file" in one_error(capsys, ["info", tmp_path / "missing.h5"])
     assert "No such option" in one_error(capsys, ["info", "--bogus"])
     assert not (tmp_path / "crashes").exists()
+
+
+def test_ctrl_c_is_exit_code_130_without_a_crash_file(tmp_path, capsys, monkeypatch):
+    from halteres.io import hdf5
+
+    def interrupted(path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hdf5, "file_schema", interrupted)
+    monkeypatch.setenv("HALTERES_CRASH_DIR", str(tmp_path / "crashes"))
+    assert main(["info", str(tmp_path / "x.h5")]) == 130  # as a shell reports SIGINT
+    assert "Traceback" not in capsys.readouterr().err and not (tmp_path / "crashes").exists()

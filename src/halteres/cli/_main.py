@@ -11,6 +11,8 @@ import tempfile
 import traceback
 from pathlib import Path
 
+import typer
+
 from ._app import app
 from ._common import console, err_console, error
 
@@ -59,9 +61,12 @@ def main(argv: list[str] | None = None) -> int:
         result = app(args=args, prog_name="halteres", standalone_mode=False)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # typer turns Ctrl-C inside a command into exit code 130 itself
         error("interrupted")
         return EXIT_INTERRUPTED
+    except typer.Abort:  # end of input at a prompt
+        error("aborted")
+        return 1
     except MemoryError:
         error("out of memory: the input or the options ask for more than this machine has")
         return 2
