@@ -20,7 +20,7 @@ C_ARGS = ["-O3", "-std=c99", "-ffp-contract=off", "-fno-trapping-math"]
 EXTENSIONS = [
     Extension(
         "halteres._emdcore",
-        sources=["src/halteres/_core/emd.c", "src/halteres/_core/derot.c", "src/halteres/_core/module.c"],
+        sources=[f"src/halteres/_core/{name}.c" for name in ("emd", "traj", "sums", "derot", "module")],
         extra_compile_args=C_ARGS,
     ),
     Extension(  # the integer on-board core (also cross-compiled for the MCU: embedded/)

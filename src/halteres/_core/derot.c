@@ -3,171 +3,10 @@
 #include <stdlib.h>
 #include <string.h>
 #include "derot.h"
-
-#define LANES 8
-
-/* On x86-64 with GCC and glibc (ifunc) the hot loops are also compiled for AVX2 and picked at
- * load time (the same IEEE operations in the same order, so the same results); elsewhere C99. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) && !defined(HT_NO_CLONES)
-#define HT_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define HT_CLONES
-#endif
-
-/* With GCC or Clang on x86-64 the bilinear gather also has an AVX2 form (hardware gathers; the
- * same float32 operations in the same order), chosen at run time; elsewhere plain C99. */
-#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__) && !defined(HT_NO_CLONES)
-#define HT_AVX2_GATHER 1
+#include "simd.h"
+#if HT_AVX2_GATHER
 #include <immintrin.h>
-#else
-#define HT_AVX2_GATHER 0
 #endif
-
-#define TINY 1e-10 /* as halteres.flow.integrate._TINY */
-
-/* ---- the trajectory ------------------------------------------------------------------------ */
-
-/* Largest k with time_s[k] <= t, clipped to [0, n - 2] (Trajectory.at's searchsorted); `guess`
- * is tried first (row times mostly increase). */
-static size_t interval(const ht_trajectory *tr, double t, size_t guess) {
-    const double *x = tr->time_s;
-    const size_t last = tr->n - 2;
-    if (guess <= last && x[guess] <= t && (guess == last || t < x[guess + 1])) return guess;
-    if (guess < last && x[guess + 1] <= t && (guess + 1 == last || t < x[guess + 2])) return guess + 1;
-    if (t < x[1]) return 0;
-    size_t lo = 1, hi = tr->n - 1; /* x[lo] <= t; answer in [lo, hi) or beyond */
-    if (t >= x[last]) return last;
-    while (hi - lo > 1) {
-        size_t mid = lo + (hi - lo) / 2;
-        if (x[mid] <= t) lo = mid; else hi = mid;
-    }
-    return lo;
-}
-
-/* Piecewise polynomial (K coefficients, scipy PPoly layout (K, n - 1, 3)) on interval i at offset dx. */
-static void ppoly3(const double *c, size_t K, size_t nint, size_t i, double dx, double out[3]) {
-    for (int a = 0; a < 3; ++a) {
-        double v = c[i * 3 + (size_t)a];
-        for (size_t m = 1; m < K; ++m) v = v * dx + c[(m * nint + i) * 3 + (size_t)a];
-        out[a] = v;
-    }
-}
-
-static void quat_matrix(double x, double y, double z, double w, double R[9]) {
-    const double nrm = sqrt(x * x + y * y + z * z + w * w);
-    x /= nrm; y /= nrm; z /= nrm; w /= nrm;
-    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - z * w);     R[2] = 2 * (x * z + y * w);
-    R[3] = 2 * (x * y + z * w);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - x * w);
-    R[6] = 2 * (x * z - y * w);     R[7] = 2 * (y * z + x * w);     R[8] = 1 - 2 * (x * x + y * y);
-}
-
-/* R(t): the knot's quaternion times one Magnus step (two Gauss-Legendre nodes), as Trajectory.at. */
-static void magnus(const double *rate_c, size_t nint, size_t k, double h, double th[3]);
-static void rotvec_quat(const double th[3], double q[4]);
-static void quat_mul(const double a[4], const double b[4], double out[4]);
-
-static void orientation(const ht_trajectory *tr, double t, size_t *guess, double R[9]) {
-    const size_t k = interval(tr, t, *guess);
-    *guess = k;
-    double th[3], step[4], q[4];
-    magnus(tr->rate_c, tr->n - 1, k, t - tr->time_s[k], th);
-    rotvec_quat(th, step);
-    quat_mul(tr->quat + 4 * k, step, q);
-    quat_matrix(q[0], q[1], q[2], q[3], R);
-}
-
-/* Rotation vector theta to the quaternion (x, y, z, w); small angles by the series scipy uses. */
-static void rotvec_quat(const double th[3], double q[4]) {
-    const double ang2 = th[0] * th[0] + th[1] * th[1] + th[2] * th[2], ang = sqrt(ang2);
-    if (ang <= 1e-3) { /* scipy's series for the sine; the cosine's to double precision (x^8 < 1e-26) */
-        const double scale = 0.5 - ang2 / 48.0 + ang2 * ang2 / 3840.0, h2 = 0.25 * ang2;
-        q[0] = th[0] * scale; q[1] = th[1] * scale; q[2] = th[2] * scale;
-        q[3] = 1.0 - h2 / 2.0 + h2 * h2 / 24.0 - h2 * h2 * h2 / 720.0;
-        return;
-    }
-    const double scale = sin(0.5 * ang) / ang;
-    q[0] = th[0] * scale; q[1] = th[1] * scale; q[2] = th[2] * scale; q[3] = cos(0.5 * ang);
-}
-
-/* Hamilton product a * b of scalar-last quaternions, into out (may alias neither). */
-static void quat_mul(const double a[4], const double b[4], double out[4]) {
-    out[0] = a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1];
-    out[1] = a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0];
-    out[2] = a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3];
-    out[3] = a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2];
-}
-
-/* One Magnus step's rotation vector over interval k of the rate spline, to offset h. */
-static void magnus(const double *rate_c, size_t nint, size_t k, double h, double th[3]) {
-    const double s3 = sqrt(3.0), c1 = 0.5 - s3 / 6.0, c2 = 0.5 + s3 / 6.0;
-    double w1[3], w2[3];
-    ppoly3(rate_c, 4, nint, k, c1 * h, w1);
-    ppoly3(rate_c, 4, nint, k, c2 * h, w2);
-    const double cr[3] = {w1[1] * w2[2] - w1[2] * w2[1], w1[2] * w2[0] - w1[0] * w2[2], w1[0] * w2[1] - w1[1] * w2[0]};
-    for (int a = 0; a < 3; ++a) th[a] = 0.5 * h * (w1[a] + w2[a]) + (s3 / 12.0) * h * h * cr[a];
-}
-
-int ht_traj_build(size_t n, const double *x, const double *w, double *quat, double *rate_c, double *angle_c) {
-    if (n < 4) return -2;
-    const size_t m = n - 1;
-    double *work = malloc(sizeof(double) * 6 * n);
-    if (!work) return -1;
-    double *dx = work, *lo = dx + n, *di = lo + n, *up = di + n, *b = up + n, *sl = b + n;
-    for (size_t i = 0; i < m; ++i) dx[i] = x[i + 1] - x[i];
-    const double d0 = x[2] - x[0], d1 = x[n - 1] - x[n - 3];
-    /* the tridiagonal system for the knot slopes: not-a-knot at both ends (scipy's CubicSpline) */
-    lo[0] = 0; di[0] = dx[1]; up[0] = d0;
-    for (size_t i = 1; i + 1 < n; ++i) { lo[i] = dx[i]; di[i] = 2 * (dx[i - 1] + dx[i]); up[i] = dx[i - 1]; }
-    lo[n - 1] = d1; di[n - 1] = dx[m - 2]; up[n - 1] = 0;
-    for (size_t i = 1; i < n; ++i) { /* elimination, shared by the three axes */
-        lo[i] /= di[i - 1];
-        di[i] -= lo[i] * up[i - 1];
-    }
-    for (size_t a = 0; a < 3; ++a) {
-        for (size_t i = 0; i < m; ++i) sl[i] = (w[3 * (i + 1) + a] - w[3 * i + a]) / dx[i];
-        b[0] = ((dx[0] + 2 * d0) * dx[1] * sl[0] + dx[0] * dx[0] * sl[1]) / d0;
-        for (size_t i = 1; i + 1 < n; ++i) b[i] = 3 * (dx[i] * sl[i - 1] + dx[i - 1] * sl[i]);
-        b[n - 1] = (dx[m - 1] * dx[m - 1] * sl[m - 2] + (2 * d1 + dx[m - 1]) * dx[m - 2] * sl[m - 1]) / d1;
-        for (size_t i = 1; i < n; ++i) b[i] -= lo[i] * b[i - 1];
-        b[n - 1] /= di[n - 1];
-        for (size_t i = n - 1; i-- > 0;) b[i] = (b[i] - up[i] * b[i + 1]) / di[i];
-        double acc = 0; /* the antiderivative's constant: continuous, 0 at x[0] */
-        for (size_t i = 0; i < m; ++i) {
-            const double t = (b[i] + b[i + 1] - 2 * sl[i]) / dx[i];
-            const double c0 = t / dx[i], c1 = (sl[i] - b[i]) / dx[i] - t, c2 = b[i], c3 = w[3 * i + a];
-            rate_c[(0 * m + i) * 3 + a] = c0; rate_c[(1 * m + i) * 3 + a] = c1;
-            rate_c[(2 * m + i) * 3 + a] = c2; rate_c[(3 * m + i) * 3 + a] = c3;
-            angle_c[(0 * m + i) * 3 + a] = c0 / 4; angle_c[(1 * m + i) * 3 + a] = c1 / 3;
-            angle_c[(2 * m + i) * 3 + a] = c2 / 2; angle_c[(3 * m + i) * 3 + a] = c3;
-            angle_c[(4 * m + i) * 3 + a] = acc;
-            const double h = dx[i];
-            acc += (((c0 / 4 * h + c1 / 3) * h + c2 / 2) * h + c3) * h;
-        }
-    }
-    free(work);
-    /* orientations at the knots: one Magnus step per interval, composed in order */
-    quat[0] = 0; quat[1] = 0; quat[2] = 0; quat[3] = 1;
-    for (size_t k = 0; k < m; ++k) {
-        double th[3], step[4], q[4];
-        magnus(rate_c, m, k, x[k + 1] - x[k], th);
-        rotvec_quat(th, step);
-        quat_mul(quat + 4 * k, step, q);
-        const double nrm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-        for (int c = 0; c < 4; ++c) quat[4 * (k + 1) + (size_t)c] = q[c] / nrm;
-    }
-    return 0;
-}
-
-void ht_traj_matrices(const ht_trajectory *traj, const double *t, size_t m, double *R) {
-    size_t guess = 0;
-    for (size_t i = 0; i < m; ++i) orientation(traj, t[i], &guess, R + 9 * i);
-}
-
-static void angle(const ht_trajectory *tr, double t, size_t *guess, double out[3]) {
-    const size_t k = interval(tr, t, *guess);
-    *guess = k;
-    ppoly3(tr->angle_c, 5, tr->n - 1, k, t - tr->time_s[k], out);
-}
 
 /* ---- the warp ------------------------------------------------------------------------------ */
 
@@ -393,111 +232,14 @@ HT_CLONES static void warp_thesis(const geometry *g, const float *img, const uns
     }
 }
 
-/* ---- EMD and integration ------------------------------------------------------------------- */
-
-/* Masked EMD of warped frames a, b (validity va, vb) summed as L2 / plain; field written if asked. */
-HT_CLONES static void emd_sums(size_t W, size_t H, const float *restrict a, const float *restrict b,
-                               const float *restrict va, const float *restrict vb, float *restrict m,
-                               float *restrict field, double out[6]) {
-    const size_t n = H * W;
-    for (size_t q = 0; q < n; ++q) m[q] = va[q] * vb[q];
-    double su = 0, sv = 0, qu = 0, qv = 0, nu = 0, nv = 0;
-    for (size_t j = 0; j + 1 < H; ++j) {
-        const float *r0 = a + j * W, *r1 = b + j * W, *d0 = r0 + W, *d1 = r1 + W;
-        const float *m0 = m + j * W, *md = m0 + W;
-        float lsu[LANES] = {0}, lsv[LANES] = {0}, lqu[LANES] = {0}, lqv[LANES] = {0};
-        float lnu[LANES] = {0}, lnv[LANES] = {0};
-        size_t i = 0;
-        for (; i + LANES < W; i += LANES) {
-            for (int l = 0; l < LANES; ++l) {
-                const size_t k = i + (size_t)l;
-                const float mu = m0[k] * m0[k + 1], mv = m0[k] * md[k];
-                const float uu = (r1[k + 1] * r0[k] - r1[k] * r0[k + 1]) * mu;
-                const float vv = (d1[k] * r0[k] - r1[k] * d0[k]) * mv;
-                lsu[l] += uu; lsv[l] += vv; lqu[l] += uu * uu; lqv[l] += vv * vv; lnu[l] += mu; lnv[l] += mv;
-            }
-        }
-        for (; i + 1 < W; ++i) {
-            const float mu = m0[i] * m0[i + 1], mv = m0[i] * md[i];
-            const float uu = (r1[i + 1] * r0[i] - r1[i] * r0[i + 1]) * mu;
-            const float vv = (d1[i] * r0[i] - r1[i] * d0[i]) * mv;
-            lsu[0] += uu; lsv[0] += vv; lqu[0] += uu * uu; lqv[0] += vv * vv; lnu[0] += mu; lnv[0] += mv;
-        }
-        for (int l = 0; l < LANES; ++l) {
-            su += lsu[l]; sv += lsv[l]; qu += lqu[l]; qv += lqv[l]; nu += lnu[l]; nv += lnv[l];
-        }
-        if (field) {
-            float *fo = field + j * (W - 1) * 2;
-            for (size_t k = 0; k + 1 < W; ++k) {
-                fo[2 * k] = m0[k] * m0[k + 1] > 0 ? r1[k + 1] * r0[k] - r1[k] * r0[k + 1] : NAN;
-                fo[2 * k + 1] = m0[k] * md[k] > 0 ? d1[k] * r0[k] - r1[k] * d0[k] : NAN;
-            }
-        }
-    }
-    out[0] = su; out[1] = sv; out[2] = qu; out[3] = qv; out[4] = nu; out[5] = nv;
-}
-
-/* Five-point slope of row/column line x (stride st, length len) at position k (0 within 2 of an end). */
-static inline double slope5(const float *x, size_t st, size_t len, size_t k) {
-    if (k < 2 || k + 2 >= len) return 0.0;
-    return (8 * ((double)x[(k + 1) * st] - (double)x[(k - 1) * st]) - ((double)x[(k + 2) * st] - (double)x[(k - 2) * st])) / 12;
-}
-
-/* Contrast-normalised integration (halteres.flow.integrate, normalize="contrast") of one pair.
- * m: both-valid map as float (from emd_sums); ok, wx, wy: (H, W) byte workspaces. */
-static void contrast(size_t W, size_t H, const float *a, const float *b, const float *m, unsigned char *ok,
-                     unsigned char *wx, unsigned char *wy, double *u_px, double *v_px) {
-    /* pixels read by a finite entry */
-    memset(ok, 0, H * W);
-    for (size_t j = 0; j + 1 < H; ++j)
-        for (size_t i = 0; i + 1 < W; ++i) {
-            const size_t q = j * W + i;
-            if (m[q] > 0 && m[q + 1] > 0) ok[q] = ok[q + 1] = 1;
-            if (m[q] > 0 && m[q + W] > 0) ok[q] = ok[q + W] = 1;
-        }
-    /* room for the five-point slope: two valid neighbours each side along the axis */
-    for (size_t j = 0; j < H; ++j)
-        for (size_t i = 0; i < W; ++i) {
-            const size_t q = j * W + i;
-            wx[q] = (unsigned char)(i >= 2 && i + 2 < W && ok[q - 2] && ok[q - 1] && ok[q] && ok[q + 1] && ok[q + 2]);
-            wy[q] = (unsigned char)(j >= 2 && j + 2 < H && ok[q - 2 * W] && ok[q - W] && ok[q] && ok[q + W] &&
-                                    ok[q + 2 * W]);
-        }
-    double tu = 0, tv = 0, ru0 = 0, ru1 = 0, eu0 = 0, eu1 = 0, rv0 = 0, rv1 = 0, ev0 = 0, ev1 = 0;
-    for (size_t j = 0; j + 1 < H; ++j)
-        for (size_t i = 0; i + 1 < W; ++i) {
-            const size_t q = j * W + i;
-            if (m[q] > 0 && m[q + 1] > 0 && wx[q] && wx[q + 1]) {
-                tu += (double)(b[q + 1] * a[q] - b[q] * a[q + 1]);
-                const float *la = a + j * W, *lb = b + j * W;
-                const double A0 = la[i], A1 = la[i + 1], B0 = lb[i], B1 = lb[i + 1];
-                ru0 += slope5(la, 1, W, i) * A1 - slope5(la, 1, W, i + 1) * A0;
-                ru1 += slope5(lb, 1, W, i) * B1 - slope5(lb, 1, W, i + 1) * B0;
-                eu0 += A0 * A0 + A1 * A1;
-                eu1 += B0 * B0 + B1 * B1;
-            }
-            if (m[q] > 0 && m[q + W] > 0 && wy[q] && wy[q + W]) {
-                tv += (double)(b[q + W] * a[q] - b[q] * a[q + W]);
-                const float *la = a + i, *lb = b + i;
-                const double A0 = a[q], A1 = a[q + W], B0 = b[q], B1 = b[q + W];
-                rv0 += slope5(la, W, H, j) * A1 - slope5(la, W, H, j + 1) * A0;
-                rv1 += slope5(lb, W, H, j) * B1 - slope5(lb, W, H, j + 1) * B0;
-                ev0 += A0 * A0 + A1 * A1;
-                ev1 += B0 * B0 + B1 * B1;
-            }
-        }
-    *u_px = (ru0 > TINY * eu0 && ru1 > TINY * eu1) ? tu / sqrt(ru0 * ru1) : NAN;
-    *v_px = (rv0 > TINY * ev0 && rv1 > TINY * ev1) ? tv / sqrt(rv0 * rv1) : NAN;
-}
-
 /* ---- the driver ---------------------------------------------------------------------------- */
 
 /* Per-row rotation (exact: H x 9 matrices) or angles (thesis: H x 3) of frame f. */
 static void frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int method, double *dst) {
     size_t guess = 0;
     for (size_t j = 0; j < H; ++j) {
-        if (method == HT_EXACT) orientation(tr, rt[j], &guess, dst + 9 * j);
-        else angle(tr, rt[j], &guess, dst + 3 * j);
+        if (method == HT_EXACT) ht_orientation(tr, rt[j], &guess, dst + 9 * j);
+        else ht_angle(tr, rt[j], &guess, dst + 3 * j);
     }
 }
 
@@ -561,16 +303,16 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         const float *img0 = frames + p * n, *img1 = img0 + n;
         const unsigned char *m0 = mask ? mask + p * n : NULL, *m1 = mask ? m0 + n : NULL;
         if (method == HT_EXACT) {
-            orientation(traj, tref, &guess, ref);
+            ht_orientation(traj, tref, &guess, ref);
             warp_exact(&g, img0, m0, covered[p], rows_a, ref, fa, va);
             warp_exact(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         } else {
-            angle(traj, tref, &guess, ref);
+            ht_angle(traj, tref, &guess, ref);
             warp_thesis(&g, img0, m0, covered[p], rows_a, ref, fa, va);
             warp_thesis(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         }
         double sums[6];
-        emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, sums);
+        ht_emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, sums);
         const size_t o = p - p0;
         if (normalize == HT_NORM_NONE) { /* NaN: no valid entry (halteres.integrate) */
             u_int[o] = sums[4] > 0 ? sums[0] : NAN;
@@ -579,7 +321,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
             u_int[o] = sums[4] > 0 ? (sums[2] > 0 ? sums[0] / sqrt(sums[2]) : 0.0) : NAN;
             v_int[o] = sums[5] > 0 ? (sums[3] > 0 ? sums[1] / sqrt(sums[3]) : 0.0) : NAN;
         } else {
-            contrast(W, H, fa, fb, m, ok, wx, wy, u_int + o, v_int + o);
+            ht_contrast(W, H, fa, fb, m, ok, wx, wy, u_int + o, v_int + o);
         }
     }
     free(blk);

@@ -28,6 +28,7 @@
 #ifndef HALTERES_DEROT_H
 #define HALTERES_DEROT_H
 #include <stddef.h>
+#include "traj.h"
 
 enum { HT_EXACT = 0, HT_THESIS = 1 };
 enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };
@@ -39,15 +40,6 @@ typedef struct {
     double ifov_x, ifov_y;      /* rad per pixel along a row, rad per sensor row */
     const double *sensor_rows;  /* (H,), strictly increasing */
 } ht_camera;
-
-/* A gyro trajectory (halteres.motion.Trajectory): scipy PPoly layouts, C order. */
-typedef struct {
-    size_t n;                   /* knots, >= 2 */
-    const double *time_s;       /* (n,) strictly increasing */
-    const double *quat;         /* (n, 4) orientation at each knot, scalar last (x, y, z, w) */
-    const double *rate_c;       /* (4, n - 1, 3) cubic spline of the body rates, rad/s */
-    const double *angle_c;      /* (5, n - 1, 3) its antiderivative (angle since time_s[0]), rad */
-} ht_trajectory;
 
 /* Pairs p0 <= p < p1 of a recording of T frames (frames p and p + 1).
  *   frames      (T, H, W) float32
@@ -63,15 +55,4 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        size_t p0, size_t p1, int method, int normalize,
                        double *u_int, double *v_int, float *field);
 
-/* A trajectory from n >= 4 gyro samples (times x (n,), body rates w (n, 3), rad/s): the rates'
- * cubic spline with not-a-knot ends (scipy's CubicSpline; its tridiagonal system by elimination
- * without pivoting, which its diagonal dominance inside allows), its antiderivative, and the
- * orientation at every knot by one Magnus step per interval from R(x[0]) = I (as
- * halteres.motion.integrate_gyro). Outputs: quat (n, 4), rate_c (4, n - 1, 3), angle_c (5, n - 1, 3).
- * Returns 0, -1 if memory ran out, -2 for n < 4. */
-int ht_traj_build(size_t n, const double *x, const double *w, double *quat, double *rate_c, double *angle_c);
-
-/* Orientation matrices R(t) (row-major 3 x 3, camera axes to world) at times t (m,): the
- * trajectory query the kernel uses, exposed for tests. */
-void ht_traj_matrices(const ht_trajectory *traj, const double *t, size_t m, double *R);
 #endif
