@@ -4,7 +4,9 @@ Tolerances
 ----------
 - 0.05 px on textures shifted by a known sub-pixel amount (Fourier shift of a larger texture,
   then cropped, so content enters and leaves at the borders; 8-bit rounding and 1 level of
-  noise): measured errors are under 0.01 px on both 30 x 152 and 120 x 160 images.
+  noise): a twentieth of a pixel, fine enough to see what a derotation leaves (0.02 to 0.04
+  px/frame on bar2d) against bar2d's motion (2.5 px/frame at its peak); measured errors are
+  under 0.01 px on both 30 x 152 and 120 x 160 images.
 - 0.1 px with a static high-contrast occluder and a lost band, both masked (measured under 0.01 px;
   unmasked, the occluder pulls the estimate 1.3 px toward zero).
 - bar2d: the shift must follow the true yaw over each frame interval over ``ifov_x_rad``
@@ -95,7 +97,10 @@ def test_recording_mask_is_used_and_derotation_removes_the_motion():
     before, after = global_motion(rec), global_motion(der)
     red = motion_reduction(before, after)
     assert red.n_pairs == len(before)
-    assert red.removed[0] > 0.9  # measured 0.96: the gyro is perfect, the rest is interpolation
+    # The gyro is perfect: what is left is the render's and resampling's 0.02 to 0.04 px/frame
+    # (test_derotate) plus this measure's 0.05 px, against an RMS motion of 2.5 / sqrt(2) = 1.8
+    # px/frame: at most 5% of it, so over 90% removed with room to spare (measured 0.96).
+    assert red.removed[0] > 0.9
     assert red.removed_total > 0.9
 
 

@@ -86,7 +86,10 @@ def test_shapes_and_shift_response():
     flow = ht.emd_flow(f)
     assert flow.shape == (1, 29, 151, 2)
     u, v = ht.integrate(flow)
-    assert u[0] > 0.5 * np.sqrt(29 * 151) * 0.1
+    # u_int = sum / L2 norm: sqrt(n) for a field of n equal entries, about +-1 for n entries of
+    # random sign. A shift to the right must be positive and coherent: 5% of sqrt(n), 3.3 for
+    # the 29 x 151 field, over three times what chance gives.
+    assert u[0] > 0.05 * np.sqrt(29 * 151)
     assert abs(v[0]) < abs(u[0])
 
 
