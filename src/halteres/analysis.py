@@ -1,4 +1,5 @@
-"""Flow against gyro (thesis sections 3.3 and 3.4): interpolation to gyro times, correlation, RMSE.
+"""Flow against gyro (thesis sections 3.3 and 3.4): interpolation to gyro times, correlation, RMSE;
+the gyro's spectra and the speed from motion capture (chapter 2).
 
 Convention: ``u_int`` is compared with the yaw rate ``+w_z`` and ``v_int`` with the *negative*
 pitch rate ``-w_y``, because image v is inverted with respect to pitch (see
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 from ._validate import as_array, check_increasing, check_positive, check_shape
 from .errors import EmptyRecordingError, ShapeError
 from .globalmotion import MotionReduction, global_motion, global_motion_rms, motion_reduction
-from .recording import Recording
+from .recording import Pose, Recording
 
 __all__ = [
     "FlowGyroComparison",
@@ -34,6 +35,7 @@ __all__ = [
     "pair_time_s",
     "rate_spectrum",
     "rmse",
+    "speed",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -186,3 +188,34 @@ def rate_spectrum(
     window = np.hanning(w.shape[0])
     spec = np.abs(np.fft.rfft(w * window[:, None], axis=0)) * 2.0 / window.sum()
     return np.asarray(np.fft.rfftfreq(w.shape[0], dt), dtype=float), np.asarray(spec, dtype=float)
+
+
+def speed(pose: Pose | Recording) -> tuple[FloatArray, FloatArray]:
+    """Speed from motion capture, as thesis section 2.2 measures it (Fig. 2.4): the L2 norm of the
+    instantaneous position change between consecutive samples over their time step.
+
+    Parameters
+    ----------
+    pose : Pose or Recording
+        Motion capture (a Recording's ``pose``): times (M,) in s, positions (M, 3) in m.
+
+    Returns
+    -------
+    time_s : ndarray, shape (M - 1,)
+        Midpoint of each step.
+    speed_m_s : ndarray, shape (M - 1,)
+    """
+    if isinstance(pose, Recording):
+        if pose.pose is None:
+            raise EmptyRecordingError("the recording has no motion capture (pose): no speed to measure")
+        pose = pose.pose
+    if not isinstance(pose, Pose):
+        raise TypeError(f"pose must be a Pose or a Recording; got {type(pose).__name__}")
+    t = as_array("pose.time_s", pose.time_s, ndim=1)
+    p = as_array("pose.position_m", pose.position_m, ndim=2)
+    check_shape("pose.position_m", p, (t.size, 3))
+    if t.size < 2:
+        raise EmptyRecordingError(f"speed needs at least 2 motion-capture samples; got {t.size}")
+    check_increasing("pose.time_s", t)
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    return np.asarray(0.5 * (t[:-1] + t[1:])), np.asarray(step / np.diff(t))
