@@ -138,3 +138,33 @@ def test_flow_domain_compensation_leaves_little_of_a_pure_yaw(yawing):
     ok = np.isfinite(left[:, 0])
     assert ok.sum() > 0.9 * ok.size
     assert np.sqrt(np.mean(left[ok, 0] ** 2)) < 0.1 * np.sqrt(np.mean(shift[ok, 0] ** 2))
+
+
+def _still_then_yawing(gyro):
+    """1.6 s of a still camera, then 2 s of yawing, on one clock and one gyro model."""
+    still = ht.sim.bar2d(yaw_amplitude_deg=0.0, duration_s=1.6, gyro=gyro, seed=1)
+    moving = ht.sim.bar2d(yaw_amplitude_deg=2.0, duration_s=2.0, gyro=gyro, seed=2)
+    t_gyro = moving.gyro_time_s + 1.6
+    after = t_gyro > still.gyro_time_s[-1]
+    return still.replace(
+        frames=np.concatenate([still.frames, moving.frames]),
+        row_time_s=np.concatenate([still.row_time_s, moving.row_time_s + 1.6]),
+        gyro_time_s=np.concatenate([still.gyro_time_s, t_gyro[after]]),
+        gyro_rad_s=np.concatenate([still.gyro_rad_s, moving.gyro_rad_s[after]]),
+        truth=None,
+    )
+
+
+def test_a_still_stretch_is_found_and_pins_the_bias_on_every_axis():
+    # No walk, so the bias is the model's constant. Over ~1.5 s of stillness the gyro's white noise
+    # (0.03 deg/s/sqrt(Hz)) leaves a mean good to about 0.03 / sqrt(1.5) = 0.025 deg/s per axis:
+    # 4 of those (0.1 deg/s) bounds the error, where the yawing part alone leaves roll and pitch free.
+    gyro = ht.sim.GyroModel(bias_walk_rad_s2=0.0)
+    rec = _still_then_yawing(gyro)
+    cal = ht.calibrate(rec)
+    assert 1.2 <= cal.diagnostics["still_s"] <= 1.7
+    err = np.rad2deg(cal.bias_rad_s - np.array(gyro.bias_rad_s))
+    assert np.all(np.abs(err) < 0.1), err
+    assert np.all(np.abs(cal.bias_rad_s - gyro.bias_rad_s) < 4 * cal.stderr.bias_rad_s)
+    blind = ht.calibrate(rec, find_still=False)
+    assert blind.diagnostics["still_s"] == 0.0

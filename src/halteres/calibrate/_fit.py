@@ -104,9 +104,12 @@ def _fine(
     B = d.rot.shape[1]
     names = ["offset"] + (["readout"] if readout0 is not None else [])
     names += [f"bias_{AXES[j]}" for j in range(3) if fit_bias[j]] + [f"gain_{AXES[j]}" for j in range(3) if fit_gain[j]]
-    # the focus of expansion off the principal point: a translation that moves with the looming
-    expansion = np.nan_to_num(d.expansion)
-    expansion = np.where(good, expansion - expansion[good].mean(), 0.0)  # its mean would be a bias
+    # the focus of expansion off the principal point: forward motion whose heading is off the optical
+    # axis shifts the whole image by (heading offset) x (expansion rate), a steady shift while the
+    # speed is steady. Removing the expansion's mean here would hand that shift to the bias; kept,
+    # the bias and the heading share it as the data allow (on the phone recording in a car the
+    # global motion left after derotation fell from 0.185 to 0.128 px/frame).
+    expansion = np.where(good, np.nan_to_num(d.expansion), 0.0)
     fit_foe = np.array([False, True, True]) & bool(np.std(expansion[good]) > 0)
     names += [f"foe_{AXES[j]}" for j in range(3) if fit_foe[j]]
     x0 = np.array(

@@ -47,6 +47,7 @@ from ..flow.emd import emd_integrated
 from ..recording import Recording
 from ._fit import _coarse, _fine, _jackknife, _prior
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
+from ._still import detect_still
 from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
 from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, fit_scale
 
@@ -60,6 +61,7 @@ def calibrate(
     *,
     method: ScaleMethod = "least_squares",
     still_s: tuple[float, float] | None = None,
+    find_still: bool = True,
     flow: tuple[FloatArray, FloatArray] | None = None,
     axis_map: str | None = None,
     estimate_readout: bool | None = None,
@@ -88,6 +90,10 @@ def calibrate(
     still_s : (start, stop), optional, keyword-only
         A still interval in s (camera clock): its mean gyro rate enters the bias fit as extra
         information (not required).
+    find_still : bool, keyword-only
+        When no ``still_s`` is given, look for still stretches in the recording (no rotation in the
+        images, no vibration in the gyro, at least 0.5 s; see :mod:`halteres.calibrate._still`) and
+        use them the same way. ``diagnostics["still_s"]`` says how much was found.
     flow : (u_int, v_int), optional, keyword-only
         Integrated EMD flow to fit the scales on (default: the EMD of the raw frames).
     axis_map : str, optional, keyword-only
@@ -131,6 +137,7 @@ def calibrate(
     if not (math.isfinite(max_offset_s) and max_offset_s >= 0):
         raise MethodError(f"max_offset_s must be a non-negative number; got {max_offset_s!r}")
     reasons: dict[str, str] = {}
+    still_total = 0.0
     t_lo, t_hi = float(rec.row_time_s.min()), float(rec.row_time_s.max())
     g_lo, g_hi = float(rec.gyro_time_s[0]), float(rec.gyro_time_s[-1])
     if g_hi - max_offset_s < t_lo or g_lo + max_offset_s > t_hi:
@@ -184,6 +191,19 @@ def calibrate(
         w = rec.gyro_rad_s[sel] @ M.T
         still = (w.mean(axis=0), np.maximum(w.std(axis=0, ddof=1) / math.sqrt(sel.sum()), 1e-9))
         measured = np.ones(3, bool)  # the still interval measures the bias on every axis
+    elif find_still:
+        spans, still = detect_still(
+            d,
+            good,
+            off0,
+            M,
+            rec.gyro_time_s,
+            rec.gyro_rad_s,
+            pixel_rad=min(rec.camera.ifov_x_rad, rec.camera.ifov_y_rad),
+        )
+        still_total = sum(b - a for a, b in spans)
+        if still is not None:
+            measured = np.ones(3, bool)
     fit = _fine(d, M, off0, readout_start, excited, measured, good, still, max_offset_s)
     # a gain the motion pins down only loosely stays nominal (it would carry noise into the geometry)
     loose = np.array([excited[j] and not fit.se[f"gain_{AXES[j]}"] < max_gain_stderr for j in range(3)])
@@ -253,6 +273,7 @@ def calibrate(
         "pairs": float(good.size),
         "bands": float(nb),
         "fit_evaluations": float(fit.nfev),
+        "still_s": float(still_total if still_s is None else still_s[1] - still_s[0]),
     }
     for j in range(3):
         diagnostics[f"excitation_{AXES[j]}"] = float(snr[j])
