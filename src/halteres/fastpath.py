@@ -10,6 +10,7 @@ warning at import) where the C core was not built. :func:`core_info` says which 
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import warnings
 from typing import Any
@@ -42,7 +43,8 @@ try:
     else:  # pragma: no cover - a stale build
         _core_error = "halteres._emdcore is an old build without derot_pairs (rebuild: pip install -e .)"
 except ImportError as exc:  # pragma: no cover - only where the core was not built
-    _core_error = f"halteres._emdcore did not import ({exc})"
+    built = importlib.util.find_spec(f"{__package__}._emdcore") is not None
+    _core_error = f"halteres._emdcore did not import ({exc})" if built else "halteres._emdcore was not built"
 if _core is None and os.environ.get(NO_COMPILER_ENV) != "1":  # pragma: no cover
     warnings.warn(
         f"the C core is missing: {_core_error}; numpy computes the same numbers, 20-100x slower. "
