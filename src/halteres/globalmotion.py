@@ -241,11 +241,11 @@ def global_motion(
         Smallest fraction of pixels valid in both frames of a pair; below it the pair is NaN.
     min_psr : float
         Smallest peak-to-sidelobe ratio of the correlation surface (peak minus the sidelobes'
-        mean, over their standard deviation, with up to 4 px about the peak left out). Measured:
-        unrelated frames of noise or smooth texture stay under 9 on 30 x 152 and 120 x 160
-        images (300 pairs each), consecutive frames of the simulator's looming, translation and
-        bar2d runs on the thesis board score 19 to 55, shifted textures 30 to several hundred.
-        Images only 16 px on a side let unrelated smooth frames reach 16: raise it there.
+        mean, over their standard deviation, up to 4 px about the peak left out). Measured:
+        unrelated frames of noise or smooth texture under 9 on 30 x 152 and 120 x 160 images
+        (300 pairs each); consecutive frames of the simulator's looming, translation and bar2d
+        runs 19 to 55, shifted textures 30 to several hundred; unrelated smooth frames only
+        16 px on a side up to 16 (raise it there).
     taper_px : float
         Width of the fade from invalid pixels.
 
@@ -258,16 +258,13 @@ def global_motion(
 
     Raises
     ------
-    ShapeError
-        ``frames`` is not 3-D or smaller than 8 x 8, or ``mask`` does not have the frames' shape.
-    TypeError
-        ``mask`` is not boolean, or a tuning value is of the wrong type (a float for ``upsample``).
-    RangeError
-        A tuning value is out of its range (``min_valid`` outside 0..1, ``upsample`` below 1).
-    NonFiniteError
-        ``frames`` or a tuning value holds NaN or infinity (mask the pixels instead).
-    EmptyRecordingError
-        Fewer than 2 frames.
+    ShapeError, EmptyRecordingError
+        ``frames`` is not 3-D, smaller than 8 x 8 or of fewer than 2 frames, or ``mask`` is not
+        of the frames' shape.
+    TypeError, RangeError, NonFiniteError
+        ``mask`` is not boolean; a tuning value of the wrong type (a float ``upsample``), out of
+        its range (``min_valid`` outside 0..1) or not finite; NaN or infinity in ``frames``
+        (mask those pixels instead).
     MethodError
         An unknown ``window``.
 
@@ -333,11 +330,8 @@ def global_motion_rms(shifts: FloatArray) -> tuple[float, float]:
 
 
 def _ratio(num: float, den: float) -> float:
-    if np.isnan(num) or np.isnan(den):
-        return float("nan")
-    if den == 0:
-        return float("nan") if num == 0 else float("inf")
-    return num / den
+    nan = np.isnan(num) or np.isnan(den) or num == den == 0
+    return float("nan") if nan else (num / den if den != 0 else float("inf"))
 
 
 @dataclass(frozen=True)
