@@ -167,12 +167,19 @@ def _summed_u_std(flow: np.ndarray) -> float:
     return float(_raw_sum(flow).std())
 
 
+def _mostly_valid(flow: np.ndarray) -> bool:
+    """bar2d turns at most 2.5 px between frames (1 deg at 3 Hz): a pair reference masks at most
+    3 of 151 columns, the sequence one up to 3.4 px (1 deg) at each side: over 90% stays valid."""
+    return bool(np.isfinite(flow).mean() > 0.9)
+
+
 def test_time_offset_moves_the_gyro_by_that_much(bar):
     # Gyro stamps moved 20 ms ahead of the camera: time_offset_s = 20 ms moves them back, so the
     # derotation sees the very samples of the unshifted recording at the same camera times.
     offset = 0.02
     shifted = bar.replace(gyro_time_s=bar.gyro_time_s + offset)
     reference = ht.derotated_flow(bar)
+    assert _mostly_valid(reference)
     np.testing.assert_allclose(ht.derotated_flow(shifted, time_offset_s=offset), reference, rtol=0, atol=1e-3)
     # Without it the derotation turns each pair by the rotation of 20 ms earlier: for a sine of
     # frequency f the error is |1 - exp(-2 pi i f offset)| = 2 sin(pi f offset) = 0.37 of the
@@ -228,8 +235,10 @@ def test_smoothed_reference_keeps_what_is_slower_than_its_cutoff(bar):
     # in its own orientation and the frame-to-frame motion stays in the flow, as raw.
     raw = _raw_sum(ht.emd_flow(bar))
     sequence = _summed_u_std(ht.derotated_flow(bar, reference="sequence"))
-    low = _summed_u_std(ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=0.3))
-    high = _raw_sum(ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=20.0))
+    low_flow = ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=0.3)
+    high_flow = ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=20.0)
+    assert _mostly_valid(low_flow) and _mostly_valid(high_flow)
+    low, high = _summed_u_std(low_flow), _raw_sum(high_flow)
     assert low <= 1.5 * sequence
     assert low <= 2 * MAX_STD_RATIO * raw.std()
     assert 0.9 <= high.std() / raw.std() <= 1.1
@@ -245,4 +254,6 @@ def test_iter_pairs_pieces_give_the_whole_recordings_pairs(bar, tmp_path):
     for a, b in itertools.pairwise(pieces):
         np.testing.assert_array_equal(a.frames[-1], b.frames[0])
     np.testing.assert_array_equal(np.concatenate([ht.emd_flow(p) for p in pieces]), ht.emd_flow(bar))
-    np.testing.assert_array_equal(np.concatenate([ht.derotated_flow(p) for p in pieces]), ht.derotated_flow(bar))
+    whole = ht.derotated_flow(bar)
+    assert _mostly_valid(whole)
+    np.testing.assert_array_equal(np.concatenate([ht.derotated_flow(p) for p in pieces]), whole)
