@@ -46,7 +46,25 @@ def test_frames_are_chunked_and_compressed(tmp_path: Path, bar: ht.Recording):
         assert f.attrs["schema"] == "halteres.recording"
         assert f.attrs["version"] == 1
         assert f["frames"].chunks is not None
-        assert f["frames"].compression == "gzip"
+        dcpl = f["frames"].id.get_create_plist()
+        filters = [dcpl.get_filter(i)[0] for i in range(dcpl.get_nfilters())]
+        assert filters == [32001]  # Blosc (hdf5plugin's registered id), the chosen frame filter
+
+
+def test_gzip_files_still_load(tmp_path: Path):
+    rec = small_recording()
+    path = tmp_path / "old.h5"
+    with h5py.File(path, "w") as f:  # the layout as the gzip-era writer made it
+        f.attrs["schema"], f.attrs["version"] = "halteres.recording", 1
+        f.create_dataset("frames", data=rec.frames, chunks=(2, 6, 8), compression="gzip", shuffle=True)
+        f["row_time_s"] = rec.row_time_s
+        f["gyro/time_s"], f["gyro/rate_rad_s"] = rec.gyro_time_s, rec.gyro_rad_s
+        cam = f.create_group("camera")
+        for name in ("width", "height", "ifov_x_rad", "ifov_y_rad", "cx", "cy"):
+            cam.attrs[name] = getattr(rec.camera, name)
+        cam["sensor_rows"], cam["R_cam_gyro"] = rec.camera.sensor_rows, rec.camera.R_cam_gyro
+        f.attrs["meta"] = '{"source": "test"}'
+    np.testing.assert_array_equal(ht.load(path).frames, rec.frames)
 
 
 def test_truncated_file_raises(tmp_path: Path):
