@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from halteres.report import Report
+from halteres.report import Report, report
+from tests.conftest import SHARED_DATA
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(
@@ -47,10 +48,41 @@ def _chromium(page: Path, profile: Path, *args: str) -> subprocess.CompletedProc
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=True)
 
 
-def test_every_figure_draws_in_chromium(tiny_report: Report, tmp_path: Path) -> None:
-    page = tiny_report.html_path
+def _real_report(kind: str, out: Path) -> Report:
+    """A report of the phone (its first 12 frames, nominal settings: seconds, not minutes) or of the
+    PX4 log's gyro, from ../shared/data; skipped where the data is absent."""
+    if kind == "phone":
+        src = SHARED_DATA / "phone_rs_gyro"
+        if not src.is_dir():
+            pytest.skip(f"the phone recording is not at {src}")
+        from halteres.io.frames import read_frames
+
+        rec = read_frames(
+            src,
+            images="reshape/*.jpg",
+            gyro_columns="wx,wy,wz,t",
+            readout_s=0.033312,
+            K=[[573.85, 0, 406.01], [0, 575.04, 309.01], [0, 0, 1]],
+            axis_map="-z,y,x",
+            resize=0.25,
+        )
+        rec = rec.replace(frames=rec.frames[:12], row_time_s=rec.row_time_s[:12], mask=None)
+        return report(rec, out, estimate_calibration=False)
+    src = SHARED_DATA / "px4_ulog" / "sample.ulg"
+    if not src.is_file():
+        pytest.skip(f"the PX4 log is not at {src}")
+    from halteres.io.ulog import read_ulog
+
+    return report(read_ulog(src), out)
+
+
+@pytest.mark.parametrize("kind", ["simulated", "phone", "px4"])
+def test_every_figure_draws_in_chromium(kind: str, tiny_report: Report, tmp_path: Path) -> None:
+    rep = tiny_report if kind == "simulated" else _real_report(kind, tmp_path / "report")
+    assert len(rep.figures) == (2 if kind == "px4" else 5)
+    page = rep.html_path
     dom = _chromium(page, tmp_path / "profile", "--dump-dom").stdout
-    n = len(tiny_report.figures)
+    n = len(rep.figures)
     body = re.search(r"<body[^>]*>", dom)
     assert body is not None
     assert f'data-figures-drawn="{n}"' in body.group(0) and f'data-figures-total="{n}"' in body.group(0)
