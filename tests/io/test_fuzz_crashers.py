@@ -20,10 +20,10 @@ CRASHERS = (
 )
 NAME = re.compile(r"^(?P<reader>[a-z0-9-]+?)-(?P<kind>escape|hang|memory|crash)-(?P<index>\d+)(?:--(?P<rel>.+))?")
 FIXED_HERE = {"board", "table", "hdf5", "ulog", "realsense", "betaflight"}  # the readers issue 13 hardened here
-OPEN = {  # found by benchmarks/fuzz.py, owned elsewhere: strict xfails until their readers are fixed
-    "ros1": "rosbags' ROS 1 reader allocates over 1 GiB for a damaged 17 KB bag (issue 13, the ROS readers)",
-    "ros2-mcap": "rosbags' MCAP reader allocates over 1 GiB for a damaged bag (issue 13, the ROS readers)",
-}
+# readers with a crasher still open, owned elsewhere: reader -> reason (strict xfails until fixed). Empty: the
+# ROS 1 / MCAP bags and the PNGs that allocated over 1 GiB end in our errors with the ROS and image readers'
+# checks (rosbag.py, _bagcheck.py, _images.py); the ULog KeyError was fixed in ulog.py.
+OPEN: dict[str, str] = {}
 
 REPLAY = """
 import json, os, resource, shutil, signal, sys, tempfile
