@@ -86,9 +86,11 @@ static void magnus(const double *rate_c, size_t nint, size_t k, double h, double
 int ht_traj_build(size_t n, const double *x, const double *w, double *quat, double *rate_c, double *angle_c) {
     if (n < 4) return -2;
     const size_t m = n - 1;
-    double *work = malloc(sizeof(double) * 6 * n);
+    double *work = malloc(sizeof(double) * 10 * n);
     if (!work) return -1;
-    double *dx = work, *lo = dx + n, *di = lo + n, *up = di + n, *b = up + n, *sl = b + n;
+    /* bands of the tridiagonal system, then per-axis right-hand sides and slopes, interleaved
+     * (i, axis) so that the three axes' dependency chains overlap */
+    double *dx = work, *lo = dx + n, *di = lo + n, *up = di + n, *b = up + n, *sl = b + 3 * n;
     for (size_t i = 0; i < m; ++i) dx[i] = x[i + 1] - x[i];
     const double d0 = x[2] - x[0], d1 = x[n - 1] - x[n - 3];
     /* the tridiagonal system for the knot slopes: not-a-knot at both ends (scipy's CubicSpline) */
@@ -99,27 +101,34 @@ int ht_traj_build(size_t n, const double *x, const double *w, double *quat, doub
         lo[i] /= di[i - 1];
         di[i] -= lo[i] * up[i - 1];
     }
+    for (size_t i = 0; i < m; ++i)
+        for (size_t a = 0; a < 3; ++a) sl[3 * i + a] = (w[3 * (i + 1) + a] - w[3 * i + a]) / dx[i];
     for (size_t a = 0; a < 3; ++a) {
-        for (size_t i = 0; i < m; ++i) sl[i] = (w[3 * (i + 1) + a] - w[3 * i + a]) / dx[i];
-        b[0] = ((dx[0] + 2 * d0) * dx[1] * sl[0] + dx[0] * dx[0] * sl[1]) / d0;
-        for (size_t i = 1; i + 1 < n; ++i) b[i] = 3 * (dx[i] * sl[i - 1] + dx[i - 1] * sl[i]);
-        b[n - 1] = (dx[m - 1] * dx[m - 1] * sl[m - 2] + (2 * d1 + dx[m - 1]) * dx[m - 2] * sl[m - 1]) / d1;
-        for (size_t i = 1; i < n; ++i) b[i] -= lo[i] * b[i - 1];
-        b[n - 1] /= di[n - 1];
-        for (size_t i = n - 1; i-- > 0;) b[i] = (b[i] - up[i] * b[i + 1]) / di[i];
-        double acc = 0; /* the antiderivative's constant: continuous, 0 at x[0] */
-        for (size_t i = 0; i < m; ++i) {
-            const double t = (b[i] + b[i + 1] - 2 * sl[i]) / dx[i];
-            const double c0 = t / dx[i], c1 = (sl[i] - b[i]) / dx[i] - t, c2 = b[i], c3 = w[3 * i + a];
+        b[a] = ((dx[0] + 2 * d0) * dx[1] * sl[a] + dx[0] * dx[0] * sl[3 + a]) / d0;
+        b[3 * (n - 1) + a] = (dx[m - 1] * dx[m - 1] * sl[3 * (m - 2) + a] +
+                              (2 * d1 + dx[m - 1]) * dx[m - 2] * sl[3 * (m - 1) + a]) / d1;
+    }
+    for (size_t i = 1; i + 1 < n; ++i)
+        for (size_t a = 0; a < 3; ++a) b[3 * i + a] = 3 * (dx[i] * sl[3 * (i - 1) + a] + dx[i - 1] * sl[3 * i + a]);
+    for (size_t i = 1; i < n; ++i)
+        for (size_t a = 0; a < 3; ++a) b[3 * i + a] -= lo[i] * b[3 * (i - 1) + a];
+    for (size_t a = 0; a < 3; ++a) b[3 * (n - 1) + a] /= di[n - 1];
+    for (size_t i = n - 1; i-- > 0;)
+        for (size_t a = 0; a < 3; ++a) b[3 * i + a] = (b[3 * i + a] - up[i] * b[3 * (i + 1) + a]) / di[i];
+    double acc[3] = {0, 0, 0}; /* the antiderivative's constant: continuous, 0 at x[0] */
+    for (size_t i = 0; i < m; ++i)
+        for (size_t a = 0; a < 3; ++a) {
+            const double bi = b[3 * i + a], bj = b[3 * (i + 1) + a], si = sl[3 * i + a];
+            const double t = (bi + bj - 2 * si) / dx[i];
+            const double c0 = t / dx[i], c1 = (si - bi) / dx[i] - t, c2 = bi, c3 = w[3 * i + a];
             rate_c[(0 * m + i) * 3 + a] = c0; rate_c[(1 * m + i) * 3 + a] = c1;
             rate_c[(2 * m + i) * 3 + a] = c2; rate_c[(3 * m + i) * 3 + a] = c3;
             angle_c[(0 * m + i) * 3 + a] = c0 / 4; angle_c[(1 * m + i) * 3 + a] = c1 / 3;
             angle_c[(2 * m + i) * 3 + a] = c2 / 2; angle_c[(3 * m + i) * 3 + a] = c3;
-            angle_c[(4 * m + i) * 3 + a] = acc;
+            angle_c[(4 * m + i) * 3 + a] = acc[a];
             const double h = dx[i];
-            acc += (((c0 / 4 * h + c1 / 3) * h + c2 / 2) * h + c3) * h;
+            acc[a] += (((c0 / 4 * h + c1 / 3) * h + c2 / 2) * h + c3) * h;
         }
-    }
     free(work);
     /* orientations at the knots: one Magnus step per interval, composed in order */
     quat[0] = 0; quat[1] = 0; quat[2] = 0; quat[3] = 1;
