@@ -154,3 +154,12 @@ def test_camera_name_is_not_doubled():
     assert camera_name("GoPro", "HERO5 Black") == "GoPro HERO5 Black"  # karma.mp4's parser fields
     assert camera_name("GoPro", "GoPro Max") == "GoPro Max"
     assert camera_name("", "HERO9 Black") == "HERO9 Black" and camera_name(None, None) == ""
+
+
+def test_damaged_video_is_our_error(tmp_path):
+    # input 110 of benchmarks/fuzz.py (seed 13, the video target): a mutated 4-frame ffv1 mkv whose video
+    # stream has no codec, so PyAV raised AttributeError ('VideoStream' object has no attribute 'width')
+    video = Path(__file__).parent / "data" / "video-stream-without-codec.mkv"
+    gyro = write_gcsv(tmp_path / "v.gcsv", np.arange(-0.1, 0.3, 0.002), np.zeros((200, 3)))
+    with pytest.raises(FormatError, match="is not a readable video: AttributeError"):
+        open_telemetry(video, gyro=gyro, fov_deg=(60.0, 40.0))

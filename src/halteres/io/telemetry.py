@@ -137,25 +137,39 @@ def write_gcsv(
     return atomic_write(path, write)
 
 
+def _av_errors() -> tuple[type[BaseException], ...]:
+    """What PyAV lets out on a damaged or foreign file: its FFmpeg errors, OSError, a metadata string
+    that is not UTF-8 (UnicodeDecodeError) and a stream whose codec never opened (AttributeError on
+    its width)."""
+    import av
+
+    return (av.FFmpegError, OSError, UnicodeDecodeError, AttributeError)
+
+
 def _video_times(path: Path) -> tuple[FloatArray, int, int]:
     import av
 
+    errors = _av_errors()
     try:
-        with av.open(str(path)) as c:
-            if not c.streams.video:
-                raise FormatError(f"{str(path)!r} has no video stream")
-            s = c.streams.video[0]
-            start = s.start_time or 0
-            pts = sorted(p.pts for p in c.demux(s) if p.pts is not None and p.size > 0)
-            W, H = int(s.width), int(s.height)
-            if s.time_base is None:
-                raise FormatError(f"{str(path)!r}: the video stream has no time base")
-            tb = float(s.time_base)
-    except (av.FFmpegError, OSError) as exc:
+        c = av.open(str(path))
+    except errors as exc:
         raise FormatError(f"{str(path)!r} is not a readable video: {exc}") from None
+    with c:
+        try:
+            streams = list(c.streams.video)
+            s = streams[0] if streams else None
+            if s is not None:
+                start, W, H, tb = s.start_time or 0, int(s.width), int(s.height), s.time_base
+                pts = sorted(p.pts for p in c.demux(s) if p.pts is not None and p.size > 0)
+        except errors as exc:
+            raise FormatError(f"{str(path)!r} is not a readable video: {type(exc).__name__}: {exc}") from None
+    if s is None:
+        raise FormatError(f"{str(path)!r} has no video stream")
+    if tb is None:
+        raise FormatError(f"{str(path)!r}: the video stream has no time base")
     if not pts:
         raise EmptyRecordingError(f"{str(path)!r} holds no video frames")
-    return (np.asarray(pts, dtype=float) - start) * tb, W, H
+    return (np.asarray(pts, dtype=float) - start) * float(tb), W, H
 
 
 def _decode(path: Path, size: int, pipe: FramePipeline, first: int, count: int) -> Iterator[Chunk]:
@@ -164,21 +178,26 @@ def _decode(path: Path, size: int, pipe: FramePipeline, first: int, count: int) 
 
     block: list[tuple[NDArray[np.float32], str]] = []
     k = 0
+    errors = _av_errors()
     try:
         container = av.open(str(path))
-    except (av.FFmpegError, OSError) as exc:
+    except errors as exc:
         raise FormatError(f"{str(path)!r} is not a readable video: {exc}") from None
     with container:
-        frames = container.decode(container.streams.video[0])
+        try:
+            frames = container.decode(container.streams.video[0])
+        except errors as exc:
+            raise FormatError(f"{str(path)!r} is not a readable video: {exc}") from None
         while k < first + count:
             try:
                 frame = next(frames)
+                grey = frame.to_ndarray(format="gray") if k >= first else None
             except StopIteration:
                 break
-            except (av.FFmpegError, OSError) as exc:
+            except errors as exc:
                 raise FormatError(f"{str(path)!r}: video frame {k} does not decode: {exc}") from None
-            if k >= first:
-                block.append((frame.to_ndarray(format="gray").astype(np.float32), f"{str(path)!r} frame {k}"))
+            if grey is not None:
+                block.append((grey.astype(np.float32), f"{str(path)!r} frame {k}"))
                 if len(block) == size:
                     yield pipe.stack(block)
                     block = []
