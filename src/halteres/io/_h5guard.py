@@ -28,6 +28,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+from h5py._objects import phil as _phil
 
 from ..errors import FormatError, HalteresError
 
@@ -274,7 +275,10 @@ def check_file(path: Path) -> dict[str, int]:
     if not hasattr(os, "fork"):
         return _inspect(path, full)
     rfd, wfd = os.pipe()
-    with warnings.catch_warnings():  # Python 3.12 warns about fork in threaded processes; the child uses no lock
+    # Holding h5py's global lock across the fork: no other thread of ours is inside HDF5 at that moment,
+    # so the child (where only this thread lives on) never inherits a lock held by a thread it lacks.
+    # Python 3.12 warns about fork in threaded processes; this is the lock that matters here.
+    with warnings.catch_warnings(), _phil:
         warnings.simplefilter("ignore", DeprecationWarning)
         pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
