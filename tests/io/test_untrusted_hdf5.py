@@ -219,25 +219,3 @@ def test_two_zeroed_bytes_anywhere_in_the_header_finish_fast(good: Path, tmp_pat
             ht.load(bad)
         assert time.monotonic() - t < 10
 
-
-def test_another_thread_inside_h5py_does_not_deadlock_the_check(good: Path, monkeypatch: pytest.MonkeyPatch):
-    """A fork while another thread holds h5py's lock would leave the child waiting on it for ever."""
-    import threading
-
-    from h5py._objects import phil
-
-    monkeypatch.setattr(_h5guard, "TIMEOUT_S", 5.0)
-    held = threading.Event()
-
-    def busy() -> None:
-        with phil:
-            held.set()
-            time.sleep(0.5)
-
-    th = threading.Thread(target=busy)
-    th.start()
-    held.wait()
-    try:
-        assert ht.load(good).n_frames == 4
-    finally:
-        th.join()

@@ -28,7 +28,6 @@ from typing import Any
 
 import h5py
 import numpy as np
-from h5py._objects import phil as _phil
 
 from ..errors import FormatError, HalteresError
 
@@ -275,10 +274,9 @@ def check_file(path: Path) -> dict[str, int]:
     if not hasattr(os, "fork"):
         return _inspect(path, full)
     rfd, wfd = os.pipe()
-    # Holding h5py's global lock across the fork: no other thread of ours is inside HDF5 at that moment,
-    # so the child (where only this thread lives on) never inherits a lock held by a thread it lacks.
-    # Python 3.12 warns about fork in threaded processes; this is the lock that matters here.
-    with warnings.catch_warnings(), _phil:
+    # h5py takes its global lock around every fork (os.register_at_fork), so no thread is inside HDF5
+    # when the child starts; Python 3.12's warning about fork in threaded processes is about that case.
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
