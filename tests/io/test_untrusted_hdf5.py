@@ -218,4 +218,3 @@ def test_two_zeroed_bytes_anywhere_in_the_header_finish_fast(good: Path, tmp_pat
         with contextlib.suppress(ht.errors.HalteresError):
             ht.load(bad)
         assert time.monotonic() - t < 10
-
