@@ -62,7 +62,7 @@ def test_commands_are_clipped_and_cannot_go_back_in_time():
     robot = make_robot("legged", start_xy_m=(1.0, 1.0), start_heading_rad=0.0, seed=0)
     assert robot.command(0.0, 99.0) == robot.max_turn_rad_s
     robot.advance(0.5)
-    with pytest.raises(ShapeError, match="0.2"):
+    with pytest.raises(ShapeError, match=r"got 0\.2"):
         robot.command(0.2, 0.0)
 
 
