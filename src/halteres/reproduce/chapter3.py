@@ -161,6 +161,9 @@ def table(results: dict[str, Any], *, runs: int = RUNS) -> Experiment:
         f"The policy gradient's scale lies within {100 * worst:.4f}% of the least-squares optimum in every run "
         "(the issue asks 1%)."
     )
+    th_cols = {a: [row[4 * j] for row in thesis.TABLE_3_1] for j, a in enumerate("uv")}
+    lo, hi = {a: min(v) for a, v in th_cols.items()}, {a: max(v) for a, v in th_cols.items()}
+    spread = {a: hi[a] / lo[a] for a in "uv"}
     for a, (tm, ts) in zip("uv", thesis.TABLE_3_1_MEAN, strict=True):
         ok = agrees(mu[a], tm, factor=2.0, near=0.0)
         exp.findings.append(
@@ -171,8 +174,9 @@ def table(results: dict[str, Any], *, runs: int = RUNS) -> Experiment:
             exp.differences.append(
                 f"μ_{a}: the scale of integrated EMD flow to rad/s depends on the image's contrast and texture "
                 "(the EMD's output grows with contrast squared and with the spatial frequency content), which the "
-                "simulated laboratory does not reproduce; the thesis's own runs spread by a factor 6 (5.1 to 30.4 "
-                "for s_u). The learned-vs-least-squares agreement, the point of Table 3.1, does not depend on it."
+                f"simulated laboratory does not reproduce; the thesis's own runs spread by a factor {spread[a]:.0f} "
+                f"(s_{a} from {lo[a]:.2f} to {hi[a]:.2f}). The learned-vs-least-squares agreement, the point of "
+                "Table 3.1, does not depend on it."
             )
     exp.runs = runs
     return exp

@@ -20,7 +20,7 @@ from ..flow import integrate
 from ..flow.emd import emd_integrated
 from ..report.figures import png_bytes
 from ..report.html import Figure
-from ..sim import looming
+from ..sim import GyroModel, looming
 from . import thesis
 from ._output import Experiment, ResultTable, agrees, fmt_ms
 
@@ -31,13 +31,22 @@ _QUANTITIES = ("gyro", "u", "derot", "sim")  # the thesis's four columns
 _LABELS = {"gyro": "ω_z (rad/s)", "u": "u_int", "derot": "u_int,derot", "sim": "u_int,sim (smooth twin)"}
 
 
-def looming_run(platform: str, angle_deg: float, seed: int) -> dict[str, Any]:
+def looming_run(
+    platform: str, angle_deg: float, seed: int, *, ideal_gyro: bool = False, no_lever_arm: bool = False
+) -> dict[str, Any]:
     """One looming run's numbers (a batch item): mean and std of the yaw gyro over the frames'
     span, of the raw u_int, of u_int after the thesis's derotation (``method="thesis"``,
     ``reference="sequence"``), of u_int after this project's (``"exact"``, ``"pair"``,
     uncalibrated), of the smooth twin's u_int, and the approach angle measured from the motion
-    capture (the thesis's alpha: from OptiTrack)."""
-    rec = looming(platform=cast(Literal["legged", "dolly"], platform), angle_deg=angle_deg, seed=seed)
+    capture (the thesis's alpha: from OptiTrack). ``ideal_gyro`` (no bias, noise, delay) and
+    ``no_lever_arm`` (the camera at the centre of rotation) are the diagnostic variants."""
+    rec = looming(
+        platform=cast(Literal["legged", "dolly"], platform),
+        angle_deg=angle_deg,
+        seed=seed,
+        gyro=GyroModel.ideal() if ideal_gyro else None,
+        camera_offset_m=(0.0, 0.0, 0.0) if no_lever_arm else None,
+    )
     assert rec.truth is not None and rec.truth.smooth is not None  # the simulator always sets both
     tf = rec.frame_time_s
     sel = (rec.gyro_time_s >= tf[0]) & (rec.gyro_time_s <= tf[-1])
@@ -66,7 +75,18 @@ def items(name: str, *, seeds: int = 10) -> list[Item]:
     """Every (angle, seed) run of Table 4.1 or 4.2: seeds 0 .. seeds-1 at each thesis angle."""
     platform, rows = TABLES[name]
     # seed-major: every angle's thesis run (seed 0) first, so a stopped batch has whole tables soonest
-    return [Item(_key(name, row[0], s), looming_run, (platform, row[0], s)) for s in range(int(seeds)) for row in rows]
+    runs = [Item(_key(name, row[0], s), looming_run, (platform, row[0], s)) for s in range(int(seeds)) for row in rows]
+    a = rows[0][0]  # the diagnostics: the first angle, seed 0, with a perfect gyro, and also no lever arm
+    return [
+        *runs,
+        Item(_key(name, a, 0) + "_ideal", looming_run, (platform, a, 0), {"ideal_gyro": True}),
+        Item(
+            _key(name, a, 0) + "_ideal_nolever",
+            looming_run,
+            (platform, a, 0),
+            {"ideal_gyro": True, "no_lever_arm": True},
+        ),
+    ]
 
 
 def _figure(name: str, platform: str, rows: Any, runs: dict[float, list[dict[str, Any]]]) -> Figure:
@@ -112,7 +132,7 @@ def table(name: str, results: dict[str, Any], *, seeds: int = 10) -> Experiment:
         name, f"Table {name[5:]}: looming on the {'VelociRoACH' if platform == 'legged' else 'camera dolly'}"
     )
     one_rows, spread_rows, records = [], [], []
-    bad: list[str] = []
+    bad: dict[str, list[tuple[float, float, float]]] = {}
     n_cells = 0
     for n, row in enumerate(rows, 1):
         a = row[0]
@@ -141,7 +161,7 @@ def table(name: str, results: dict[str, Any], *, seeds: int = 10) -> Experiment:
             for stat, ours, th in (("mean", float(means.mean()), tm), ("std", float(stds.mean()), ts)):
                 n_cells += 1
                 if not agrees(ours, th):
-                    bad.append(f"α {a:.2f}: {_LABELS[q]} {stat} {ours:.2f} (10-seed mean) against {th:.2f}")
+                    bad.setdefault(f"{_LABELS[q]} {stat}", []).append((a, ours, th))
         pm, ps = np.array([r["pair_mean"] for r in runs[a]]), np.array([r["pair_std"] for r in runs[a]])
         spread.append(f"{pm.mean():.2f} ({pm.std():.2f}) ± {ps.mean():.2f} ({ps.std():.2f})")
         rec.update(pair_mean_over_seeds=float(pm.mean()), pair_std_over_seeds=float(ps.mean()))
@@ -177,19 +197,45 @@ def table(name: str, results: dict[str, Any], *, seeds: int = 10) -> Experiment:
         f"(the thesis: 10 of 10); this project's exact pair derotation in {lowered_pair} of {len(all_runs)}.",
         f"The smooth twin's looming sign matches the thesis's u_int,sim at {signs} of {len(rows)} angles "
         "(the issue asks 8 or more; the thesis's -141.94 deg breaks its neighbours' pattern).",
-        f"{n_cells - len(bad)} of {n_cells} means and stds (10-seed averages) lie within a factor 2 of the "
-        "thesis's or within 0.3 of it.",
+        f"{n_cells - sum(map(len, bad.values()))} of {n_cells} means and stds ({seeds}-seed averages) lie within "
+        "a factor 2 of the thesis's or within 0.3 of it.",
     ]
+    for what, hits in bad.items():
+        ours_v = [c[1] for c in hits]
+        th_v = [c[2] for c in hits]
+        exp.differences.append(
+            f"{what}: outside a factor 2 (and more than 0.3 away) at {len(hits)} of {len(rows)} angles; ours "
+            f"{min(ours_v):.2f} to {max(ours_v):.2f} ({seeds}-seed averages), the thesis's {min(th_v):.2f} to "
+            f"{max(th_v):.2f} (angles " + ", ".join(f"{c[0]:.2f}" for c in hits) + ")."
+        )
     if bad:
-        exp.differences.append("Outside a factor 2 (and more than 0.3 away): " + "; ".join(bad) + ".")
         exp.differences += _REASONS[platform]
     if lowered < len(all_runs):
-        exp.differences.append(
-            "Derotation does not lower the spread in every run here. The thesis's method warps each frame into the "
-            "orientation at the start of the run from the integrated gyro, so a gyro bias or a filter delay grows "
-            "into a drift of the whole image; the simulated gyro carries both (sim.GyroModel defaults). This has not "
-            "been separated further here (the simulator is another helper's; it was not changed)."
+        a0 = rows[0][0]
+        diag = [results.get(_key(name, a0, 0) + sfx) for sfx in ("_ideal", "_ideal_nolever")]
+        r0 = runs[a0][0]
+        text = (
+            f"Derotation by the thesis's method lowers the spread in {lowered} of {len(all_runs)} runs only. "
+            f"The same run (α {a0:.2f}, seed 0): raw u_int std {r0['u_std']:.2f}, derotated {r0['derot_std']:.2f} "
+            "with the default simulated gyro (bias, noise, filter delay, sim.GyroModel)"
         )
+        if diag[0] is not None and diag[1] is not None:
+            text += (
+                f"; with a perfect gyro raw {diag[0]['u_std']:.2f}, derotated {diag[0]['derot_std']:.2f}; with a "
+                f"perfect gyro and the camera at the centre of rotation raw {diag[1]['u_std']:.2f}, derotated "
+                f"{diag[1]['derot_std']:.2f}. "
+            )
+            better = diag[1]["derot_std"] < diag[1]["u_std"]
+            text += (
+                "With the sensor errors and the lever arm removed the thesis's derotation does lower the spread: the "
+                "difference comes from those models (the gyro's errors integrate into a drift of the whole image "
+                "under the sequence reference)."
+                if better
+                else "Even with a perfect gyro and no lever arm it does not: the thesis's sub-pixel warp itself "
+                "(thesis section 4.6: interpolation noise at texture edges) or the simulated scene is the cause, "
+                "not the sensors."
+            )
+        exp.differences.append(text + " The simulator belongs to another helper and was not changed.")
     exp.inputs.append(
         "The approach angles are the thesis's; the gait (stride frequency, body oscillation amplitudes) and the "
         "sensor models are the simulator's defaults, set from the thesis's chapter 2 and 3 figures."
