@@ -117,7 +117,7 @@ def test_table_4_2_from_run_results() -> None:
     assert "lowers the spread of u_int in 18 of 20 runs" in exp.findings[0]
     assert "at 10 of 10 angles" in exp.findings[1]
     assert "79 of 80" in exp.findings[2]  # x1.5 is inside a factor 2; the first derot std x3 is not
-    assert any("lowers the spread in 18 of 20 runs only" in d for d in exp.differences)
+    assert any("lowers the spread in only 18 of 20 runs" in d for d in exp.differences)
 
 
 def test_reproduce_refuses_bad_arguments(tmp_path: Path) -> None:

@@ -215,7 +215,7 @@ def table(name: str, results: dict[str, Any], *, seeds: int = 10) -> Experiment:
         diag = [results.get(_key(name, a0, 0) + sfx) for sfx in ("_ideal", "_ideal_nolever")]
         r0 = runs[a0][0]
         text = (
-            f"Derotation by the thesis's method lowers the spread in {lowered} of {len(all_runs)} runs only. "
+            f"Derotation by the thesis's method lowers the spread in only {lowered} of {len(all_runs)} runs. "
             f"The same run (α {a0:.2f}, seed 0): raw u_int std {r0['u_std']:.2f}, derotated {r0['derot_std']:.2f} "
             "with the default simulated gyro (bias, noise, filter delay, sim.GyroModel)"
         )
@@ -225,16 +225,18 @@ def table(name: str, results: dict[str, Any], *, seeds: int = 10) -> Experiment:
                 f"perfect gyro and the camera at the centre of rotation raw {diag[1]['u_std']:.2f}, derotated "
                 f"{diag[1]['derot_std']:.2f}. "
             )
-            better = diag[1]["derot_std"] < diag[1]["u_std"]
-            text += (
-                "With the sensor errors and the lever arm removed the thesis's derotation does lower the spread: the "
-                "difference comes from those models (the gyro's errors integrate into a drift of the whole image "
-                "under the sequence reference)."
-                if better
-                else "Even with a perfect gyro and no lever arm it does not: the thesis's sub-pixel warp itself "
-                "(thesis section 4.6: interpolation noise at texture edges) or the simulated scene is the cause, "
-                "not the sensors."
-            )
+            if diag[0]["derot_std"] < diag[0]["u_std"]:
+                text += (
+                    "With a perfect gyro the thesis's derotation lowers the spread: the simulated gyro's errors, "
+                    "integrated into a drift of the whole image under the sequence reference, make the difference."
+                )
+            elif diag[1]["derot_std"] < diag[1]["u_std"]:
+                text += "Only without the lever arm does it lower the spread: the camera's translation is the cause."
+            else:
+                text += (
+                    "Even with a perfect gyro and no lever arm it does not: the thesis's sub-pixel warp (thesis "
+                    "section 4.6: interpolation noise at texture edges) or the simulated scene is the cause."
+                )
         exp.differences.append(text + " The simulator belongs to another helper and was not changed.")
     exp.inputs.append(
         "The approach angles are the thesis's; the gait (stride frequency, body oscillation amplitudes) and the "
