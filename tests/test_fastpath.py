@@ -172,3 +172,16 @@ def test_derotated_flow_streams_in_chunks():
     tracemalloc.stop()
     whole = 95 * rec.frames.size  # what the unchunked path needed (issue 9)
     assert peak < field + 40e6 < whole, (peak, field, whole)
+
+
+@pytest.mark.parametrize("normalize", ["l2", "none"])
+def test_halves_match_integrate_halves(bar, normalize):
+    field = ht.derotated_flow(bar, method="thesis")
+    half = field.shape[2] // 2
+    want = [ht.integrate(part, normalize=normalize) for part in (field[:, :, :half], field[:, :, half:])]
+    got = np.empty((bar.n_frames - 1, 2, 2))
+    ht.derotated_integrated(bar, method="thesis", normalize=normalize, out_halves=got)
+    for side in (0, 1):
+        _assert_close((got[:, side, 0], got[:, side, 1]), want[side], f"halves {side}")
+    with pytest.raises(ShapeError, match="out_halves needs normalize"):
+        ht.derotated_integrated(bar, normalize="contrast", out_halves=got)

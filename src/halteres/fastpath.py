@@ -104,6 +104,7 @@ def derotated_integrated(
     time_offset_s: float | None = None,
     calibration: Calibration | None = None,
     out_flow: NDArray[np.float32] | None = None,
+    out_halves: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Integrated EMD flow of derotated frame pairs, fused (the fast path; no field kept).
 
@@ -124,6 +125,9 @@ def derotated_integrated(
         As :func:`halteres.derotated_flow`.
     out_flow : ndarray, shape (T - 1, H - 1, W - 1, 2), float32, C-contiguous, optional, keyword-only
         If given, the field (u, v; NaN where an entry reads an invalid pixel) is written into it.
+    out_halves : ndarray, shape (T - 1, 2, 2), float64, C-contiguous, optional, keyword-only
+        If given, ``[[u_left, v_left], [u_right, v_right]]`` of each pair is written into it, as
+        :func:`halteres.integrate_halves` integrates the field (``"l2"`` and ``"none"`` only).
 
     Returns
     -------
@@ -145,12 +149,22 @@ def derotated_integrated(
                 f"out_flow must be a C-contiguous float32 array of shape {want}; "
                 f"got {out_flow.dtype} {out_flow.shape} (C-contiguous: {out_flow.flags.c_contiguous})"
             )
+    if out_halves is not None:
+        if not isinstance(out_halves, np.ndarray):
+            raise TypeError(f"out_halves must be a numpy array; got {type(out_halves).__name__}")
+        if out_halves.shape != (T - 1, 2, 2) or out_halves.dtype != np.float64 or not out_halves.flags.c_contiguous:
+            raise ShapeError(
+                f"out_halves must be a C-contiguous float64 array of shape {(T - 1, 2, 2)}; "
+                f"got {out_halves.dtype} {out_halves.shape}"
+            )
+        if normalize == "contrast":
+            raise ShapeError("out_halves needs normalize='l2' or 'none'; got normalize='contrast'")
     rec, bias, offset = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     if _core is None or rec.gyro_time_s.size < 4:  # the warned-about fallback; or a tiny gyro log
         traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
         rt, covered = _covered(rec, traj)
         if _core is None:  # pragma: no cover
-            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow)
+            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves)
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
         knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
@@ -179,6 +193,7 @@ def derotated_integrated(
         u,
         v,
         out_flow,
+        None if out_halves is None else out_halves.reshape(T - 1, 4),
     )
     return u, v
 
@@ -191,6 +206,7 @@ def _numpy_path(
     method: Method,
     normalize: Normalize,
     out_flow: NDArray[np.float32] | None,
+    out_halves: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
     T, H, W = rec.frames.shape
@@ -210,6 +226,10 @@ def _numpy_path(
         flow = emd_pairs(a, b, mask0=va, mask1=vb)
         if out_flow is not None:
             out_flow[s:e] = flow
+        if out_halves is not None:
+            half = (W - 1) // 2
+            for side, part in enumerate((flow[:, :, :half], flow[:, :, half:])):
+                out_halves[s:e, side, 0], out_halves[s:e, side, 1] = integrate(part, normalize=normalize)
         if normalize == "contrast":
             for k in range(e - s):
                 pair = np.stack([a[k], b[k]])

@@ -234,6 +234,18 @@ HT_CLONES static void warp_thesis(const geometry *g, const float *img, const uns
 
 /* ---- the driver ---------------------------------------------------------------------------- */
 
+/* u, v integrated from sums (u, v, u^2, v^2, valid counts): L2 or plain, NaN with no valid entry
+ * and 0 for valid zeros under L2 (halteres.integrate). */
+static void integrated(const double s[6], int normalize, double *u, double *v) {
+    if (normalize == HT_NORM_NONE) {
+        *u = s[4] > 0 ? s[0] : NAN;
+        *v = s[5] > 0 ? s[1] : NAN;
+    } else {
+        *u = s[4] > 0 ? (s[2] > 0 ? s[0] / sqrt(s[2]) : 0.0) : NAN;
+        *v = s[5] > 0 ? (s[3] > 0 ? s[1] / sqrt(s[3]) : 0.0) : NAN;
+    }
+}
+
 /* Per-row rotation (exact: H x 9 matrices) or angles (thesis: H x 3) of frame f. */
 static void frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int method, double *dst) {
     size_t guess = 0;
@@ -246,10 +258,10 @@ static void frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int 
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field) {
+                       double *u_int, double *v_int, float *field, double *halves) {
     const size_t W = cam->width, H = cam->height, n = W * H;
     if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) ||
-        normalize < HT_NORM_L2 || normalize > HT_NORM_CONTRAST)
+        normalize < HT_NORM_L2 || normalize > HT_NORM_CONTRAST || (halves && normalize == HT_NORM_CONTRAST))
         return -2;
     if (p1 <= p0) return 0;
     const size_t per_row = method == HT_EXACT ? 9 : 3;
@@ -311,17 +323,20 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
             warp_thesis(&g, img0, m0, covered[p], rows_a, ref, fa, va);
             warp_thesis(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         }
-        double sums[6];
-        ht_emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, sums);
+        double sums[12];
+        ht_emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, (W - 1) / 2,
+                    sums);
         const size_t o = p - p0;
-        if (normalize == HT_NORM_NONE) { /* NaN: no valid entry (halteres.integrate) */
-            u_int[o] = sums[4] > 0 ? sums[0] : NAN;
-            v_int[o] = sums[5] > 0 ? sums[1] : NAN;
-        } else if (normalize == HT_NORM_L2) { /* 0 for valid zeros */
-            u_int[o] = sums[4] > 0 ? (sums[2] > 0 ? sums[0] / sqrt(sums[2]) : 0.0) : NAN;
-            v_int[o] = sums[5] > 0 ? (sums[3] > 0 ? sums[1] / sqrt(sums[3]) : 0.0) : NAN;
-        } else {
+        if (normalize == HT_NORM_CONTRAST) {
             ht_contrast(W, H, fa, fb, m, ok, wx, wy, u_int + o, v_int + o);
+        } else {
+            double all[6];
+            for (int k = 0; k < 6; ++k) all[k] = sums[k] + sums[6 + k];
+            integrated(all, normalize, u_int + o, v_int + o);
+        }
+        if (halves) { /* left: u, v; right: u, v (halteres.integrate_halves) */
+            integrated(sums, normalize, halves + 4 * o, halves + 4 * o + 1);
+            integrated(sums + 6, normalize, halves + 4 * o + 2, halves + 4 * o + 3);
         }
     }
     free(blk);

@@ -49,10 +49,12 @@ typedef struct {
  *   u_int, v_int  (p1 - p0,) outputs
  *   field       (p1 - p0, H - 1, W - 1, 2) float32 output (u, v; NaN where an entry reads an
  *               invalid pixel), or NULL
+ *   halves      (p1 - p0, 4) output: u, v of the field's left columns [0, (W - 1) / 2) and u, v of
+ *               the rest (halteres.integrate_halves), L2 or plain only; or NULL
  * Returns 0, or -1 if the workspace could not be allocated, -2 for bad arguments. */
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field);
+                       double *u_int, double *v_int, float *field, double *halves);
 
 #endif

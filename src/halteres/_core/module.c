@@ -131,15 +131,16 @@ static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObj
 }
 
 /* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
- *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None) */
+ *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None,
+ *             halves|None) */
 static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
-    PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl;
+    PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl, *oh = Py_None;
     double cx, cy, ifx, ify;
     int method, normalize;
     Py_ssize_t p0, p1;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
-                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl))
+    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|O", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
+                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh))
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
@@ -176,14 +177,24 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         if (!bfl || !shape_is(bfl, "field", P, H - 1, W - 1, 2)) goto done;
         field = bfl->buf;
     }
+    double *halves = NULL;
+    if (oh != Py_None) {
+        Py_buffer *bh = take(&s, oh, "halves", "d", 2, 1);
+        if (!bh || !shape_is(bh, "halves", P, 4, 0, 0)) goto done;
+        halves = bh->buf;
+    }
     ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf};
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
-                            bu->buf, bv->buf, field);
+                            bu->buf, bv->buf, field, halves);
     Py_END_ALLOW_THREADS
     if (rc == -1) { PyErr_NoMemory(); goto done; }
-    if (rc != 0) { PyErr_Format(PyExc_ValueError, "derot_pairs: bad method %d or normalize %d", method, normalize); goto done; }
+    if (rc != 0) {
+        PyErr_Format(PyExc_ValueError, "derot_pairs: bad method %d or normalize %d (halves: L2 or plain only)", method,
+                     normalize);
+        goto done;
+    }
     ret = Py_None;
     Py_INCREF(ret);
 done:

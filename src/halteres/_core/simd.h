@@ -26,7 +26,7 @@
 
 /* EMD and integration of one warped pair (sums.c). */
 void ht_emd_sums(size_t W, size_t H, const float *a, const float *b, const float *va, const float *vb, float *m,
-                 float *field, double out[6]);
+                 float *field, size_t half, double out[12]);
 void ht_contrast(size_t W, size_t H, const float *a, const float *b, const float *m, unsigned char *ok,
                  unsigned char *wx, unsigned char *wy, double *u_px, double *v_px);
 #endif

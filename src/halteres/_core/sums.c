@@ -3,37 +3,47 @@
 #include <string.h>
 #include "simd.h"
 
-/* Masked EMD of warped frames a, b (validity va, vb) summed as L2 / plain; field written if asked. */
+/* Sums of one row's entries over field columns [i0, i1): u, v, u^2, v^2 and the valid counts
+ * (out[0..5] += them); float32 over LANES interleaved partial sums, then double. */
+static inline void row_sums(const float *restrict r0, const float *restrict r1, const float *restrict d0,
+                            const float *restrict d1, const float *restrict m0, const float *restrict md, size_t i0,
+                            size_t i1, double out[6]) {
+    float lsu[LANES] = {0}, lsv[LANES] = {0}, lqu[LANES] = {0}, lqv[LANES] = {0};
+    float lnu[LANES] = {0}, lnv[LANES] = {0};
+    size_t i = i0;
+    for (; i + LANES <= i1; i += LANES) {
+        for (int l = 0; l < LANES; ++l) {
+            const size_t k = i + (size_t)l;
+            const float mu = m0[k] * m0[k + 1], mv = m0[k] * md[k];
+            const float uu = (r1[k + 1] * r0[k] - r1[k] * r0[k + 1]) * mu;
+            const float vv = (d1[k] * r0[k] - r1[k] * d0[k]) * mv;
+            lsu[l] += uu; lsv[l] += vv; lqu[l] += uu * uu; lqv[l] += vv * vv; lnu[l] += mu; lnv[l] += mv;
+        }
+    }
+    for (; i < i1; ++i) {
+        const float mu = m0[i] * m0[i + 1], mv = m0[i] * md[i];
+        const float uu = (r1[i + 1] * r0[i] - r1[i] * r0[i + 1]) * mu;
+        const float vv = (d1[i] * r0[i] - r1[i] * d0[i]) * mv;
+        lsu[0] += uu; lsv[0] += vv; lqu[0] += uu * uu; lqv[0] += vv * vv; lnu[0] += mu; lnv[0] += mv;
+    }
+    for (int l = 0; l < LANES; ++l) {
+        out[0] += lsu[l]; out[1] += lsv[l]; out[2] += lqu[l]; out[3] += lqv[l]; out[4] += lnu[l]; out[5] += lnv[l];
+    }
+}
+
+/* Masked EMD of warped frames a, b (validity va, vb) summed as L2 / plain, for the field's
+ * columns [0, half) into out[0..5] and [half, W - 1) into out[6..11]; field written if asked. */
 HT_CLONES void ht_emd_sums(size_t W, size_t H, const float *restrict a, const float *restrict b,
-                               const float *restrict va, const float *restrict vb, float *restrict m,
-                               float *restrict field, double out[6]) {
+                           const float *restrict va, const float *restrict vb, float *restrict m,
+                           float *restrict field, size_t half, double out[12]) {
     const size_t n = H * W;
     for (size_t q = 0; q < n; ++q) m[q] = va[q] * vb[q];
-    double su = 0, sv = 0, qu = 0, qv = 0, nu = 0, nv = 0;
+    for (int k = 0; k < 12; ++k) out[k] = 0;
     for (size_t j = 0; j + 1 < H; ++j) {
         const float *r0 = a + j * W, *r1 = b + j * W, *d0 = r0 + W, *d1 = r1 + W;
         const float *m0 = m + j * W, *md = m0 + W;
-        float lsu[LANES] = {0}, lsv[LANES] = {0}, lqu[LANES] = {0}, lqv[LANES] = {0};
-        float lnu[LANES] = {0}, lnv[LANES] = {0};
-        size_t i = 0;
-        for (; i + LANES < W; i += LANES) {
-            for (int l = 0; l < LANES; ++l) {
-                const size_t k = i + (size_t)l;
-                const float mu = m0[k] * m0[k + 1], mv = m0[k] * md[k];
-                const float uu = (r1[k + 1] * r0[k] - r1[k] * r0[k + 1]) * mu;
-                const float vv = (d1[k] * r0[k] - r1[k] * d0[k]) * mv;
-                lsu[l] += uu; lsv[l] += vv; lqu[l] += uu * uu; lqv[l] += vv * vv; lnu[l] += mu; lnv[l] += mv;
-            }
-        }
-        for (; i + 1 < W; ++i) {
-            const float mu = m0[i] * m0[i + 1], mv = m0[i] * md[i];
-            const float uu = (r1[i + 1] * r0[i] - r1[i] * r0[i + 1]) * mu;
-            const float vv = (d1[i] * r0[i] - r1[i] * d0[i]) * mv;
-            lsu[0] += uu; lsv[0] += vv; lqu[0] += uu * uu; lqv[0] += vv * vv; lnu[0] += mu; lnv[0] += mv;
-        }
-        for (int l = 0; l < LANES; ++l) {
-            su += lsu[l]; sv += lsv[l]; qu += lqu[l]; qv += lqv[l]; nu += lnu[l]; nv += lnv[l];
-        }
+        row_sums(r0, r1, d0, d1, m0, md, 0, half, out);
+        row_sums(r0, r1, d0, d1, m0, md, half, W - 1, out + 6);
         if (field) {
             float *fo = field + j * (W - 1) * 2;
             for (size_t k = 0; k + 1 < W; ++k) {
@@ -42,7 +52,6 @@ HT_CLONES void ht_emd_sums(size_t W, size_t H, const float *restrict a, const fl
             }
         }
     }
-    out[0] = su; out[1] = sv; out[2] = qu; out[3] = qv; out[4] = nu; out[5] = nv;
 }
 
 /* Five-point slope of row/column line x (stride st, length len) at position k (0 within 2 of an end). */
