@@ -8,6 +8,7 @@ estimate lands where the truth is, within a few of its own standard errors.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -168,3 +169,18 @@ def test_a_still_stretch_is_found_and_pins_the_bias_on_every_axis():
     assert np.all(np.abs(cal.bias_rad_s - gyro.bias_rad_s) < 4 * cal.stderr.bias_rad_s)
     blind = ht.calibrate(rec, find_still=False)
     assert blind.diagnostics["still_s"] == 0.0
+
+
+def test_an_unknown_lens_gets_its_field_of_view_fitted_or_a_warning():
+    # An importer that knows no field of view for the lens stores a placeholder and meta fov="unknown".
+    # Here the placeholder is 30% too wide: the yaw motion fixes ifov_x back to the rendering camera's
+    # (the gain's fit is good to ~1% on this clean yawing scene, as in the first test), and the unexcited
+    # pitch leaves ifov_y as it is, said in a warning and in the reasons.
+    true = ht.sim.bar2d(duration_s=2.0, pixel_noise=1.0, supersample=8)
+    cam = true.camera
+    placeholder = dataclasses.replace(cam, ifov_x_rad=1.3 * cam.ifov_x_rad, ifov_y_rad=1.3 * cam.ifov_y_rad)
+    rec = true.replace(camera=placeholder, meta={**true.meta, "fov": "unknown"})
+    with pytest.warns(RuntimeWarning, match="ifov_y_rad: the lens's field of view is unknown"):
+        cal = ht.calibrate(rec)
+    assert cal.ifov_x_rad == pytest.approx(cam.ifov_x_rad, rel=0.02)
+    assert "placeholder" in cal.reasons["ifov_y_rad"] and cal.ifov_y_rad == placeholder.ifov_y_rad

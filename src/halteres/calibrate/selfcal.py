@@ -206,7 +206,11 @@ def calibrate(
             measured = np.ones(3, bool)
     fit = _fine(d, M, off0, readout_start, excited, measured, good, still, max_offset_s)
     # a gain the motion pins down only loosely stays nominal (it would carry noise into the geometry)
-    loose = np.array([excited[j] and not fit.se[f"gain_{AXES[j]}"] < max_gain_stderr for j in range(3)])
+    # ... unless the recording's field of view is only a placeholder (an unknown lens): any fit beats it
+    unknown_fov = rec.meta.get("fov") == "unknown"
+    loose = np.array(
+        [excited[j] and not unknown_fov and not fit.se[f"gain_{AXES[j]}"] < max_gain_stderr for j in range(3)]
+    )
     gain_se = {j: fit.se[f"gain_{AXES[j]}"] for j in range(3) if excited[j]}
     if loose.any():
         excited = excited & ~loose
@@ -267,6 +271,14 @@ def calibrate(
             )
         else:
             reasons[name] = f"{AXIS_NAMES[j]} is not excited (rotation per frame {snr[j]:.2g} x the image noise)"
+        if unknown_fov and name not in estimated:
+            reasons[name] += "; the recording's field of view is a placeholder (unknown lens), kept as it is"
+            warnings.warn(
+                f"{name}: the lens's field of view is unknown and the motion does not fix it "
+                f"({reasons[name]}): derotation with the placeholder is unreliable",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     diagnostics = {
         "coarse_offset_s": off0,
         "pairs_used": float(fit.used.sum()),
