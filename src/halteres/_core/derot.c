@@ -114,7 +114,8 @@ __attribute__((target("avx2"))) static void gather_row_avx2(const geometry *g, c
         const __m256i id = _mm256_loadu_si256((const __m256i *)(const void *)(g->idx + i));
         const __m256 p00 = _mm256_i32gather_ps(img, id, 4), p01 = _mm256_i32gather_ps(img + 1, id, 4);
         const __m256 p10 = _mm256_i32gather_ps(img + W, id, 4), p11 = _mm256_i32gather_ps(img + W + 1, id, 4);
-        const __m256 fc = _mm256_loadu_ps(g->fcb + i), fr = _mm256_loadu_ps(g->frb + i), ok = _mm256_loadu_ps(g->okb + i);
+        const __m256 fc = _mm256_loadu_ps(g->fcb + i), fr = _mm256_loadu_ps(g->frb + i);
+        const __m256 ok = _mm256_loadu_ps(g->okb + i);
         const __m256 ic = _mm256_sub_ps(one, fc), ir = _mm256_sub_ps(one, fr);
         const __m256 top = _mm256_add_ps(_mm256_mul_ps(p00, ic), _mm256_mul_ps(p01, fc));
         const __m256 bot = _mm256_add_ps(_mm256_mul_ps(p10, ic), _mm256_mul_ps(p11, fc));

@@ -109,7 +109,8 @@ static int shape_is(Py_buffer *v, const char *name, Py_ssize_t a, Py_ssize_t b, 
     Py_ssize_t want[4] = {a, b, c, d};
     for (int i = 0; i < v->ndim; ++i)
         if (v->shape[i] != want[i]) {
-            PyErr_Format(PyExc_ValueError, "%s has size %zd along axis %d; expected %zd", name, v->shape[i], i, want[i]);
+            PyErr_Format(PyExc_ValueError, "%s has size %zd along axis %d; expected %zd", name, v->shape[i], i,
+                         want[i]);
             return 0;
         }
     return 1;

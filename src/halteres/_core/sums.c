@@ -57,7 +57,9 @@ HT_CLONES void ht_emd_sums(size_t W, size_t H, const float *restrict a, const fl
 /* Five-point slope of row/column line x (stride st, length len) at position k (0 within 2 of an end). */
 static inline double slope5(const float *x, size_t st, size_t len, size_t k) {
     if (k < 2 || k + 2 >= len) return 0.0;
-    return (8 * ((double)x[(k + 1) * st] - (double)x[(k - 1) * st]) - ((double)x[(k + 2) * st] - (double)x[(k - 2) * st])) / 12;
+    const double d1 = (double)x[(k + 1) * st] - (double)x[(k - 1) * st];
+    const double d2 = (double)x[(k + 2) * st] - (double)x[(k - 2) * st];
+    return (8 * d1 - d2) / 12;
 }
 
 /* Contrast-normalised integration (halteres.flow.integrate, normalize="contrast") of one pair.
