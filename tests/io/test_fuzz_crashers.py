@@ -20,10 +20,13 @@ CRASHERS = (
 )
 NAME = re.compile(r"^(?P<reader>[a-z0-9-]+?)-(?P<kind>escape|hang|memory|crash)-(?P<index>\d+)(?:--(?P<rel>.+))?")
 FIXED_HERE = {"board", "table", "hdf5", "ulog", "realsense", "betaflight"}  # the readers issue 13 hardened here
-# readers with a crasher still open, owned elsewhere: reader -> reason (strict xfails until fixed). Empty: the
-# ROS 1 / MCAP bags and the PNGs that allocated over 1 GiB end in our errors with the ROS and image readers'
-# checks (rosbag.py, _bagcheck.py, _images.py); the ULog KeyError was fixed in ulog.py.
-OPEN: dict[str, str] = {}
+# crashers still open in readers owned elsewhere: name -> reason (strict xfails until fixed). The other ROS 1 /
+# MCAP bags and PNGs that allocated over 1 GiB end in our errors since the ROS and image readers' checks
+# (rosbag.py, _bagcheck.py, _images.py); the ULog KeyError was fixed in ulog.py.
+OPEN = {
+    "ros1-memory-2471.bag": "rosbags' ROS 1 reader allocates 1.4 GiB for this damaged 17 KB bag before "
+    "refusing it (issue 13, the ROS reader's memory check)",
+}
 
 REPLAY = """
 import json, os, resource, shutil, signal, sys, tempfile
@@ -88,8 +91,8 @@ def replay() -> dict[str, str]:
 def test_crasher_ends_in_our_error(crasher: Path, request: pytest.FixtureRequest):
     m = NAME.match(crasher.name)
     assert m is not None, f"crasher {crasher.name!r} is not named READER-KIND-INDEX[--FILE]"
-    if m["reader"] in OPEN:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=OPEN[m["reader"]]))
+    if crasher.name in OPEN:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=OPEN[crasher.name]))
     assert replay()[crasher.name] in ("result", "our error")
 
 
