@@ -8,6 +8,7 @@ import io
 import re
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +74,10 @@ def _real_report(kind: str, out: Path) -> Report:
         pytest.skip(f"the PX4 log is not at {src}")
     from halteres.io.ulog import read_ulog
 
-    return report(read_ulog(src), out)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the sample log's known gyro gaps (the reader says so); not this test's point
+        log = read_ulog(src)
+    return report(log, out)
 
 
 @pytest.mark.parametrize("kind", ["simulated", "phone", "px4"])

@@ -69,6 +69,21 @@ def test_gyro_only_log_gets_its_spectrum(tmp_path: Path) -> None:
     assert "Not in this report" in r.html_path.read_text()
 
 
+def test_gyro_log_with_a_gap(tmp_path: Path) -> None:
+    from halteres.gyrolog import GyroLog, save_gyrolog
+
+    log = _sine_log(5.0, 0.2)
+    keep = np.ones(log.gyro_time_s.size, dtype=bool)
+    keep[1000:1010] = False  # 10 samples (40 ms at 250 Hz) lost in one place
+    glog = GyroLog(gyro_time_s=log.gyro_time_s[keep], gyro_rad_s=log.gyro_rad_s[keep], meta={"source": "imu"})
+    path = save_gyrolog(glog, tmp_path / "imu.h5")
+    r = report(load_source(path), tmp_path / "out")
+    assert r.data["kind"] == "gyro_only" and r.figures == ("gyro", "spectrum")
+    assert r.data["gyro"]["gaps"] == 1
+    assert r.data["gyro"]["longest_gap_s"] == pytest.approx(11 / 250)  # the interval spans 11 periods
+    assert "1 gap(s)" in r.html_path.read_text()
+
+
 def test_spectrum_of_a_file(tmp_path: Path) -> None:
     log = _sine_log(4.0, 0.3)
     path = ht.io.save_flowlog(log, tmp_path / "log.h5")

@@ -35,6 +35,7 @@ from ..derotate import derotate, derotated_flow
 from ..errors import EmptyRecordingError, HalteresError
 from ..flow import integrate
 from ..flow.emd import emd_integrated
+from ..gyrolog import GyroLog, gap_summary, gyro_gaps
 from ..io._common import atomic_write
 from ..recording import FlowSensorLog, Recording
 from .figures import (
@@ -93,6 +94,8 @@ def _write_text(path: Path, text: str) -> Path:
 
 def _gyro_section(t: FloatArray, w: FloatArray, data: dict[str, Any], figs: list[Figure], name: str) -> Section:
     stats = gyro_stats(t, w)
+    gaps = gyro_gaps(t)
+    stats.update(gaps=len(gaps), longest_gap_s=max((g.duration_s for g in gaps), default=0.0))
     data["gyro"] = stats
     figs_here = [Figure("gyro", png_bytes(gyro_figure(t, w, title=f"{name}: gyro")), "The gyro's three rates.")]
     notes: list[str] = []
@@ -118,7 +121,10 @@ def _gyro_section(t: FloatArray, w: FloatArray, data: dict[str, Any], figs: list
         for j, ax in enumerate(("roll (x)", "pitch (y)", "yaw (z)"))
     ]
     table = Table(("axis", "mean (rad/s)", "std (rad/s)", "RMS (rad/s)", "spectral peak (Hz)"), rows)
-    para = f"{stats['n_samples']} samples over {stats['duration_s']:.2f} s ({stats['rate_hz']:.1f} Hz median)."
+    para = (
+        f"{stats['n_samples']} samples over {stats['duration_s']:.2f} s ({stats['rate_hz']:.1f} Hz median); "
+        f"gaps: {gap_summary(gaps)}."
+    )
     return Section("Gyro", paragraphs=(para,), tables=(table,), figures=tuple(figs_here), notes=tuple(notes))
 
 
@@ -246,7 +252,7 @@ def _flow_sections(
 
 
 def report(
-    source: Recording | FlowSensorLog,
+    source: Recording | GyroLog | FlowSensorLog,
     out_dir: str | os.PathLike[str],
     *,
     calibration: Calibration | None = None,
@@ -257,8 +263,9 @@ def report(
 
     Parameters
     ----------
-    source : Recording or FlowSensorLog
-        A camera+gyro recording, or a gyro-only log (its gyro, spectra and statistics only).
+    source : Recording, GyroLog or FlowSensorLog
+        A camera+gyro recording, or a gyro-only log (its gyro, spectra and statistics only; a
+        flow-sensor log's flow is not shown).
     out_dir : path
         Created if missing; both files are written atomically.
     calibration : Calibration, optional, keyword-only
@@ -272,8 +279,8 @@ def report(
     -------
     Report
     """
-    if not isinstance(source, Recording | FlowSensorLog):
-        raise TypeError(f"source must be a Recording or a FlowSensorLog; got {type(source).__name__}")
+    if not isinstance(source, Recording | GyroLog | FlowSensorLog):
+        raise TypeError(f"source must be a Recording, a GyroLog or a FlowSensorLog; got {type(source).__name__}")
     if calibration is not None and not isinstance(calibration, Calibration):
         raise TypeError(f"calibration must be a Calibration; got {type(calibration).__name__}")
     out = Path(out_dir)

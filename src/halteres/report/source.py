@@ -1,5 +1,5 @@
-"""What the report commands read: a halteres HDF5 file of either kind (a camera+gyro recording or a
-gyro-only flow-sensor log), and the gyro spectrum of one for ``halteres spectrum``."""
+"""What the report commands read: a halteres HDF5 file of any kind (a camera+gyro recording, a
+gyro-only log, a flow-sensor log), and the gyro spectrum of one for ``halteres spectrum``."""
 
 from __future__ import annotations
 
@@ -7,29 +7,38 @@ import os
 from pathlib import Path
 
 from ..errors import FormatError
+from ..gyrolog import GYROLOG_SCHEMA, GyroLog, load_gyrolog
 from ..io.hdf5 import FLOWLOG_SCHEMA, SCHEMA, file_schema, load, load_flowlog
 from ..recording import FlowSensorLog, Recording
 from .figures import png_bytes, rate_spectrum_figure
 from .metrics import SPECTRUM_MAX_HZ, GyroSpectrum, gyro_spectrum
 
-__all__ = ["load_source", "spectrum"]
+__all__ = ["Source", "load_source", "spectrum"]
 
 
-def load_source(path: str | os.PathLike[str]) -> Recording | FlowSensorLog:
-    """Load a halteres HDF5 file: a :class:`Recording` or a gyro-only :class:`FlowSensorLog`.
+Source = Recording | GyroLog | FlowSensorLog
+
+
+def load_source(path: str | os.PathLike[str]) -> Source:
+    """Load a halteres HDF5 file: a :class:`Recording`, a gyro-only :class:`GyroLog` or a
+    :class:`FlowSensorLog` (a PX4 log's gyro and flow sensor).
 
     Raises FormatError naming the path and the schema when the file is neither.
     """
     schema = file_schema(path)
     if schema == SCHEMA:
         return load(path)
+    if schema == GYROLOG_SCHEMA:
+        return load_gyrolog(path)
     if schema == FLOWLOG_SCHEMA:
         return load_flowlog(path)
-    raise FormatError(f"path {str(path)!r} has schema {schema!r}; expected {SCHEMA!r} or {FLOWLOG_SCHEMA!r}")
+    raise FormatError(
+        f"path {str(path)!r} has schema {schema!r}; expected {SCHEMA!r}, {GYROLOG_SCHEMA!r} or {FLOWLOG_SCHEMA!r}"
+    )
 
 
 def spectrum(
-    source: Recording | FlowSensorLog | str | os.PathLike[str],
+    source: Source | str | os.PathLike[str],
     *,
     png: str | os.PathLike[str] | None = None,
     max_hz: float = SPECTRUM_MAX_HZ,
@@ -38,14 +47,14 @@ def spectrum(
 
     Parameters
     ----------
-    source : Recording, FlowSensorLog or path
+    source : Recording, GyroLog, FlowSensorLog or path
         Anything with a gyro; a path is read with :func:`load_source`.
     png : path, optional, keyword-only
         Where to write the figure (written atomically).
     max_hz : float, keyword-only
         Upper end of the band plotted and searched for peaks.
     """
-    src = source if isinstance(source, Recording | FlowSensorLog) else load_source(source)
+    src = source if isinstance(source, Recording | GyroLog | FlowSensorLog) else load_source(source)
     sp = gyro_spectrum(src.gyro_time_s, src.gyro_rad_s, max_hz=max_hz)
     if png is not None:
         from ..io._common import atomic_write
