@@ -127,7 +127,7 @@ def test_remove_rate_following_keeps_the_slow_part(bar):
     trend = 2.0 + 0.3 * tp
     out = ht.remove_rate_following(trend + 4.0 * rate, bar, window_frames=15)
     np.testing.assert_allclose(out, trend, atol=1e-6)
-    with pytest.raises(ht.errors.ShapeError, match="window_frames"):
+    with pytest.raises(ht.errors.RangeError, match="window_frames"):
         ht.remove_rate_following(trend, bar, window_frames=3)
 
 

@@ -8,7 +8,8 @@
 from . import errors, sim
 from .analysis import compare_flow_gyro
 from .calibrate import Calibration, FlowSensorCalibration, calibrate, calibrate_flow_sensor
-from .derotate import compensate_flow, derotate, derotated_flow, remove_rate_following
+from .compensate import compensate_flow, remove_rate_following
+from .derotate import derotate, derotated_flow
 from .fastpath import core_info, derotated_integrated
 from .flow import emd_flow, integrate, integrate_halves
 from .flow.emd import emd_integrated

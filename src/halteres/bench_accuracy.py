@@ -34,7 +34,8 @@ from numpy.typing import NDArray
 from .analysis import correlation, global_motion, global_motion_rms
 from .calibrate import AXIS_MAPS, Calibration, calibrate
 from .calibrate.model import axis_map_matrix, retime_rows
-from .derotate import derotate, derotated_flow, remove_rate_following
+from .compensate import remove_rate_following
+from .derotate import derotate, derotated_flow
 from .flow.emd import emd_integrated, integrate
 from .recording import Recording
 from .sim import GyroModel, looming, translation
