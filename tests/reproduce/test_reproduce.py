@@ -93,7 +93,7 @@ def test_table_3_1_from_run_results(tmp_path: Path) -> None:
     # RMSE from the run's sums is the direct RMSE (algebra: sum (k f - w)^2 = k^2 uu - 2 k uw + ww)
     assert chapter3._rmse(r0, "u", 0.3) == pytest.approx(float(np.sqrt(np.mean((0.3 * f - w) ** 2))), rel=1e-12)
     exp = chapter3.table(res)
-    assert "within 0.0100%" in exp.findings[0]  # the fake learned scales are 1e-4 off least squares
+    assert "within 0.01% of" in exp.findings[0]  # the fake learned scales are 1e-4 off least squares
     assert exp.tables[0].records[0]["s_u_pg"] == pytest.approx(1 / r0["u_pg"])
     assert exp.differences == []  # scales of 13.5 and 97 per rad/s agree with the thesis's means
     page = write_experiment(exp, tmp_path)

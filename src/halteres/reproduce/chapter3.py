@@ -158,7 +158,7 @@ def table(results: dict[str, Any], *, runs: int = RUNS) -> Experiment:
         )
     )
     exp.findings.append(
-        f"The policy gradient's scale lies within {100 * worst:.4f}% of the least-squares optimum in every run "
+        f"The policy gradient's scale lies within {100 * worst:.2g}% of the least-squares optimum in every run "
         "(the issue asks 1%)."
     )
     th_cols = {a: [row[4 * j] for row in thesis.TABLE_3_1] for j, a in enumerate("uv")}
