@@ -33,7 +33,7 @@ def _coarse(
     Returns [(score, map, offset)] sorted best first, and the offsets tried."""
     n = math.floor(max_offset_s / step_s)
     offsets = step_s * np.arange(-n, n + 1)
-    m = np.nanmean(d.rot, axis=1)  # (P, 3) band means
+    m = d.rot.mean(axis=1)  # (P, 3) band means (NaN for pairs that are not good, never used)
     scores = np.full((len(maps), offsets.size), -np.inf)
     Ms = np.stack([axis_map_matrix(s) for s in maps])  # (K, 3, 3)
     wrow = d.weights.mean(axis=(1, 2))  # (P, H): one row weighting for every axis and band
