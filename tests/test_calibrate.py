@@ -7,7 +7,7 @@ import halteres as ht
 from halteres.calibrate import fit_scale
 from halteres.errors import EmptyRecordingError, MethodError
 
-# Issue 2: policy gradient and least squares agree on the scale within 1%.
+# Policy gradient and least squares agree on the scale within 1% (the thesis's optimiser reaches the optimum).
 AGREE_REL = 0.01
 
 

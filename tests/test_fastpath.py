@@ -6,7 +6,7 @@ the kernel. The kernel repeats numpy's float32 operations in numpy's order, so t
 pixels and the field agree bit for bit and only the order of the final sums differs.
 
 Tolerances (relative to the RMS of the reference's u_int or v_int over the pairs):
-  REL = 1e-4: the bound the issue sets; measured 2e-6 (L2) and 4e-7 (plain sums) on bar2d,
+  REL = 1e-4: the bound the fused path is held to; measured 2e-6 (L2) and 4e-7 (plain sums) on bar2d,
   the float32 partial sums of the kernel (derot.h) against numpy's float64 pairwise sums.
 """
 
@@ -170,7 +170,7 @@ def test_derotated_flow_streams_in_chunks():
     ht.derotated_flow(rec, method="exact")
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    whole = 95 * rec.frames.size  # what the unchunked path needed (issue 9)
+    whole = 95 * rec.frames.size  # what the unchunked path needed (about 95 bytes per pixel-frame)
     assert peak < field + 40e6 < whole, (peak, field, whole)
 
 

@@ -21,8 +21,8 @@ needs_c = pytest.mark.skipif(not fx.has_fixed_core(), reason="halteres._fixedcor
 
 # Tolerances, and where each comes from.
 SINCOS_TOL = 2 / 65536  # Q16 rounding (1/2 LSB) plus the x^9 Taylor remainder (< 4e-7) and Q30 truncations
-CORR_MIN = 0.99  # issue 10: fixed-point derotated u_int against the float one on legged looming
-RESIDUAL_RATIO_MAX = 1.5  # issue 10: std of the summed u field on bar2d, fixed over float
+CORR_MIN = 0.99  # the on-board core's spec: fixed-point derotated u_int against the float one on legged looming
+RESIDUAL_RATIO_MAX = 1.5  # the spec's bound: std of the summed u field on bar2d, fixed over float (docs/embedded.md)
 
 
 def _vector(name: str) -> tuple[fx.EventStream, fx.FixedConfig, dict[str, object]]:

@@ -29,7 +29,7 @@ def test_fixed_on_a_recording_writes_the_pairs(legged_h5, tmp_path, capsys):
     assert len(rows) == ht.load(legged_h5).n_frames - 1
     fixed_u = np.array([float(r["u_int_fixed"]) for r in rows])
     float_u = np.array([float(r["u_int_float"]) for r in rows])
-    assert np.corrcoef(fixed_u, float_u)[0, 1] >= 0.99  # issue 10's bar for the derotated u_int
+    assert np.corrcoef(fixed_u, float_u)[0, 1] >= 0.99  # the core's bar for derotated u_int (docs/embedded.md)
 
 
 @pytest.mark.skipif(not fx.has_fixed_core(), reason="halteres._fixedcore not built")

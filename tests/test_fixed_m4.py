@@ -22,7 +22,7 @@ pytestmark = [
     ),
     pytest.mark.skipif(importlib.util.find_spec("unicorn") is None, reason="the unicorn emulator is not installed"),
 ]
-# Budgets from issue 10 (the thesis board: 152 x 30 pixels of 8 bits).
+# Budgets of the on-board core (docs/embedded.md; the thesis board: 152 x 30 pixels of 8 bits).
 FRAME_BYTES = 152 * 30
 CODE_MAX = 16 * 1024
 RAM_MAX = 3 * FRAME_BYTES + 4096

@@ -2,7 +2,7 @@
 
 Expected values come from the simulator: the gyro model's clock offset plus its filter's group
 delay (both shift the gyro in time), the bias it added (walk included), the camera it rendered with.
-The issue's accuracy targets are measured by ``halteres bench accuracy``; these tests check that each
+The accuracy targets are measured by ``halteres bench accuracy``; these tests check that each
 estimate lands where the truth is, within a few of its own standard errors.
 """
 
@@ -80,7 +80,7 @@ def test_derotation_with_the_calibration_removes_the_image_motion(yawing):
     der = ht.derotate(rec, calibration=cal)
     after = ht.analysis.global_motion(der)
     red = ht.analysis.motion_reduction(before, after)
-    assert red.ratio[0] > 5  # issue 8: a 5x cut of the global image motion
+    assert red.ratio[0] > 5  # a 5x cut of the global image motion: the target for real recordings
     # explicit values override the calibration's
     with pytest.warns(RuntimeWarning, match="outside the gyro's span"):  # bar2d's gyro starts 12 ms in
         der0 = ht.derotate(rec, calibration=cal, time_offset_s=0.0, bias_rad_s=np.zeros(3))

@@ -8,7 +8,8 @@ import pytest
 import halteres as ht
 from halteres.errors import MethodError, ShapeError
 
-# Tolerance on a known sub-pixel shift of a smooth texture, relative (the issue: 5-10%).
+# Tolerance on a known sub-pixel shift of a smooth texture, relative (5-10%: the first-order
+# approximation's error at these shifts).
 REL_TOL = 0.05
 
 
