@@ -34,8 +34,12 @@ def main(argv: list[str] | None = None) -> int:
         gains = DEFAULT_GAINS
         label = "defaults"
         if args.gains_dir is not None:
-            gains = Gains.load(args.gains_dir / f"{platform}-{derotation}.json")
-            label = "tuned"
+            path = args.gains_dir / f"{platform}-{derotation}.json"
+            if path.exists():
+                gains = Gains.load(path)
+                label = "tuned"
+            else:
+                print(f"{platform}, derotation {derotation}: no {path.name} in {args.gains_dir}; hand-set defaults")
         s, _ = run_arm(
             platform,
             derotation,

@@ -14,7 +14,7 @@ from ..avoid.controller import DEFAULT_GAINS, Gains
 from ..avoid.cues import DEROTATIONS
 from ..avoid.robot import PLATFORMS
 from ._app import app, bench_app
-from ._common import handled, progress, say
+from ._common import handled, progress, say, warn
 from ._options import at_least, choice_option, in_range, output_folder
 
 OutOpt = Annotated[Path, typer.Option("-o", "--out", callback=output_folder, help="Folder for the results.")]
@@ -101,7 +101,13 @@ def bench_avoid(
 
     rows = []
     for platform, derotation in (("legged", "none"), ("legged", "exact"), ("dolly", "exact")):
-        g = DEFAULT_GAINS if gains_dir is None else Gains.load(gains_dir / f"{platform}-{derotation}.json")
+        g = DEFAULT_GAINS
+        if gains_dir is not None:
+            path = gains_dir / f"{platform}-{derotation}.json"
+            if path.exists():
+                g = Gains.load(path)
+            else:
+                warn(f"{platform}, derotation {derotation}: no {path.name} in {str(gains_dir)!r}; hand-set defaults")
         with progress(bar=True) as p:
             task = p.add_task(f"{platform}, derotation {derotation}", total=trials)
 
