@@ -8,6 +8,7 @@ import pytest
 
 import halteres as ht
 from halteres.cli import main
+from tests.cli.expect import assert_fastpath_close
 
 
 @pytest.fixture(scope="module")
@@ -17,25 +18,69 @@ def run_h5(tmp_path_factory) -> Path:
     return path
 
 
+def _columns(path: Path) -> dict[str, np.ndarray]:
+    rows = list(csv.DictReader(path.read_text().splitlines()))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
 def test_info_flow_calibrate_derotate(run_h5: Path, tmp_path: Path, capsys):
     assert main(["info", str(run_h5)]) == 0
     assert "25 x 30 rows x 152 px" in capsys.readouterr().out
+    rec = ht.load(run_h5)
+    # each pair's time, from the row times directly: the midpoint of the two frames' mean row times
+    frame_t = rec.row_time_s.mean(axis=1)
+    pair_t = 0.5 * (frame_t[:-1] + frame_t[1:])
+    # the simulator's true yaw rate at those times (bar2d's gyro is exact), linearly interpolated
+    # between its 1 kHz samples: off from the trajectory's spline by (1 ms)^2 / 8 * the rate's curvature
+    assert rec.truth is not None
+    truth = rec.truth.gyro_rad_s
+    true_yaw = np.interp(pair_t, rec.gyro_time_s, truth[:, 2])
     # as recorded: tests/test_cli_calibrate.py has the automatic calibration and its options
+    u_int: dict[str, np.ndarray] = {}
     for mode in ("none", "exact", "thesis"):
         out = tmp_path / f"flow_{mode}.csv"
         extra = [] if mode == "none" else ["--no-calibrate"]
         assert main(["flow", str(run_h5), "--derotate", mode, "-o", str(out), *extra]) == 0
-        rows = list(csv.DictReader(out.read_text().splitlines()))
-        assert len(rows) == 24
-        assert set(rows[0]) >= {"time_s", "u_int", "v_int", "gyro_z_rad_s"}
+        cols = _columns(out)
+        assert set(cols) >= {"time_s", "u_int", "v_int", "gyro_z_rad_s"}
+        assert cols["u_int"].size == 24 and np.isfinite(cols["u_int"]).all()
+        np.testing.assert_allclose(cols["time_s"], pair_t, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(cols["gyro_z_rad_s"], true_yaw, rtol=0, atol=1e-3 * np.abs(truth[:, 2]).max())
+        u_int[mode] = cols["u_int"]
         printed = capsys.readouterr().out
         assert ("global image motion" in printed) == (mode != "none")
+    # the numbers are the library's (emd_flow, or derotated_flow as the fused kernel computes it)
+    want_u = ht.integrate(ht.emd_flow(rec))[0]
+    np.testing.assert_allclose(u_int["none"], want_u, rtol=1e-8, atol=1e-12)
+    for mode in ("exact", "thesis"):
+        want = ht.integrate(ht.derotated_flow(rec, method=mode))[0]
+        assert_fastpath_close(u_int[mode], want, f"flow --derotate {mode}")
+        # bar2d is a pure yaw with an exact gyro: derotation leaves the warp's resampling error only,
+        # well under half the raw flow's spread (the demo's bound; measured 0.21 exact, 0.23 thesis)
+        assert np.std(u_int[mode]) < 0.5 * np.std(u_int["none"]), mode
     assert main(["calibrate", str(run_h5), "--method", "policy_gradient"]) == 0
     printed = capsys.readouterr().out
     assert "scale_u" in printed and "policy_gradient" in printed
     out = tmp_path / "der.h5"
     assert main(["derotate", str(run_h5), "-o", str(out), "--method", "thesis", "--no-calibrate"]) == 0
-    assert out.is_file()
+    der = ht.load(out)
+    want_der = ht.derotate(rec, method="thesis", reference="sequence")
+    assert der.n_frames == rec.n_frames
+    np.testing.assert_allclose(der.frames, want_der.frames, rtol=0, atol=1e-4)
+
+
+def test_flow_numpy_path_for_what_the_kernel_does_not_do(run_h5: Path, tmp_path: Path):
+    rec = ht.load(run_h5)
+    out = tmp_path / "seq.csv"
+    args = ["flow", str(run_h5), "--derotate", "exact", "--no-calibrate", "--check-frames", "0", "-o", str(out)]
+    assert main([*args, "--reference", "sequence", "--levels", "2"]) == 0
+    want = ht.integrate(ht.derotated_flow(rec, method="exact", reference="sequence", levels=2))[0]
+    np.testing.assert_allclose(_columns(out)["u_int"], want, rtol=1e-8, atol=1e-12)  # numpy's own numbers
+    assert main(args) == 0  # pair reference, one level: the kernel; its halves as integrate_halves gives them
+    (ul, _), (ur, _) = ht.integrate_halves(ht.derotated_flow(rec, method="exact"))
+    cols = _columns(out)
+    assert_fastpath_close(cols["u_int_left"], ul, "left half")
+    assert_fastpath_close(cols["u_int_right"], ur, "right half")
 
 
 def test_bad_input_exits_nonzero_with_one_line(tmp_path: Path, capsys):

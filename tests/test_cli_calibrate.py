@@ -19,6 +19,7 @@ import pytest
 import halteres as ht
 from halteres.calibrate import FIELDS
 from halteres.cli import main
+from tests.cli.expect import assert_fastpath_close
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +109,7 @@ def test_flow_with_a_calibration_file(calibrated, runs, tmp_path, capsys):
     rows = list(csv.DictReader(out_csv.read_text().splitlines()))
     u = np.array([float(r["u_int"]) for r in rows])
     want = ht.integrate(ht.derotated_flow(ht.load(runs["tr"]), method="exact", calibration=cal))[0]
-    np.testing.assert_allclose(u, want, rtol=1e-6)  # the file's calibration is what derotated
+    assert_fastpath_close(u, want, "flow --calibration")  # the file's calibration is what derotated
 
 
 def test_flow_overrides_show_in_the_line_and_in_the_flow(calibrated, runs, tmp_path, capsys):
@@ -132,7 +133,7 @@ def test_flow_overrides_show_in_the_line_and_in_the_flow(calibrated, runs, tmp_p
     )
     want = ht.integrate(ht.derotated_flow(rec, method="exact", calibration=want_cal))[0]
     u = np.array([float(r["u_int"]) for r in csv.DictReader(out_csv.read_text().splitlines())])
-    np.testing.assert_allclose(u, want, rtol=1e-6)
+    assert_fastpath_close(u, want, "flow u_int")
 
 
 def test_flow_no_calibrate_uses_the_recording(runs, tmp_path, capsys):
@@ -145,7 +146,7 @@ def test_flow_no_calibrate_uses_the_recording(runs, tmp_path, capsys):
     rec = ht.load(runs["tr"])
     want = ht.integrate(ht.derotated_flow(rec, method="thesis", bias_rad_s=np.array([0, 0, 0.01])))[0]
     u = np.array([float(r["u_int"]) for r in csv.DictReader(out_csv.read_text().splitlines())])
-    np.testing.assert_allclose(u, want, rtol=1e-6)
+    assert_fastpath_close(u, want, "flow u_int")
     assert "global image motion" not in out  # --check-frames 0
 
 
@@ -167,7 +168,19 @@ def test_warning_when_derotation_cannot_help(runs, tmp_path, capsys):
     assert one_line(out, "uncalibrated (the fit failed): offset +0.00 ms")
     assert "(removed 0%)" in one_line(out, "global image motion")
     assert warnings[-1].startswith("warning: derotation removed only 0%")
-    assert out_csv.is_file()  # it carries on, uncalibrated
+    # it carries on, uncalibrated: a gyro that reads zero derotates by nothing, so the flow is the raw
+    # frames' (the EMD of the recording as the library computes it), and the gyro column is the zero it read
+    cols = list(csv.DictReader(out_csv.read_text().splitlines()))
+    rec = ht.load(runs["bar_still_gyro"])
+    u = np.array([float(r["u_int"]) for r in cols])
+    assert_fastpath_close(u, ht.integrate(ht.emd_flow(rec))[0], "uncalibrated flow")
+    assert all(float(r["gyro_z_rad_s"]) == 0.0 for r in cols)
+    # and the flow still follows the yaw the camera really made (the simulator's truth; thesis Fig. 4.11):
+    # bar2d's flow is driven by that yaw alone (measured correlation 0.93)
+    assert rec.truth is not None
+    frame_t = rec.row_time_s.mean(axis=1)
+    true_yaw = np.interp(0.5 * (frame_t[:-1] + frame_t[1:]), rec.gyro_time_s, rec.truth.gyro_rad_s[:, 2])
+    assert np.corrcoef(u, true_yaw)[0, 1] > 0.8
 
 
 def test_warning_when_the_flow_hardly_follows_the_gyro(calibrated, runs, tmp_path, capsys):

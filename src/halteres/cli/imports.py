@@ -1,7 +1,10 @@
-"""``halteres import board|frames|euroc|tumvi|rosbag|telemetry|ulog SRC -o OUT``: one command per source."""
+"""``halteres import board|frames|euroc|tumvi|rosbag|telemetry|ulog|realsense|betaflight SRC -o OUT``: one
+command per source. The readers' warnings (unknown field of view, frames trimmed, gyro gaps) are
+``warning:`` lines, one each."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, cast
 
@@ -12,7 +15,7 @@ from ..io._common import RATE_UNITS, TIME_UNITS
 from ..io.board import INCOMPLETE_CHOICES
 from ..io.frames import INDEX_CHOICES
 from ._app import import_app
-from ._common import console, handled, progress
+from ._common import console, handled, progress, say, warnings_as_lines
 from ._options import (
     at_least,
     choice_option,
@@ -65,12 +68,15 @@ def _K(text: str | None) -> np.ndarray | None:
     return np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
 
 
-def _write_source(source: Any, out: Path, chunk: int, what: str) -> None:
+def _write_source(open_source: Callable[[], Any], out: Path, chunk: int, what: str) -> None:
+    """Open the source (its reader's warnings become lines), write it to ``out`` a chunk at a time."""
     from ..io.hdf5 import save_source
 
-    with progress(bar=True) as p:
-        task = p.add_task(f"importing {what}", total=source.n_frames)
-        save_source(source, out, chunk=chunk, progress=lambda done, total: p.update(task, completed=done))
+    with warnings_as_lines(f"import {what}"):
+        source = open_source()
+        with progress(bar=True) as p:
+            task = p.add_task(f"importing {what}", total=source.n_frames)
+            save_source(source, out, chunk=chunk, progress=lambda done, total: p.update(task, completed=done))
     _report(out, source.n_frames, source.shape, source.meta)
 
 
@@ -101,7 +107,7 @@ def import_board(
     from ..io import save
     from ..io.board import read_board
 
-    with progress() as p:
+    with warnings_as_lines("import board"), progress() as p:
         p.add_task("reading the dump", total=None)
         rec = read_board(
             src,
@@ -147,7 +153,7 @@ def import_frames(
     """An image folder with a frame-timestamp file and a gyro table."""
     from ..io.frames import open_frames
 
-    source = open_frames(
+    source = lambda: open_frames(  # noqa: E731
         src,
         images=images,
         frame_times=frame_times,
@@ -182,7 +188,7 @@ def import_euroc(
     """An EuRoC (ASL) dataset folder."""
     from ..io.euroc import open_euroc
 
-    _write_source(open_euroc(src, cam=cam, imu=imu, undistort=undistort, resize=resize), out, chunk, "EuRoC")
+    _write_source(lambda: open_euroc(src, cam=cam, imu=imu, undistort=undistort, resize=resize), out, chunk, "EuRoC")
 
 
 @import_app.command("tumvi")
@@ -196,9 +202,9 @@ def import_tumvi(
     chunk: ChunkOpt = 32,
 ) -> None:
     """A TUM-VI dataset in its DSO layout."""
-    from ..io.euroc import open_tumvi
+    from ..io.tumvi import open_tumvi
 
-    _write_source(open_tumvi(src, cam=cam, undistort=undistort, resize=resize), out, chunk, "TUM-VI")
+    _write_source(lambda: open_tumvi(src, cam=cam, undistort=undistort, resize=resize), out, chunk, "TUM-VI")
 
 
 @import_app.command("rosbag")
@@ -212,12 +218,16 @@ def import_rosbag(
     fov: FovOpt = None,
     readout_s: ReadoutOpt = 0.0,
     axis_map: AxisOpt = None,
+    undistort: Annotated[
+        bool, typer.Option(help="Undistort with the CameraInfo's D (pixels from outside are masked).")
+    ] = True,
+    resize: ResizeOpt = None,
     chunk: ChunkOpt = 32,
 ) -> None:
     """A ROS 1 or ROS 2 bag with sensor_msgs/Image (or CompressedImage) and sensor_msgs/Imu."""
     from ..io.rosbag import open_rosbag
 
-    source = open_rosbag(
+    source = lambda: open_rosbag(  # noqa: E731
         src,
         image_topic=image_topic,
         imu_topic=imu_topic,
@@ -225,6 +235,8 @@ def import_rosbag(
         fov_deg=fov_pair(fov),
         readout_s=readout_s,
         axis_map=axis_map or "x,y,z",
+        undistort=undistort,
+        resize=resize,
     )
     _write_source(source, out, chunk, "bag")
 
@@ -245,7 +257,7 @@ def import_telemetry(
     """A camera that logs its own gyro, read with telemetry-parser; frames decoded with PyAV."""
     from ..io.telemetry import open_telemetry
 
-    source = open_telemetry(
+    source = lambda: open_telemetry(  # noqa: E731
         src, gyro=gyro, fov_deg=fov_pair(fov), K=_K(K), readout_s=readout_s, axis_map=axis_map, resize=resize
     )
     _write_source(source, out, chunk, "video")
@@ -263,11 +275,49 @@ def import_ulog(
     from ..io.hdf5 import save_flowlog
     from ..io.ulog import read_ulog
 
-    log = read_ulog(src, gyro_topic=gyro_topic, flow_topic=flow_topic)
-    save_flowlog(log, out)
+    with warnings_as_lines("import ulog"):
+        log = read_ulog(src, gyro_topic=gyro_topic, flow_topic=flow_topic)
+        save_flowlog(log, out)
     console.print(
         f"wrote {out}: flow-sensor log, {log.gyro_time_s.size} gyro samples "
         f"({log.meta['gyro_topic']}), {log.flow_time_s.size} flow samples ({log.meta['flow_topic']})"
     )
     if log.meta.get("ulog_truncated"):
         console.print("  note: the log was cut off mid-message; the partial message was dropped")
+
+
+def _write_gyrolog(read: Callable[[], Any], out: Path, what: str) -> None:
+    """Read a gyro-only log (its reader's warnings become lines) and write it to ``out``."""
+    from ..gyrolog import gap_summary, gyro_gaps, save_gyrolog
+
+    with warnings_as_lines(f"import {what}"):
+        log = read()
+        save_gyrolog(log, out)
+    say(
+        f"wrote {out}: gyro-only log, {log.gyro_time_s.size} gyro samples at {log.rate_hz:.1f} Hz over "
+        f"{log.duration_s:.3f} s, gaps: {gap_summary(gyro_gaps(log.gyro_time_s))}"
+    )
+
+
+@import_app.command("realsense")
+@handled
+def import_realsense(
+    src: Annotated[Path, typer.Argument(help="RealSense Viewer IMU CSV export (its motion stream).")],
+    out: OutOpt,
+) -> None:
+    """A RealSense Viewer IMU export: the gyro, as a gyro-only log (no frames; for info, spectrum, report)."""
+    from ..io.realsense import read_realsense_imu
+
+    _write_gyrolog(lambda: read_realsense_imu(src), out, "realsense")
+
+
+@import_app.command("betaflight")
+@handled
+def import_betaflight(
+    src: Annotated[Path, typer.Argument(help="Betaflight blackbox log (.BBL/.BFL) or its blackbox_decode CSV.")],
+    out: OutOpt,
+) -> None:
+    """A Betaflight blackbox log: the gyro, as a gyro-only log (no frames; for info, spectrum, report)."""
+    from ..io.betaflight import read_betaflight
+
+    _write_gyrolog(lambda: read_betaflight(src), out, "betaflight")

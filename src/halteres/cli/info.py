@@ -1,4 +1,5 @@
-"""``halteres info PATH``: durations, rates, sizes, clock span and gaps of a recording or flow-sensor log."""
+"""``halteres info PATH``: durations, rates, sizes, clock span and gaps of a recording, a flow-sensor
+log or a gyro-only log (the logs' rows come from :mod:`halteres.flowsensor` and :mod:`halteres.gyrolog`)."""
 
 from __future__ import annotations
 
@@ -23,25 +24,31 @@ def _gaps(t: np.ndarray) -> tuple[int, float, float]:
 
 @app.command()
 @handled
-def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording or flow-sensor log.")]) -> None:
-    """Durations, rates, sizes, clock span and gaps of a recording (frames are not read)."""
-    from ..io.hdf5 import FLOWLOG_SCHEMA, file_schema, load_flowlog, load_header
+def info(
+    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording, flow-sensor log or gyro-only log.")],
+) -> None:
+    """Durations, rates, sizes, clock span and gaps of a recording (frames are not read).
+
+    A flow-sensor log (``halteres import ulog``) shows its gyro and flow; a gyro-only log
+    (``halteres import realsense|betaflight``) its gyro. The gyro's gaps (stretches that lost
+    samples) are listed for every kind.
+    """
+    from .. import flowsensor, gyrolog
+    from ..io.hdf5 import load_header
 
     table = Table(title=str(path), show_header=False)
-    if file_schema(path) == FLOWLOG_SCHEMA:
-        log = load_flowlog(path)
+    if flowsensor.is_flow_sensor_file(path):
+        log = flowsensor.load_flowlog(path)
         _gyro_rows(table, log.gyro_time_s, log.gyro_rad_s)
-        table.add_row("source", str(log.meta.get("source", "?")))
-        ft = log.flow_time_s
-        if ft.size > 1:
-            n, med, big = _gaps(ft)
-            table.add_row(
-                "flow", f"{ft.size} samples, {(ft.size - 1) / (ft[-1] - ft[0]):.1f} Hz ({log.meta.get('flow_topic')})"
-            )
-            table.add_row("flow gaps", f"{n} (over 1.5x the median {med * 1e3:.2f} ms; largest {big * 1e3:.2f} ms)")
-        else:
-            table.add_row("flow", f"{ft.size} samples ({log.meta.get('flow_topic', 'none')})")
-        table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk")
+        for key, text in flowsensor.describe(log):
+            table.add_row(key, text)
+        _size_row(table, path)
+        console.print(table)
+        return
+    if gyrolog.is_gyrolog_file(path):
+        for key, text in gyrolog.describe(gyrolog.load_gyrolog(path)):
+            table.add_row(key, text)
+        _size_row(table, path)
         console.print(table)
         return
     h = load_header(path)
@@ -78,10 +85,17 @@ def info(path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording or
     console.print(table)
 
 
+def _size_row(table: Table, path: Path) -> None:
+    table.add_row("size", f"{os.path.getsize(path) / 1e6:.2f} MB on disk")
+
+
 def _gyro_rows(table: Table, gt: np.ndarray, g: np.ndarray) -> None:
-    n, med, big = _gaps(gt)
+    """The gyro's rows of a recording or flow-sensor log: samples and rate, gaps (lost samples,
+    :func:`halteres.gyrolog.gyro_gaps`), RMS per axis."""
+    from ..gyrolog import gap_summary, gyro_gaps
+
     table.add_row(
         "gyro", f"{gt.size} samples, {(gt.size - 1) / (gt[-1] - gt[0]):.1f} Hz, {gt[0]:.6f} .. {gt[-1]:.6f} s"
     )
-    table.add_row("gyro gaps", f"{n} (over 1.5x the median {med * 1e3:.3f} ms; largest {big * 1e3:.3f} ms)")
+    table.add_row("gyro gaps", gap_summary(gyro_gaps(gt)))
     table.add_row("gyro rms (x, y, z)", ", ".join(f"{v:.4f}" for v in np.sqrt((g**2).mean(axis=0))) + " rad/s")

@@ -1,6 +1,6 @@
 """``halteres flow|derotate|calibrate PATH``: the processing commands, thin over the library's
-``emd_flow``, ``derotated_flow``, ``derotate`` and ``calibrate`` (calibration and motion check
-from ``_calibration`` and ``_check``)."""
+``emd_flow``, ``derotated_integrated`` (the fused C path) or ``derotated_flow``, ``derotate`` and
+``calibrate`` (calibration and motion check from ``_calibration`` and ``_check``)."""
 
 from __future__ import annotations
 
@@ -52,13 +52,24 @@ def flow(
     ] = "none",
     reference: Annotated[
         str,
-        choice_option(REFERENCES, "Orientation the pairs are expressed in."),
+        choice_option(REFERENCES, "Orientation the pairs are expressed in (pair: the fused kernel; others: numpy)."),
     ] = "pair",
-    levels: Annotated[int, typer.Option(callback=at_least(1), help="Gaussian pyramid levels.")] = 1,
+    levels: Annotated[
+        int,
+        typer.Option(
+            callback=at_least(1), help="Gaussian pyramid levels (over 1: the numpy path, not the fused kernel)."
+        ),
+    ] = 1,
     *,
     options: CalibrationChoice,
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV.
+
+    With --derotate exact or thesis, the ``pair`` reference and one pyramid level, each pair is
+    derotated, its EMD taken and integrated in one C kernel (halteres.derotated_integrated: no
+    field is kept; the same numbers to float32 rounding). The numpy path (derotated_flow, then
+    integrate) runs for what the kernel does not do: --reference sequence or smoothed, --levels
+    over 1.
 
     With derotation, the camera is first calibrated against its gyro (time offset, bias, field of
     view; one line says what came out), unless --calibration or --no-calibrate says otherwise;
@@ -71,11 +82,10 @@ def flow(
     load it whole.
     """
     from ..derotate import derotate as derotate_frames
-    from ..derotate import derotated_flow
-    from ..flow.emd import emd_flow, integrate, integrate_halves
     from ..io import load
     from ..io.hdf5 import iter_pairs, load_header
 
+    require_recording(path, "flow")
     h = load_header(path)
     if h.n_frames < 2:
         raise HalteresError(f"flow needs at least 2 frames; the recording has {h.n_frames}")
@@ -102,20 +112,7 @@ def flow(
             t[a : a + rec.n_frames - 1] = pair_time_s(rec)
             i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
             if j - i >= 2:
-                part = frames_range(rec, i, j)
-                if cal is None:
-                    f = emd_flow(part, levels=levels)
-                else:
-                    f = derotated_flow(
-                        part,
-                        method=cast("Method", derotate),
-                        reference=cast("Reference", reference),
-                        levels=levels,
-                        calibration=cal,
-                    )
-                (ul, _), (ur, _) = integrate_halves(f)
-                cols[:, a + i : a + j - 1] = (*integrate(f), ul, ur)
-                del f
+                cols[:, a + i : a + j - 1] = _pair_columns(frames_range(rec, i, j), derotate, reference, levels, cal)
             p.advance(task, rec.n_frames - 1)
             a += rec.n_frames - 1
     u, v, ul, ur = cols
@@ -142,6 +139,47 @@ def flow(
                 der = derotate_frames(raw, method=cast("Method", derotate), reference=cast("Any", ref), calibration=cal)
                 pairs.append((raw, der))
         report_motion(pairs, check_label(blocks, h.n_frames, f"{derotate}/{ref} derotation"))
+
+
+def fused(derotate: str, reference: str, levels: int) -> bool:
+    """Whether ``halteres flow`` runs the fused C kernel (:func:`halteres.derotated_integrated`) for
+    these options: a derotation, the ``pair`` reference and one pyramid level."""
+    return derotate != "none" and reference == "pair" and levels == 1
+
+
+def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: Any) -> np.ndarray:
+    """u_int, v_int, u_int of the left half, u_int of the right half of each pair of ``part``: (4, T - 1)."""
+    from ..derotate import derotated_flow
+    from ..fastpath import derotated_integrated
+    from ..flow.emd import emd_flow, integrate, integrate_halves
+
+    if fused(derotate, reference, levels):
+        halves = np.empty((part.n_frames - 1, 2, 2))
+        u, v = derotated_integrated(part, method=cast("Method", derotate), calibration=cal, out_halves=halves)
+        return np.stack([u, v, halves[:, 0, 0], halves[:, 1, 0]])
+    if cal is None:
+        f = emd_flow(part, levels=levels)
+    else:
+        f = derotated_flow(
+            part,
+            method=cast("Method", derotate),
+            reference=cast("Reference", reference),
+            levels=levels,
+            calibration=cal,
+        )
+    (ul, _), (ur, _) = integrate_halves(f)
+    return np.stack([*integrate(f), ul, ur])
+
+
+def require_recording(path: Path, what: str) -> None:
+    """Raise when ``path`` is a gyro-only log (:func:`halteres.gyrolog.require_frames`: ``what`` needs
+    frames) or a flow-sensor log (no frames either)."""
+    from .. import flowsensor, gyrolog
+
+    if gyrolog.is_gyrolog_file(path):
+        gyrolog.require_frames(gyrolog.load_gyrolog(path), what)
+    if flowsensor.is_flow_sensor_file(path):
+        raise MethodError(f"{what} needs camera frames; {path} is a flow-sensor log (use info or calibrate on it)")
 
 
 def gyro_at(t_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
@@ -208,10 +246,12 @@ def calibrate(
     with -o. On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
     ArduPilot's in-flight calibrator does.
     """
+    from .. import flowsensor, gyrolog
     from ..io import load
-    from ..io.hdf5 import FLOWLOG_SCHEMA, file_schema
 
-    if file_schema(path) == FLOWLOG_SCHEMA:
+    if gyrolog.is_gyrolog_file(path):
+        gyrolog.require_frames(gyrolog.load_gyrolog(path), "calibrate")
+    if flowsensor.is_flow_sensor_file(path):
         given = [o for o, v in (("-o", out), ("--still", still), ("--axis-map", axis_map)) if v is not None]
         given += [o for o, v in (("--estimate-readout", estimate_readout),) if v is not None]
         given += ["--method"] if method != "least_squares" else []
@@ -238,8 +278,7 @@ def calibrate(
 
 
 def _calibrate_flow_sensor(path: Path) -> None:
-    from ..calibrate import calibrate_flow_sensor
-    from ..io.hdf5 import load_flowlog
+    from ..flowsensor import calibrate_flow_sensor, load_flowlog
 
     cal = calibrate_flow_sensor(load_flowlog(path))
     console.print(flow_sensor_table(cal, f"flow-sensor calibration of {path} (body rate from the {cal.rate_source})"))
@@ -273,6 +312,7 @@ def derotate_cmd(
 
     if method == "thesis" and reference == "smoothed":
         raise MethodError("reference 'smoothed' needs --method exact (the thesis method has no orientation path)")
+    require_recording(path, "derotate")
     h = load_header(path)
     H, W = h.shape
     cal, head = calibration_for(path, h.n_frames, H * W * 4, options, check=False)

@@ -1,0 +1,22 @@
+"""What the CLI tests expect of numbers the fused kernel computes: tests/test_fastpath.py's tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: tests/test_fastpath.py's bound: the fused kernel's float32 sums against numpy's float64 ones,
+#: the largest difference relative to the reference's RMS over the pairs.
+FASTPATH_REL = 1e-4
+
+
+def assert_fastpath_close(got: np.ndarray, want: np.ndarray, what: str) -> None:
+    """``got`` (the kernel's, through the CLI) equals ``want`` (numpy's) to :data:`FASTPATH_REL` of the RMS,
+    NaN in the same places."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape, f"{what}: shape {got.shape} != {want.shape}"
+    assert np.array_equal(np.isnan(got), np.isnan(want)), f"{what}: NaN pattern differs"
+    ok = np.isfinite(want)
+    rms = float(np.sqrt(np.mean(want[ok] ** 2)))
+    assert rms > 0, f"{what}: the reference is all zero (a test that cannot fail)"
+    err = float(np.max(np.abs(got[ok] - want[ok])))
+    assert err <= FASTPATH_REL * rms, f"{what}: max |diff| {err:.3g} > {FASTPATH_REL} x RMS {rms:.3g}"
