@@ -35,7 +35,9 @@ def avoid(
     arenas: Annotated[str, choice_option(("test", "train", "dev"), "Arena set.")] = "test",
     duration: DurationOpt = 30.0,
     workers: WorkersOpt = None,
-    tune: Annotated[bool, typer.Option("--tune", help="Tune the gains on the train arenas instead.")] = False,
+    tune: Annotated[
+        bool, typer.Option("--tune", help="Tune the gains instead (on --trials train arenas, 3 by default, of 20 s).")
+    ] = False,
     iterations: Annotated[int, typer.Option(callback=at_least(1), help="Policy-gradient updates (--tune).")] = 1,
 ) -> None:
     """Run trials (summary.json, trajectories.png) or, with --tune, tune the gains (gains.json)."""
