@@ -13,6 +13,24 @@ SHARED_DATA = Path(
     os.environ.get("HALTERES_SHARED_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data")
 )
 
+KARMA = SHARED_DATA / "gopro_karma" / "karma.mp4"
+
+
+@pytest.fixture(scope="session")
+def karma_h5(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """karma.mp4 (GoPro HERO5 Black, 362 frames) imported once per test session by
+    ``halteres import telemetry --resize 0.25`` (decoding it takes most of a minute); skipped, with the
+    reason, when ../shared/data or the video decoders are absent."""
+    if not KARMA.is_file():
+        pytest.skip(f"{KARMA} is absent (../shared/data or HALTERES_SHARED_DATA)")
+    pytest.importorskip("av")
+    pytest.importorskip("telemetry_parser")
+    from halteres.cli import main
+
+    out = tmp_path_factory.mktemp("karma") / "karma.h5"
+    assert main(["import", "telemetry", str(KARMA), "-o", str(out), "--resize", "0.25"]) == 0
+    return out
+
 
 @pytest.fixture(scope="session")
 def bar() -> ht.Recording:

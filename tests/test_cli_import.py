@@ -17,7 +17,6 @@ from tests.io.test_ulog import combined, flight, sensor_optical_flow
 from tests.io.ulog_writer import write_ulog
 
 PHONE = SHARED_DATA / "phone_rs_gyro"
-KARMA = SHARED_DATA / "gopro_karma" / "karma.mp4"
 
 
 @pytest.fixture(scope="module")
@@ -184,10 +183,8 @@ def test_phone_import_then_flow(tmp_path, capsys):
     assert len(rows) == 103  # header + 102 pairs
 
 
-@pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
-def test_karma_import_then_flow(tmp_path, capsys):
-    out = tmp_path / "karma.h5"
-    ok(["import", "telemetry", str(KARMA), "-o", str(out), "--resize", "0.25"], capsys)
+def test_karma_import_then_flow(karma_h5, tmp_path, capsys):
+    out = karma_h5  # imported once for the session by halteres import telemetry (tests/conftest.py)
     assert ht.load(out).meta["row_times"] == "nominal"
     # as recorded (an automatic calibration of the 362 frames takes minutes), with a time offset
     # that leaves the first frames outside the gyro, as the fitted one does (about -35 ms)

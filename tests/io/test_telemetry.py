@@ -94,14 +94,14 @@ def test_video_with_gcsv(tmp_path):
         open_telemetry(video, gyro=tmp_path / "log.bbl", fov_deg=(90.0, 60.0))
 
 
-@pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
-def test_karma_flow_follows_the_pan():
-    src = open_telemetry(KARMA, resize=0.25)
+def test_karma_flow_follows_the_pan(karma_h5):
+    src = open_telemetry(KARMA, resize=0.25)  # frames not decoded here: karma_h5 is the session's import of it
     assert src.meta["camera_model"] == "GoPro HERO5 Black"
     assert src.n_frames == 362 and src.gyro_time_s.size > 4700
     sidecar = open_telemetry(KARMA, gyro=KARMA, resize=0.25)  # the gyro from a separate log
     np.testing.assert_array_equal(sidecar.gyro_rad_s, src.gyro_rad_s)
-    rec = src.load()
+    rec = ht.load(karma_h5)
+    assert rec.n_frames == src.n_frames and rec.meta["camera_model"] == src.meta["camera_model"]
     u, v = ht.integrate(ht.emd_flow(rec))
     cmp = ht.compare_flow_gyro(rec, u, v)
     assert cmp.rho_u > 0.5  # the slow pan: yaw flow follows the yaw gyro, with the documented sign
