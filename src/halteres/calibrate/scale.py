@@ -1,4 +1,6 @@
-"""Flow-to-rate scales: the thesis's per-axis EMD scale (section 3.4) and flow-sensor scales.
+"""Flow-to-rate scales: the thesis's per-axis EMD scale (section 3.4).
+
+The flow sensor's own scale fit lives with its log, in :mod:`halteres.flowsensor` (re-exported here).
 
 The scale maps integrated flow to rad/s: ``w_z ~ scale_u * u_int`` and ``-w_y ~ scale_v * v_int``
 (see :mod:`halteres.analysis` for the sign), fitted at the gyro timestamps after the flow is
@@ -24,8 +26,8 @@ from numpy.typing import NDArray
 
 from ..analysis import rmse
 from ..errors import EmptyRecordingError, ShapeError, check_choice
+from ..flowsensor import FlowSensorCalibration, calibrate_flow_sensor
 from ..optim import policy_gradient
-from ..recording import FlowSensorLog
 
 __all__ = ["SCALE_METHODS", "FlowSensorCalibration", "ScaleFit", "ScaleMethod", "calibrate_flow_sensor", "fit_scale"]
 
@@ -104,100 +106,4 @@ def fit_scale(
     stderr = float(np.sqrt((resid @ resid) / max(n - 1, 1) / uu) * np.sqrt(n / n_eff))
     return ScaleFit(
         scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w)
-    )
-
-
-@dataclass(frozen=True)
-class FlowSensorCalibration:
-    """Per-axis scale of an optical-flow sensor against the body rates.
-
-    ``scale_x`` is the sensor's flow rate per unit of body rate about x (1 for a perfect sensor);
-    ``fxscaler`` is the ArduPilot ``FLOW_FXSCALER`` (parts per thousand, applied as
-    ``flow * (1 + 0.001 * scaler)``) that would correct it. Likewise for y.
-    """
-
-    scale_x: float
-    scale_y: float
-    stderr_x: float
-    stderr_y: float
-    samples_x: int
-    samples_y: int
-    rmse_x: float
-    rmse_y: float
-    fxscaler: float
-    fyscaler: float
-    rate_source: str
-
-
-def _interval_mean_rate(log: FlowSensorLog) -> FloatArray:
-    """The vehicle gyro averaged over each flow interval ``[t - dt, t]``, shape (M, 3)."""
-    t, w = log.gyro_time_s, log.gyro_rad_s
-    cum = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)])
-    end = log.flow_time_s
-    start = end - log.integration_s
-    angle = np.stack([np.interp(end, t, cum[:, j]) - np.interp(start, t, cum[:, j]) for j in range(3)], axis=-1)
-    covered = (start >= t[0]) & (end <= t[-1])
-    out = angle / np.where(log.integration_s > 0, log.integration_s, np.nan)[:, None]
-    out[~covered] = np.nan
-    return np.asarray(out)
-
-
-def calibrate_flow_sensor(
-    log: FlowSensorLog,
-    *,
-    min_rate_rad_s: float = float(np.deg2rad(20.0)),
-    min_samples: int = 50,
-    max_duration_s: float = 120.0,
-    min_quality: float = 1.0,
-) -> FlowSensorCalibration:
-    """Fit the flow-to-body-rate scale per axis, as ArduPilot's in-flight flow calibrator does.
-
-    Samples are the flow intervals of good quality within ``max_duration_s`` of the first one; an
-    axis uses those whose body rate about it exceeds ``min_rate_rad_s`` (ArduPilot: 20 deg/s) and
-    needs at least ``min_samples`` (ArduPilot: 50) of them. The body rate is the sensor's own
-    integrated gyro where it has one, else the vehicle gyro averaged over the interval. The fit is
-    least squares through the origin: ``flow_rate = scale * body_rate``.
-    """
-    if not isinstance(log, FlowSensorLog):
-        raise ShapeError(f"log must be a FlowSensorLog; got {type(log).__name__}")
-    if log.flow_time_s.size == 0:
-        raise EmptyRecordingError(
-            f"the log has no optical-flow samples (flow topic: {log.meta.get('flow_topic', 'none')})"
-        )
-    dt = log.integration_s
-    own: NDArray[np.bool_] = np.asarray(np.isfinite(log.delta_angle_rad[:, :2]).all(axis=1))
-    body = np.where(own[:, None], log.delta_angle_rad / np.where(dt > 0, dt, np.nan)[:, None], _interval_mean_rate(log))
-    flow = log.flow_rad / np.where(dt > 0, dt, np.nan)[:, None]
-    ok = (log.quality >= min_quality) & (dt > 0) & np.isfinite(flow).all(axis=1) & np.isfinite(body[:, :2]).all(axis=1)
-    if not ok.any():
-        raise EmptyRecordingError("no flow interval has good quality, a positive length and a body rate")
-    t0 = log.flow_time_s[ok][0]
-    ok &= log.flow_time_s <= t0 + max_duration_s
-    fits = []
-    for j, axis in enumerate("xy"):
-        sel = ok & (np.abs(body[:, j]) > min_rate_rad_s)
-        n = int(sel.sum())
-        if n < min_samples:
-            raise EmptyRecordingError(
-                f"only {n} flow samples above {np.rad2deg(min_rate_rad_s):.0f} deg/s about {axis} within "
-                f"{max_duration_s:g} s; need {min_samples} (rotate the vehicle about {axis} more)"
-            )
-        g, f = body[sel, j], flow[sel, j]
-        s = float(g @ f / (g @ g))
-        r = f - s * g
-        stderr = float(np.sqrt(r @ r / max(n - 1, 1) / (g @ g)))
-        fits.append((s, stderr, n, float(np.sqrt(np.mean(r**2)))))
-    (sx, ex, nx, rx), (sy, ey, ny, ry) = fits
-    return FlowSensorCalibration(
-        scale_x=sx,
-        scale_y=sy,
-        stderr_x=ex,
-        stderr_y=ey,
-        samples_x=nx,
-        samples_y=ny,
-        rmse_x=rx,
-        rmse_y=ry,
-        fxscaler=1000.0 * (1.0 / sx - 1.0),
-        fyscaler=1000.0 * (1.0 / sy - 1.0),
-        rate_source="sensor gyro" if own[ok].all() else ("vehicle gyro" if not own[ok].any() else "mixed"),
     )
