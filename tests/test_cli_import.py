@@ -9,6 +9,7 @@ import pytest
 
 import halteres as ht
 from halteres.cli import main
+from tests.cli.expect import assert_fastpath_close
 from tests.conftest import SHARED_DATA
 from tests.io.test_euroc import write_euroc
 from tests.io.test_frames import make_folder
@@ -194,3 +195,11 @@ def test_karma_import_then_flow(karma_h5, tmp_path, capsys):
     rows = (tmp_path / "flow.csv").read_text().splitlines()
     assert len(rows) == 362
     assert rows[1].split(",")[1] == "nan" and rows[3].split(",")[1] != "nan"
+    # the fused kernel's numbers are numpy's (derotated_flow with that offset), where the gyro covers the pairs
+    rec = ht.load(out)
+    with pytest.warns(RuntimeWarning, match="outside the gyro"):
+        want = ht.integrate(ht.derotated_flow(rec, method="exact", time_offset_s=-0.035))[0]
+    got = np.array([float(r.split(",")[1]) for r in rows[1:]])
+    ok_pairs = np.isfinite(got)
+    assert ok_pairs.sum() > 350
+    assert_fastpath_close(got[ok_pairs], want[ok_pairs], "karma flow --derotate exact")
