@@ -130,10 +130,9 @@ def test_import_ulog_and_calibrate_flow_sensor(tmp_path, capsys):
     out = ok(["calibrate", str(tmp_path / "u.h5")], capsys)
     assert "FLOW_FXSCALER" in out and "1.12" in out
     assert main(["calibrate", str(tmp_path / "u.h5"), "-o", str(tmp_path / "c.json")]) == 2  # never ignored
-    capsys.readouterr()
+    assert "-o applies to camera recordings" in capsys.readouterr().err
     assert main(["flow", str(tmp_path / "u.h5"), "-o", str(tmp_path / "f.csv")]) == 2  # no frames to take flow of
     assert "error: flow needs camera frames;" in capsys.readouterr().err and not (tmp_path / "f.csv").exists()
-    assert "-o applies to camera recordings" in capsys.readouterr().err
 
 
 def test_import_bad_input_is_one_line_and_no_file(tmp_path, capsys):
