@@ -39,3 +39,20 @@ def test_video_refuses_bad_input(tiny_rec: ht.Recording, tmp_path: Path) -> None
     with pytest.raises(ShapeError, match="upscale"):
         write_side_by_side(tiny_rec, tmp_path / "v.mp4", upscale=99)
     assert not (tmp_path / "v.mp4").exists()  # nothing written half-way
+
+
+def test_derotate_command_writes_the_side_by_side_video(tiny_rec: ht.Recording, tmp_path: Path, capsys) -> None:
+    from halteres.cli import main
+
+    src = ht.save(tiny_rec, tmp_path / "bar.h5")
+    code = main(["derotate", str(src), "-o", str(tmp_path / "v.mp4"), "--no-calibrate", "--check-frames", "0"])
+    assert code == 0, capsys.readouterr()
+    with av.open(str(tmp_path / "v.mp4")) as c:
+        frames = [f.to_ndarray(format="gray").astype(float) for f in c.decode(video=0)]
+    assert len(frames) == tiny_rec.n_frames
+    half = frames[0].shape[1] // 2
+    # the camera only yaws: the right (stabilised) half moves far less than the left (raw) one
+    moving = np.abs(np.diff([f[:, :half] for f in frames], axis=0)).mean()
+    still = np.abs(np.diff([f[:, half:] for f in frames], axis=0)).mean()
+    assert still < 0.25 * moving
+    assert "raw | stabilised video" in capsys.readouterr().out

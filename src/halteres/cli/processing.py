@@ -284,12 +284,15 @@ def _calibrate_flow_sensor(path: Path) -> None:
     console.print(flow_sensor_table(cal, f"flow-sensor calibration of {path} (body rate from the {cal.rate_source})"))
 
 
+VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov")  # derotate writes these as a side-by-side video
+
+
 @app.command("derotate")
 @handled
 @calibration_options
 def derotate_cmd(
     path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
-    out: Annotated[Path, out_option("Output HDF5 file.")],
+    out: Annotated[Path, out_option("Output: an HDF5 recording, or a .mp4/.mkv/.mov video of raw | stabilised.")],
     method: Annotated[
         str,
         choice_option(METHODS, "Derotation method."),
@@ -301,7 +304,8 @@ def derotate_cmd(
     *,
     options: CalibrationChoice,
 ) -> None:
-    """Write a recording with stabilised frames (invalid pixels masked).
+    """Write a recording with stabilised frames (invalid pixels masked), or, when OUT ends in
+    .mp4, .mkv or .mov, a video of the raw and stabilised frames side by side (PyAV).
 
     Calibrates first, as ``halteres flow`` does (same options), then reports how much of the global
     image motion the derotation removed on --check-frames frames (runs spread over the recording).
@@ -330,9 +334,15 @@ def derotate_cmd(
             mask[lo:hi] = True if der.mask is None else der.mask
             meta = {**der.meta, "derotated_frames": f"{lo}..{hi - 1} of {rec.n_frames} (the rest outside the gyro)"}
             der = der.replace(frames=frames, mask=mask, row_time_s=rec.row_time_s, meta=meta)
-        save(der, out)
+        if out.suffix.lower() in VIDEO_SUFFIXES:  # raw | stabilised side by side, for viewing
+            from ..report.video import write_video
+
+            write_video(frames_range(rec, lo, hi), frames_range(der, lo, hi), out)
+        else:
+            save(der, out)
     valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
-    console.print(f"wrote {out}: {der.n_frames} frames, {valid:.1f}% valid pixels")
+    what = "raw | stabilised video" if out.suffix.lower() in VIDEO_SUFFIXES else "recording"
+    console.print(f"wrote {out} ({what}): {der.n_frames} frames, {valid:.1f}% valid pixels")
     if options.check_frames > 0:
         blocks = check_blocks(lo, hi, options.check_frames)
         pairs = [(frames_range(rec, a, b), frames_range(der, a, b)) for a, b in blocks]
