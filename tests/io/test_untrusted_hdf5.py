@@ -218,3 +218,24 @@ def test_two_zeroed_bytes_anywhere_in_the_header_finish_fast(good: Path, tmp_pat
         with contextlib.suppress(ht.errors.HalteresError):
             ht.load(bad)
         assert time.monotonic() - t < 10
+
+
+def test_the_file_that_hangs_h5py_in_attrs_get_is_refused_in_time():
+    """A recording the fuzzer damaged (6 bytes changed) on which ``h5py.File(p).attrs.get("schema")``
+    loops in C for ever: refused within the time limit, in a child with a hard timeout."""
+    crasher = Path(__file__).parent / "crashers" / "hdf5-hang-8097.h5"
+    code = f"""
+        import time, halteres as ht
+        from halteres.errors import FormatError
+        t = time.monotonic()
+        try:
+            ht.load({str(crasher)!r})
+        except FormatError as exc:
+            assert "loops on it" in str(exc), exc
+        else:
+            raise SystemExit("loaded")
+        print(time.monotonic() - t)
+    """
+    res = run_limited(code, timeout_s=60, mem_bytes=2 << 30)
+    assert res.returncode == 0, res.stderr
+    assert float(res.stdout.split()[-1]) < 10

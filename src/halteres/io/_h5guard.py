@@ -37,6 +37,7 @@ __all__ = [
     "MAX_RATIO",
     "MAX_READ_BYTES",
     "TIMEOUT_S",
+    "TIMEOUT_S_PER_MIB",
     "check_file",
     "h5_errors",
 ]
@@ -48,8 +49,11 @@ MAX_RATIO = 1000
 MAX_READ_BYTES = 8 << 30
 #: Files up to this size are read completely in the checking child.
 FULL_READ_BYTES = 16 << 20
-#: Time the checking child may take (a small file's check takes well under a second).
-TIMEOUT_S = 10.0
+#: Time the checking child may take for a file up to 1 MiB (its check takes well under a second; a
+#: damaged header that loops the HDF5 library is refused at this limit), plus :data:`TIMEOUT_S_PER_MIB`
+#: for every further MiB (the child reads files up to :data:`FULL_READ_BYTES` completely).
+TIMEOUT_S = 5.0
+TIMEOUT_S_PER_MIB = 0.5
 _MAX_OBJECTS = 100_000
 _MAX_DEPTH = 16
 _SLICE_BYTES = 16 << 20
@@ -268,9 +272,12 @@ def check_file(path: Path) -> dict[str, int]:
     Raises
     ------
     FormatError
-        The file is refused, or its check took longer than :data:`TIMEOUT_S` (a damaged file).
+        The file is refused, or its check took longer than :data:`TIMEOUT_S` (plus
+        :data:`TIMEOUT_S_PER_MIB` per MiB over the first): a damaged file.
     """
-    full = path.stat().st_size <= FULL_READ_BYTES
+    size = path.stat().st_size
+    full = size <= FULL_READ_BYTES
+    limit_s = TIMEOUT_S + TIMEOUT_S_PER_MIB * max(0.0, size / 2**20 - 1.0)
     if not hasattr(os, "fork"):
         return _inspect(path, full)
     rfd, wfd = os.pipe()
@@ -284,13 +291,13 @@ def check_file(path: Path) -> dict[str, int]:
         _child(path, full, wfd)
     os.close(wfd)
     chunks: list[bytes] = []
-    deadline = time.monotonic() + TIMEOUT_S
+    deadline = time.monotonic() + limit_s
     try:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise FormatError(
-                    f"file {str(path)!r}: checking its structure took over {TIMEOUT_S:g} s (the HDF5 library "
+                    f"file {str(path)!r}: checking its structure took over {limit_s:g} s (the HDF5 library "
                     "loops on it): a damaged file; refused"
                 )
             ready, _, _ = select.select([rfd], [], [], min(left, 0.5))
