@@ -257,3 +257,26 @@ def test_iter_pairs_pieces_give_the_whole_recordings_pairs(bar, tmp_path):
     whole = ht.derotated_flow(bar)
     assert _mostly_valid(whole)
     np.testing.assert_array_equal(np.concatenate([ht.derotated_flow(p) for p in pieces]), whole)
+
+
+@pytest.mark.filterwarnings("ignore:.*outside the gyro's span:RuntimeWarning")  # bar2d's last frames
+def test_frames_across_a_gyro_gap_are_masked_not_interpolated():
+    # 60 ms of gyro samples lost in the middle of a 1 s yawing run (25 fps: frames 12 and 13
+    # capture rows inside it, and frame 14's interval from 13 crosses its end): derotating across it
+    # would invent a rotation, so those frames' pairs get no flow, and the rest is untouched.
+    from halteres.gyrolog import GyroGapWarning
+
+    rec = ht.sim.bar2d(duration_s=1.0, supersample=1)
+    t = rec.gyro_time_s
+    keep = (t < 0.49) | (t > 0.55)
+    gap = rec.replace(gyro_time_s=t[keep], gyro_rad_s=rec.gyro_rad_s[keep], truth=None)
+    with pytest.warns(GyroGapWarning, match="lie across a gap"):
+        flow = ht.derotated_flow(gap, reference="pair")
+    whole = ht.derotated_flow(rec, reference="pair")
+    rows = gap.row_time_s
+    since = np.concatenate([rows[:1].min(axis=1), rows.max(axis=1)[:-1]])
+    hit = (since < 0.55) & (rows.max(axis=1) > 0.49)
+    bad_pair = hit[1:] | hit[:-1]
+    assert bad_pair.any() and not bad_pair.all()
+    assert np.isnan(flow[bad_pair]).all()
+    np.testing.assert_array_equal(flow[~bad_pair], whole[~bad_pair])

@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 from .calibrate.model import Calibration
 from .errors import EmptyRecordingError, ShapeError, check_choice
 from .flow.emd import FlowArray, emd_flow, emd_pairs
+from .gyrolog import GyroGapWarning, gap_summary, gyro_gaps
 from .motion import Trajectory, trajectory
 from .recording import Camera, Recording
 
@@ -180,6 +181,22 @@ def _covered_span(
     t0, t1 = float(gyro_time_s[0]) - tol, float(gyro_time_s[-1]) + tol
     rt = rec.row_time_s
     covered: NDArray[np.bool_] = np.asarray((rt.min(axis=1) >= t0) & (rt.max(axis=1) <= t1))
+    # a gyro gap: no frame whose rows, or whose interval from the previous frame, it falls in
+    gaps = gyro_gaps(gyro_time_s)
+    if gaps:
+        last = rt.max(axis=1)
+        since = np.concatenate([rt[:1].min(axis=1), last[:-1]])
+        hit = np.zeros(covered.shape, dtype=bool)
+        for g in gaps:
+            hit |= (since < g.end_s) & (last > g.start_s)
+        if hit.any():
+            warnings.warn(
+                f"the gyro has {gap_summary(gaps)}: {int(hit.sum())} of {hit.size} frames lie across a gap and "
+                "are masked (no derotated flow is made up across it)",
+                GyroGapWarning,
+                stacklevel=stacklevel,
+            )
+            covered &= ~hit
     if not covered.any():
         raise EmptyRecordingError(
             f"the gyro covers [{t0:.6f}, {t1:.6f}] s (camera clock) but the frames span "
