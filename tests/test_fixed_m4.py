@@ -63,7 +63,7 @@ def test_every_stage_is_counted(bar_run):
 @pytest.mark.xfail(
     strict=True,
     reason="the mean reference warps both frames of a pair (~27 instructions a pixel): "
-    "about 360,000 per frame, over the issue's 250,000; reference='row' fits (see docs/embedded.md)",
+    "about 360,000 per frame, over the 250,000 budget; reference='row' fits (see docs/embedded.md)",
 )
 def test_instructions_per_frame_within_budget_mean_reference(build):
     run = _m4.emulate(build, (VECTORS / "legged_looming.bin").read_bytes())

@@ -1,4 +1,4 @@
-"""Honest integration (issue 13): a field with no valid entry integrates to NaN, never to "no motion"."""
+"""Honest integration: a field with no valid entry integrates to NaN, never to "no motion"."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def test_no_valid_entry_is_nan_and_valid_zeros_are_zero(normalize):
 
 
 def test_a_fully_masked_recording_integrates_to_nan():
-    """The issue's case: every pixel invalid (a derotation that left nothing) gave u_int = 0."""
+    """The case that went wrong: every pixel invalid (a derotation that left nothing) gave u_int = 0."""
     rec = small_recording(T=3, H=6, W=8)
     rec = rec.replace(mask=np.zeros(rec.frames.shape, dtype=bool))
     flow = ht.emd_flow(rec)

@@ -1,4 +1,4 @@
-"""Board dumps (issue 13): memory in "fill" mode bounded by the input, dropped frames reported, and
+"""Board dumps: memory in "fill" mode bounded by the input, dropped frames reported, and
 the writer accepts every recording the simulator makes."""
 
 from __future__ import annotations

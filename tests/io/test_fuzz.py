@@ -84,7 +84,7 @@ def test_gcsv_random_text(tmp_path_factory, text):
     only_our_errors(read_gcsv, path)
 
 
-# --- the readers issue 13 hardened: HDF5, ULog, RealSense and Betaflight exports (short runs; the long
+# --- the readers hardened against untrusted input: HDF5, ULog, RealSense and Betaflight exports (short runs; the long
 # --- ones are benchmarks/fuzz.py's)
 
 SHORT = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

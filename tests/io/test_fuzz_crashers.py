@@ -19,13 +19,13 @@ CRASHERS = (
     sorted(p for p in (HERE / "crashers").iterdir() if p.name != "README.md") if (HERE / "crashers").is_dir() else []
 )
 NAME = re.compile(r"^(?P<reader>[a-z0-9-]+?)-(?P<kind>escape|hang|memory|crash)-(?P<index>\d+)(?:--(?P<rel>.+))?")
-FIXED_HERE = {"board", "table", "hdf5", "ulog", "realsense", "betaflight"}  # the readers issue 13 hardened here
+FIXED_HERE = {"board", "table", "hdf5", "ulog", "realsense", "betaflight"}  # readers hardened here
 # crashers still open in readers owned elsewhere: name -> reason (strict xfails until fixed). The other ROS 1 /
 # MCAP bags and PNGs that allocated over 1 GiB end in our errors since the ROS and image readers' checks
 # (rosbag.py, _bagcheck.py, _images.py); the ULog KeyError was fixed in ulog.py.
 OPEN = {
     "ros1-memory-2471.bag": "rosbags' ROS 1 reader allocates 1.4 GiB for this damaged 17 KB bag before "
-    "refusing it (issue 13, the ROS reader's memory check)",
+    "refusing it (the ROS reader's memory check)",
 }
 
 REPLAY = """

@@ -1,4 +1,4 @@
-"""ULog from outside (issue 13): the definitions are checked before pyulog sees them.
+"""ULog from outside: the definitions are checked before pyulog sees them.
 
 The looping file is built from the ULog layout (docs.px4.io "ULog File Format"): a header whose
 size is zero makes pyulog step back and re-read byte by byte; the header it then reads claims

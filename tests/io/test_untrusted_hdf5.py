@@ -1,4 +1,4 @@
-"""HDF5 files from outside are untrusted (issue 13): links, foreign storage, sizes, h5py's errors.
+"""HDF5 files from outside are untrusted: links, foreign storage, sizes, h5py's errors.
 
 Each case builds the hostile file with h5py, from the layout it attacks, and checks that ``ht.load``
 (and the header and piece readers) refuse it with a FormatError naming the object or the file.

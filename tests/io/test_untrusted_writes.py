@@ -1,4 +1,4 @@
-"""Atomic writes (issue 13, item 7): leftovers of killed runs cleaned up, fsync before the rename,
+"""Atomic writes: leftovers of killed runs cleaned up, fsync before the rename,
 errors that name the output."""
 
 from __future__ import annotations
