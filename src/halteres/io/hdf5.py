@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, HalteresError
+from ..flowsensor import FLOWLOG_FIELDS, FLOWLOG_SCHEMA
 from ..gyrolog import GYROLOG_SCHEMA, GyroLog
 from ..recording import Camera, FlowSensorLog, Pose, Recording
 from ._common import atomic_write
@@ -49,17 +50,8 @@ __all__ = [
 ]
 
 SCHEMA = "halteres.recording"
-FLOWLOG_SCHEMA = "halteres.flowlog"
 VERSION = 1
-_FLOWLOG_FIELDS = (
-    "gyro_time_s",
-    "gyro_rad_s",
-    "flow_time_s",
-    "integration_s",
-    "flow_rad",
-    "delta_angle_rad",
-    "quality",
-)
+_FLOWLOG_FIELDS = FLOWLOG_FIELDS  # the flow-sensor log's schema lives with its type (halteres.flowsensor)
 # Blosc with Zstandard level 1 and bit shuffle (hdf5plugin registers the filter on import): on
 # karma 5.5x faster to write and 2x faster to read than gzip 4 + shuffle, for 6% more bytes
 # (docs/format.md, "Frame compression"). Files written with gzip still load.
