@@ -184,3 +184,24 @@ def test_an_unknown_lens_gets_its_field_of_view_fitted_or_a_warning():
         cal = ht.calibrate(rec)
     assert cal.ifov_x_rad == pytest.approx(cam.ifov_x_rad, rel=0.02)
     assert "placeholder" in cal.reasons["ifov_y_rad"] and cal.ifov_y_rad == placeholder.ifov_y_rad
+
+
+def test_an_emd_field_without_a_valid_pixel_is_refused_not_fitted_as_no_motion():
+    # A field with no valid pixel integrates to NaN (halteres.flow.integrate); calibrate must refuse it
+    # rather than fit a scale to it. An all-False mask is already refused by the texture check; the
+    # refusal of the EMD stage itself is checked on the real EMD of that recording and on a given flow.
+    from halteres.calibrate.selfcal import _require_valid_flow
+    from halteres.flow.emd import emd_integrated
+
+    rec = ht.sim.bar2d(duration_s=1.0)
+    masked = rec.replace(mask=np.zeros(rec.frames.shape, bool))
+    with pytest.raises(EmptyRecordingError):
+        ht.calibrate(masked)
+    u, v = emd_integrated(masked)
+    assert np.isnan(u).all() and np.isnan(v).all()
+    with pytest.raises(EmptyRecordingError, match=r"no valid pixel \(valid fraction 0 at best over 24 frame pairs"):
+        _require_valid_flow(masked, u, v, given=False)
+    _require_valid_flow(rec, *emd_integrated(rec), given=False)  # a whole field passes
+    nan = np.full(rec.n_frames - 1, np.nan)
+    with pytest.raises(EmptyRecordingError, match="flow: all 24 pairs of"):
+        ht.calibrate(rec, flow=(nan, nan))

@@ -43,7 +43,8 @@ from numpy.typing import NDArray
 
 from ..analysis import gyro_targets
 from ..errors import EmptyRecordingError, MethodError, check_choice
-from ..flow.emd import emd_integrated
+from ..flow.emd import emd_flow, emd_integrated
+from ..flow.integrate import valid_fraction
 from ..recording import Recording
 from ._fit import _coarse, _fine, _jackknife, _prior
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
@@ -329,6 +330,7 @@ def calibrate(
     )
     onclock = partial.apply(rec)
     u_int, v_int = emd_integrated(rec) if flow is None else flow
+    _require_valid_flow(rec, u_int, v_int, given=flow is not None)
     ug, wz, vg, mwy = gyro_targets(onclock, np.asarray(u_int, float), np.asarray(v_int, float))
     fits: dict[str, ScaleFit] = {}
     scales = {"scale_u": float("nan"), "scale_v": float("nan")}
@@ -366,4 +368,18 @@ def calibrate(
         reasons={k: reasons[k] for k in FIELDS if k in reasons},
         fits=fits,
         diagnostics=diagnostics,
+    )
+
+
+def _require_valid_flow(rec: Recording, u_int: FloatArray, v_int: FloatArray, *, given: bool) -> None:
+    """Refuse integrated EMD flow with no finite pair: its field had no valid pixel to fit a scale on."""
+    u, v = np.asarray(u_int, float), np.asarray(v_int, float)
+    if np.isfinite(u).any() or np.isfinite(v).any():
+        return
+    if given:
+        raise EmptyRecordingError(f"flow: all {u.size} pairs of (u_int, v_int) are NaN; nothing to fit the scales on")
+    fraction = valid_fraction(emd_flow(rec))
+    raise EmptyRecordingError(
+        f"the EMD field has no valid pixel (valid fraction {float(fraction.max(initial=0.0)):g} at best over "
+        f"{fraction.size} frame pairs; masked or too small frames?): nothing to fit the scales on"
     )
