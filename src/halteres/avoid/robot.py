@@ -30,6 +30,7 @@ from scipy import signal
 from ..errors import ShapeError, check_choice
 from ..sim import Dolly, GyroModel, LeggedRobot
 from ..sim.motion_models import Oscillation
+from ..sim.motion_models import _euler_zyx as euler_zyx
 
 __all__ = ["PLATFORMS", "Platform", "SteeredRobot", "StreamingGyro", "make_robot"]
 
@@ -165,23 +166,9 @@ class SteeredRobot:
 def _euler_zyx(
     ang: FloatArray, dang: FloatArray, heading: FloatArray, turn: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """``Rz(heading + yaw) Ry(pitch) Rx(roll)`` (n, 3, 3) and the body rates (n, 3), exact ZYX
-    kinematics with the yaw rate ``yaw' + turn`` (the same formulas as the simulator's models)."""
-    r, p, y = ang[:, 0], ang[:, 1], ang[:, 2] + heading
-    dr, dp, dy = dang[:, 0], dang[:, 1], dang[:, 2] + turn
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    R = np.empty((ang.shape[0], 3, 3))
-    R[:, 0, 0] = cy * cp
-    R[:, 0, 1] = cy * sp * sr - sy * cr
-    R[:, 0, 2] = cy * sp * cr + sy * sr
-    R[:, 1, 0] = sy * cp
-    R[:, 1, 1] = sy * sp * sr + cy * cr
-    R[:, 1, 2] = sy * sp * cr - cy * sr
-    R[:, 2, 0] = -sp
-    R[:, 2, 1] = cp * sr
-    R[:, 2, 2] = cp * cr
-    w = np.stack([dr - dy * sp, dp * cr + dy * sr * cp, -dp * sr + dy * cr * cp], axis=-1)
-    return R, w
+    """``Rz(heading + yaw) Ry(pitch) Rx(roll)`` (n, 3, 3) and the body rates (n, 3), with the yaw rate
+    ``yaw' + turn``: the simulator's own kinematics (:func:`halteres.sim.motion_models._euler_zyx`)."""
+    return euler_zyx(ang, dang, heading, turn)
 
 
 def make_robot(

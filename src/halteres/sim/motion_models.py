@@ -175,10 +175,13 @@ def _band_noise(
     return Oscillation(f, amp, phase)
 
 
-def _euler_zyx(ang: FloatArray, dang: FloatArray, heading_rad: float) -> tuple[FloatArray, FloatArray]:
-    """Rotation ``Rz(heading) Rz(yaw) Ry(pitch) Rx(roll)`` (n, 3, 3) and body rates (n, 3)."""
+def _euler_zyx(
+    ang: FloatArray, dang: FloatArray, heading_rad: float | FloatArray, turn_rad_s: float | FloatArray = 0.0
+) -> tuple[FloatArray, FloatArray]:
+    """Rotation ``Rz(heading) Rz(yaw) Ry(pitch) Rx(roll)`` (n, 3, 3) and body rates (n, 3), exact ZYX
+    kinematics; the heading may vary (n,), turning at ``turn_rad_s`` on top of the yaw's own rate."""
     r, p, y = ang[:, 0], ang[:, 1], ang[:, 2] + heading_rad
-    dr, dp, dy = dang[:, 0], dang[:, 1], dang[:, 2]
+    dr, dp, dy = dang[:, 0], dang[:, 1], dang[:, 2] + turn_rad_s
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
     R = np.empty((ang.shape[0], 3, 3))
     R[:, 0, 0] = cy * cp
