@@ -120,3 +120,22 @@ def test_convention_camera_rays_and_projection():
     assert c[0] == pytest.approx(cam.cx + 1.0)
     assert s[0] == pytest.approx(cam.cy + 1.0)
     assert front[0]
+
+
+def test_meta_takes_scalars_a_file_that_holds_more_is_a_format_error(tmp_path):
+    import json
+
+    import h5py
+
+    from halteres.errors import FormatError
+
+    rec = small_recording()
+    with pytest.raises(TypeError, match=r"meta\['notes'\] must be a str"):
+        rec.replace(meta={"notes": ["a", "list"]})
+    with pytest.raises(TypeError, match="meta must be a dict"):
+        rec.replace(meta=[("a", 1)])
+    path = ht.save(rec, tmp_path / "r.h5")
+    with h5py.File(path, "r+") as f:
+        f.attrs["meta"] = json.dumps({"notes": {"nested": 1}})
+    with pytest.raises(FormatError, match=r"meta\['notes'\] must be a string or a number"):
+        ht.load(path)

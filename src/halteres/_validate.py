@@ -263,3 +263,23 @@ def check_memory(what: str, n_bytes: float, *, advice: str) -> None:
 
 def _gib(n_bytes: float) -> str:
     return f"{n_bytes / 1024**3:.3g} GiB" if np.isfinite(n_bytes) else "unbounded"
+
+
+def check_meta(meta: Any) -> dict[str, Any]:
+    """A recording's ``meta``: a dict of str, int, float or bool (numpy scalars become Python ones).
+
+    Raises
+    ------
+    TypeError
+        ``meta`` is not a mapping, or a value is of another type.
+    """
+    if not isinstance(meta, dict):
+        raise TypeError(f"meta must be a dict; got {type(meta).__name__}")
+    out: dict[str, Any] = {}
+    for key, value in meta.items():
+        if isinstance(value, np.generic):
+            value = value.item()
+        if not isinstance(value, str | int | float | bool):
+            raise TypeError(f"meta[{key!r}] must be a str, int, float or bool; got {value!r}")
+        out[str(key)] = value
+    return out

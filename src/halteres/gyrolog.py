@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import as_array, check_finite, check_increasing, check_shape
+from ._validate import as_array, check_finite, check_increasing, check_meta, check_shape
 from .errors import EmptyRecordingError, ShapeError
 
 __all__ = [
@@ -81,13 +81,7 @@ class GyroLog:
         check_finite("gyro_time_s", t)
         check_finite("gyro_rad_s", g)
         check_increasing("gyro_time_s", t)
-        meta: dict[str, Any] = {}
-        for key, value in self.meta.items():
-            if isinstance(value, np.generic):
-                value = value.item()
-            if not isinstance(value, str | int | float | bool):
-                raise ShapeError(f"meta[{key!r}] must be a str, int, float or bool; got {value!r}")
-            meta[str(key)] = value
+        meta = check_meta(self.meta)
         _set(self, "gyro_time_s", t)
         _set(self, "gyro_rad_s", g)
         _set(self, "meta", meta)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import as_array, check_finite, check_increasing, check_shape
+from ._validate import as_array, check_finite, check_increasing, check_meta, check_shape
 from .camera import Camera
 from .errors import EmptyRecordingError, ShapeError
 from .flowsensor import FlowSensorLog
@@ -175,13 +175,7 @@ class Recording:
                 raise ShapeError(f"mask must be boolean; got dtype {m.dtype}")
             check_shape("mask", m, (T, H, W))
             _set(self, "mask", m)
-        meta: dict[str, Any] = {}
-        for key, value in self.meta.items():
-            if isinstance(value, np.generic):
-                value = value.item()
-            if not isinstance(value, str | int | float | bool):
-                raise ShapeError(f"meta[{key!r}] must be a str, int, float or bool; got {value!r}")
-            meta[str(key)] = value
+        meta = check_meta(self.meta)
         _set(self, "frames", frames)
         _set(self, "row_time_s", rt)
         _set(self, "gyro_time_s", gt)

@@ -106,6 +106,9 @@ def read_meta(g: h5py.Group, path: Path) -> dict[str, Any]:
         raise FormatError(f"file {str(path)!r}: attribute meta is not JSON: {exc}") from None
     if not isinstance(meta, dict):
         raise FormatError(f"file {str(path)!r}: attribute meta must be a JSON object; got {type(meta).__name__}")
+    for key, value in meta.items():  # the data model takes scalars only (a wrong type there is a TypeError)
+        if not isinstance(value, str | int | float | bool):
+            raise FormatError(f"file {str(path)!r}: meta[{key!r}] must be a string or a number; got {value!r}")
     return meta
 
 
