@@ -47,6 +47,7 @@ class Kill:
     temps_after_kill: int
     temps_after_next: int  # after the next (unkilled) run to the same path
     next_ok: bool  # the next run exited 0 and its output equals the reference
+    next_note: str = ""  # why not, when not
 
 
 def temps(out: Path) -> list[Path]:
@@ -58,10 +59,11 @@ def _args(out: Path, duration_s: float) -> list[str]:
     return ["simulate", "bar2d", "-o", str(out), "--duration-s", f"{duration_s:g}"]
 
 
-def _start(mode: str, args: list[str]) -> Any:
+def _start(mode: str, args: list[str], log: Path) -> Any:
+    """Start the command with its output going to ``log``; a Popen (exec) or a child's pid (fork)."""
     if mode == "exec":
-        null = subprocess.DEVNULL
-        return subprocess.Popen([sys.executable, "-m", "halteres.cli", *args], stdout=null, stderr=null)
+        with open(log, "wb") as f:
+            return subprocess.Popen([sys.executable, "-m", "halteres.cli", *args], stdout=f, stderr=subprocess.STDOUT)
     if mode != "fork":
         raise ValueError(f"mode must be 'exec' or 'fork'; got {mode!r}")
     from halteres.cli import main
@@ -70,9 +72,9 @@ def _start(mode: str, args: list[str]) -> Any:
     if pid == 0:  # the child: run the command, never return into the caller
         rc = 70
         try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, 1)
-            os.dup2(null, 2)
+            fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.dup2(fd, 1)
+            os.dup2(fd, 2)
             rc = main(args)
         finally:
             os._exit(rc)
@@ -98,9 +100,18 @@ def _kill_wait(proc: Any) -> None:
         proc.wait()
 
 
+def _log(out: Path) -> Path:
+    return out.parent.parent / "kill9.log"  # outside the folder checked for temps
+
+
+def _last_line(out: Path) -> str:
+    lines = _log(out).read_text(errors="replace").strip().splitlines()
+    return lines[-1] if lines else ""
+
+
 def _run_to_end(mode: str, out: Path, duration_s: float) -> tuple[int, float, float, float]:
     """Run unkilled; ``(rc, s until the temp file appeared, s until the output appeared, s to exit)``."""
-    proc = _start(mode, _args(out, duration_s))
+    proc = _start(mode, _args(out, duration_s), _log(out))
     t0 = time.perf_counter()
     t_tmp = t_out = float("nan")
     while (rc := _poll(proc)) is None:
@@ -132,15 +143,17 @@ def _check_output(out: Path, reference: Any) -> str:
 def series(
     folder: Path, runs: int = 20, seed: int = 0, mode: str = "exec", duration_s: float = 2.0, anytime_share: float = 0.5
 ) -> list[Kill]:
-    """``runs`` killed runs writing ``folder/out.h5``, each followed by an unkilled one.
+    """``runs`` killed runs writing ``folder/out/out.h5``, each followed by an unkilled one.
 
     A share ``anytime_share`` of the kills falls uniformly in 0 .. 1.2 x an unkilled run's time,
     the rest 0 .. 1.5 x the write's time after the temporary file appears.
     """
-    out = Path(folder) / "out.h5"
+    (Path(folder) / "out").mkdir(exist_ok=True)
+    out = Path(folder) / "out" / "out.h5"
     rc, t_tmp, t_out, t_end = _run_to_end(mode, out, duration_s)
     if rc != 0 or not out.exists():
-        raise RuntimeError(f"the unkilled run failed (exit {rc}): halteres {' '.join(_args(out, duration_s))}")
+        cmd = " ".join(_args(out, duration_s))
+        raise RuntimeError(f"the unkilled run failed (exit {rc}): halteres {cmd}: {_last_line(out)}")
     reference = ht.load(out)
     window = (t_out - t_tmp) if t_out == t_out and t_tmp == t_tmp else 0.05
     rng = np.random.default_rng(seed)
@@ -149,7 +162,7 @@ def series(
         out.unlink(missing_ok=True)
         anytime = bool(rng.random() < anytime_share)
         delay = float(rng.uniform(0.0, 1.2 * t_end)) if anytime else float(rng.uniform(0.0, 1.5 * window))
-        proc = _start(mode, _args(out, duration_s))
+        proc = _start(mode, _args(out, duration_s), _log(out))
         t0 = time.perf_counter()
         armed_at = 0.0 if anytime else float("nan")
         while _poll(proc) is None:
@@ -165,8 +178,11 @@ def series(
         state = _check_output(out, reference)
         left = len(temps(out))
         rc_next, *_ = _run_to_end(mode, out, duration_s)
-        ok = rc_next == 0 and _check_output(out, reference) == "complete"
-        rows.append(Kill(i, "anytime" if anytime else "in write", kill_at, phase, state, left, len(temps(out)), ok))
+        after = _check_output(out, reference)
+        ok = rc_next == 0 and after == "complete"
+        note = "" if ok else f"exit {rc_next}, output {after}: {_last_line(out)}"
+        trigger = "anytime" if anytime else "in write"
+        rows.append(Kill(i, trigger, kill_at, phase, state, left, len(temps(out)), ok, note))
     return rows
 
 
@@ -178,6 +194,7 @@ def table(rows: list[Kill]) -> str:
         f"{r.temps_after_next:>10}  {'yes' if r.next_ok else 'NO'}"
         for r in rows
     )
+    lines.extend(f"    run {r.run}: the next run failed: {r.next_note}" for r in rows if not r.next_ok)
     corrupt = sum(r.output.startswith("CORRUPT") for r in rows)
     lines.append(
         f"kills {len(rows)} (in the write: {sum(r.phase == 'temp' for r in rows)}), corrupt outputs {corrupt}, "

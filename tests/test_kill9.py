@@ -35,10 +35,10 @@ def test_kill9_never_leaves_a_corrupt_output_or_a_temp_after_the_next_run(tmp_pa
         assert r.temps_after_next == 0, kill9.table(rows)
         assert r.next_ok, kill9.table(rows)
     # the check itself: a truncated output is reported as corrupt, a leftover temp is counted
-    out = tmp_path / "out.h5"
+    out = tmp_path / "out" / "out.h5"
     reference = __import__("halteres").load(out)
     data = out.read_bytes()
     out.write_bytes(data[: len(data) // 2])
     assert kill9._check_output(out, reference).startswith("CORRUPT")
-    (tmp_path / ".out.h5.1.abcd.tmp").write_bytes(b"x")
+    (out.parent / ".out.h5.1.abcd.tmp").write_bytes(b"x")
     assert len(kill9.temps(out)) == 1
