@@ -3,26 +3,22 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from halteres.fuzzing import Target, library_seeds
 
-@dataclass
-class Target:
-    """A reader, its seed (a file, or a folder and the files in it that get mutated) and how to read."""
-
-    name: str
-    path: Path  # the seed file, or the folder
-    files: list[str]  # mutated files, relative to the folder ('' for the seed file itself)
-    read: Callable[[Path], object]
+__all__ = ["Target", "seeds"]
 
 
 def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
-    """The seeds of the readers named in ``only`` (all of them when None), written under ``base``."""
-    from tests.conftest import small_recording
+    """The seeds of the readers named in ``only`` (all of them when None), written under ``base``.
+
+    Board, table, gcsv and hdf5 come from :func:`halteres.fuzzing.library_seeds`; the others are
+    built with the test suite's writers (run from the repository root).
+    """
     from tests.io import test_rosbag
     from tests.io.test_betaflight import decode_csv
     from tests.io.test_euroc import simulated, write_euroc
@@ -33,11 +29,9 @@ def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
     from tests.io.ulog_writer import write_ulog
 
     import halteres as ht
-    from halteres.io._table import read_table
     from halteres.io.betaflight import read_betaflight
-    from halteres.io.board import encode_board, read_board
     from halteres.io.realsense import read_realsense_imu
-    from halteres.io.telemetry import open_telemetry, read_gcsv, write_gcsv
+    from halteres.io.telemetry import open_telemetry, write_gcsv
     from halteres.io.ulog import read_ulog
 
     out: dict[str, Target] = {}
@@ -52,21 +46,9 @@ def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
         files = sorted(str(p.relative_to(path)) for p in path.rglob("*") if p.is_file())
         out[name] = Target(name, path, files, read)
 
+    out.update(library_seeds(base, only))
     tg = np.arange(0.0, 0.25, 0.0025)
     wg = np.column_stack([np.sin(3 * tg), np.cos(tg), tg])
-    if want("board"):
-        (base / "board.bin").write_bytes(encode_board(ht.sim.bar2d(duration_s=0.12)))
-        file("board", base / "board.bin", lambda p: read_board(p.read_bytes(), incomplete="fill"))
-    if want("table"):
-        t = np.arange(40) * 0.001
-        (base / "t.csv").write_text("t,wx,wy,wz\n" + "".join(f"{a:.3f},{np.sin(a):.5f},0.1,-0.2\n" for a in t))
-        file("table", base / "t.csv", lambda p: read_table(p.read_bytes(), "t,wx,wy,wz"))
-    if want("gcsv"):
-        write_gcsv(base / "g.gcsv", tg, wg, readout_ms=10.0)
-        file("gcsv", base / "g.gcsv", read_gcsv)
-    if want("hdf5"):
-        ht.save(small_recording(T=3, H=6, W=8), base / "r.h5")
-        file("hdf5", base / "r.h5", ht.load)
     if want("ulog"):
         ts = np.rint(tg * 1e6).astype(np.uint64)
         write_ulog(base / "u.ulg", {"sensor_combined": [("uint64_t", "timestamp", ts), ("float", "gyro_rad", wg)]})

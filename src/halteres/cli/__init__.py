@@ -42,6 +42,7 @@ from __future__ import annotations
 from . import avoid as _avoid_commands  # noqa: F401  (avoid, bench avoid: issue 12)
 from . import bench, demo, imports, info, processing, simulate  # noqa: F401  (each registers its commands)
 from . import fixed as _fixed_commands  # noqa: F401  (fixed, bench embedded: issue 10)
+from . import fuzz as _fuzz_commands  # noqa: F401  (bench fuzz: issue 13)
 from . import report as _report_commands  # noqa: F401  (report, spectrum, batch, reproduce: issue 11)
 from ._app import app
 from ._main import main, run
