@@ -70,3 +70,12 @@ def test_calibration_errors(bar):
         ht.calibrate(bar, method="newton")
     with pytest.raises(EmptyRecordingError, match="zero everywhere"):
         fit_scale(np.zeros(10), np.ones(10))
+
+
+def test_a_zero_gyro_target_is_refused_not_fitted():
+    # a rate of zero everywhere fixes no scale (least squares would return 0, the normalised policy
+    # gradient would divide by zero): both methods say so instead
+    u = np.linspace(-1.0, 1.0, 20)
+    for method in ("least_squares", "policy_gradient"):
+        with pytest.raises(EmptyRecordingError, match="zero everywhere"):
+            fit_scale(u, np.zeros_like(u), method=method)

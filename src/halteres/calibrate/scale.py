@@ -89,13 +89,15 @@ def fit_scale(
     uu = float(u @ u)
     if uu == 0:
         raise EmptyRecordingError("the flow is zero everywhere: there is no scale to fit")
+    if not np.any(w):
+        raise EmptyRecordingError("the gyro's rate is zero everywhere: a scale fitted to it would say nothing")
     s_ls = float(u @ w) / uu
     evaluations = 1
     if method == "least_squares":
         s = s_ls
     else:
         ru = float(np.sqrt(np.mean(u * u)))
-        rw = float(np.sqrt(np.mean(w * w))) or 1.0
+        rw = float(np.sqrt(np.mean(w * w)))  # > 0: checked above
         un, wn = u / ru, w / rw
         res = policy_gradient(lambda th: -float(np.sqrt(np.mean((th[0] * un - wn) ** 2))), np.array([0.0]))
         s = float(res.theta[0]) * rw / ru
