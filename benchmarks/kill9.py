@@ -211,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mode", choices=("exec", "fork"), default="exec")
     p.add_argument("--duration-s", type=float, default=2.0, help="the simulated video's length")
+    p.add_argument("--anytime-share", type=float, default=0.5, help="share of kills anywhere in the run")
     p.add_argument("--dir", type=Path, default=None, help="where to write (default: a temporary folder)")
     a = p.parse_args(argv)
     import tempfile
@@ -218,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="kill9-") as tmp:
         folder = a.dir or Path(tmp)
         t0 = time.perf_counter()
-        rows = series(folder, a.runs, a.seed, a.mode, a.duration_s)
+        rows = series(folder, a.runs, a.seed, a.mode, a.duration_s, a.anytime_share)
         print(table(rows))
         print(f"({a.mode} mode, seed {a.seed}, {time.perf_counter() - t0:.0f} s)")
     bad = any(r.output.startswith("CORRUPT") or r.temps_after_next or not r.next_ok for r in rows)
