@@ -67,7 +67,7 @@ def test_commands_are_clipped_and_cannot_go_back_in_time():
 
 
 def test_streaming_gyro_in_chunks_equals_one_measurement():
-    model = ht.sim.GyroModel(noise_density_rad_s=0.0, bias_walk_rad_s2=0.0, internal_rate_hz=2000.0)
+    model = ht.sim.GyroModel(noise_density_rad_s_rthz=0.0, bias_walk_rad_s2=0.0, internal_rate_hz=2000.0)
 
     def rate(t):
         return np.stack([np.sin(9 * t), 0.3 * np.cos(4 * t), 0.5 + 0.0 * t], axis=-1)

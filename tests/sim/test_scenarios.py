@@ -247,7 +247,7 @@ def test_every_thesis_approach_angle_runs_and_the_smooth_sign_flips_at_head_on(p
 def _exact_gyro(walk: float) -> ht.sim.GyroModel:
     """A gyro whose record is exactly ``(1 + scale_error) * rate + bias``: no noise, LSB, filter, clipping."""
     return ht.sim.GyroModel(
-        noise_density_rad_s=0.0,
+        noise_density_rad_s_rthz=0.0,
         bias_walk_rad_s2=walk,
         scale_error=-0.02,
         lsb_per_deg_s=0.0,

@@ -14,11 +14,13 @@ Tolerances
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import halteres as ht
-from halteres.errors import NonFiniteError, RangeError, ShapeError
+from halteres.errors import MethodError, NonFiniteError, RangeError, ShapeError
 
 DEG = np.pi / 180
 
@@ -56,7 +58,7 @@ def test_itg3200_defaults_noise_bias_quantisation():
 
 def test_lowpass_delays_by_its_group_delay_and_saturation_clips():
     gyro = ht.sim.GyroModel(
-        noise_density_rad_s=0.0, bias_rad_s=(0.0, 0.0, 0.0), bias_walk_rad_s2=0.0, lsb_per_deg_s=0.0
+        noise_density_rad_s_rthz=0.0, bias_rad_s=(0.0, 0.0, 0.0), bias_walk_rad_s2=0.0, lsb_per_deg_s=0.0
     )
     delay = gyro.filter_delay_s()
     assert delay == pytest.approx(np.sqrt(2) / (2 * np.pi * 196.0), rel=0.02)  # 1.15 ms
@@ -109,7 +111,7 @@ def test_mocap_rate_and_noise():
         (lambda: ht.sim.GyroModel(lowpass_hz=0.0), RangeError, "lowpass_hz"),
         (lambda: ht.sim.GyroModel(rate_hz=float("nan")), NonFiniteError, "rate_hz"),
         (lambda: ht.sim.GyroModel(rate_hz=-1000.0), RangeError, "rate_hz"),
-        (lambda: ht.sim.GyroModel(noise_density_rad_s=-1e-4), RangeError, "noise_density_rad_s"),
+        (lambda: ht.sim.GyroModel(noise_density_rad_s_rthz=-1e-4), RangeError, "noise_density_rad_s_rthz"),
         (lambda: ht.sim.GyroModel(range_deg_s=-np.inf), NonFiniteError, "range_deg_s"),
         (lambda: ht.sim.GyroModel(range_deg_s=0.0), RangeError, "range_deg_s"),
         (lambda: ht.sim.GyroModel(internal_rate_hz=500.0), RangeError, "internal_rate_hz"),
@@ -129,7 +131,7 @@ def test_sensor_models_reject_bad_values(make, error, match):
 def test_measure_with_bias_reports_the_walk_exactly():
     # no noise, quantisation, filter or saturation: what is left after the scaled rate is the bias
     gyro = ht.sim.GyroModel(
-        noise_density_rad_s=0.0,
+        noise_density_rad_s_rthz=0.0,
         bias_rad_s=(0.1, -0.2, 0.05),
         bias_walk_rad_s2=0.05,
         scale_error=0.03,
@@ -149,3 +151,15 @@ def test_measure_with_bias_reports_the_walk_exactly():
     rec, const = steady.measure_with_bias(stamps, rate_fn, np.random.default_rng(0))
     np.testing.assert_array_equal(rec, steady.measure(stamps, rate_fn, np.random.default_rng(0)))
     np.testing.assert_array_equal(const, np.broadcast_to(steady.bias_rad_s, const.shape))
+
+
+def test_the_old_noise_keyword_still_works_with_a_deprecation_warning():
+    # the unit (rad/s/sqrt(Hz)) is in the new name; the old one is kept for one release
+    with pytest.warns(DeprecationWarning, match="noise_density_rad_s_rthz"):
+        old = ht.sim.GyroModel(noise_density_rad_s=1e-3)
+    assert old.noise_density_rad_s_rthz == 1e-3
+    with pytest.warns(DeprecationWarning, match="is deprecated"):
+        assert old.noise_density_rad_s == 1e-3
+    assert dataclasses.replace(old, rate_hz=500.0).noise_density_rad_s_rthz == 1e-3  # no warning: new names
+    with pytest.raises(MethodError, match="not both"):
+        ht.sim.GyroModel(noise_density_rad_s=1e-3, noise_density_rad_s_rthz=2e-3)

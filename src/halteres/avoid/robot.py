@@ -250,8 +250,8 @@ class StreamingGyro:
         # internal samples ending on each output stamp: m per output sample
         grid = stamps[0] - (self._m - 1) / fs + np.arange(n_new * self._m) / fs
         x: FloatArray = np.asarray(rate_fn(grid), dtype=np.float64)
-        if g.noise_density_rad_s > 0:
-            x = x + g.noise_density_rad_s * np.sqrt(fs / 2.0) * self.rng.standard_normal(x.shape)
+        if g.noise_density_rad_s_rthz > 0:
+            x = x + g.noise_density_rad_s_rthz * np.sqrt(fs / 2.0) * self.rng.standard_normal(x.shape)
         if self._sos is not None:
             if self._zi is None:
                 self._zi = signal.sosfilt_zi(self._sos)[:, :, None] * x[0][None, None, :]

@@ -183,7 +183,7 @@ def run_bytes(
     pixels = rows * cam.width
     span_s = n_frames / camera.fps + CAMERA_START_S
     settle_s = 0.0 if gyro.lowpass_hz is None else 20.0 / gyro.lowpass_hz
-    filtered = gyro.lowpass_hz is not None or gyro.noise_density_rad_s > 0
+    filtered = gyro.lowpass_hz is not None or gyro.noise_density_rad_s_rthz > 0
     n_stamps = span_s * gyro.rate_hz
     n_grid = (span_s + settle_s) * gyro.internal_rate_hz if filtered else n_stamps
     per_state = state_bytes(model)

@@ -10,8 +10,10 @@ camera's, so the sample stamped ``t`` measured the (low-passed) rate at camera t
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +21,7 @@ from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from .._validate import check_finite_scalar, check_positive, check_vector
-from ..errors import RangeError
+from ..errors import MethodError, RangeError
 from ..recording import Camera, Pose
 
 __all__ = ["CameraModel", "GyroModel", "MocapModel"]
@@ -92,9 +94,10 @@ class GyroModel:
     ----------
     rate_hz : float
         Output data rate (the board samples at 1 kHz, section 3.2).
-    noise_density_rad_s : float
+    noise_density_rad_s_rthz : float
         White rate noise density in rad/s/sqrt(Hz): the ITG-3200 datasheet's 0.03 deg/s/sqrt(Hz)
-        (its "0.38 deg/s rms at 100 Hz").
+        (its "0.38 deg/s rms at 100 Hz"). The old keyword ``noise_density_rad_s`` is accepted, with a
+        DeprecationWarning, for one release.
     bias_rad_s : (3,) floats
         Constant bias left after the board's offset calibration. Default from Table 4.2: the
         dolly's straight runs read a mean yaw rate of 0.03..0.04 rad/s; roll and pitch are given
@@ -117,7 +120,7 @@ class GyroModel:
     """
 
     rate_hz: float = 1000.0
-    noise_density_rad_s: float = 0.03 * _DEG
+    noise_density_rad_s_rthz: float = 0.03 * _DEG
     bias_rad_s: tuple[float, float, float] = (-0.02, 0.015, 0.03)
     bias_walk_rad_s2: float = 3e-4
     scale_error: float = 0.0
@@ -130,7 +133,7 @@ class GyroModel:
     def __post_init__(self) -> None:
         check_positive("GyroModel.rate_hz", self.rate_hz)
         check_finite_scalar("GyroModel.internal_rate_hz", self.internal_rate_hz, lo=self.rate_hz)
-        for name in ("noise_density_rad_s", "bias_walk_rad_s2", "lsb_per_deg_s"):
+        for name in ("noise_density_rad_s_rthz", "bias_walk_rad_s2", "lsb_per_deg_s"):
             check_positive(f"GyroModel.{name}", getattr(self, name), allow_zero=True)
         if self.range_deg_s != np.inf:  # inf: no saturation
             check_positive("GyroModel.range_deg_s (inf for none)", self.range_deg_s)
@@ -145,12 +148,22 @@ class GyroModel:
                     f"{self.internal_rate_hz / 2!r}"
                 )
 
+    @property
+    def noise_density_rad_s(self) -> float:
+        """Deprecated name of :attr:`noise_density_rad_s_rthz` (its unit was not in it)."""
+        warnings.warn(
+            "GyroModel.noise_density_rad_s is deprecated: use noise_density_rad_s_rthz",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.noise_density_rad_s_rthz
+
     @classmethod
     def ideal(cls, *, rate_hz: float = 1000.0) -> GyroModel:
         """A perfect gyro: no noise, bias, drift, quantisation, saturation, offset or filter."""
         return cls(
             rate_hz=rate_hz,
-            noise_density_rad_s=0.0,
+            noise_density_rad_s_rthz=0.0,
             bias_rad_s=(0.0, 0.0, 0.0),
             bias_walk_rad_s2=0.0,
             lsb_per_deg_s=0.0,
@@ -211,14 +224,14 @@ class GyroModel:
         """
         t_cam = np.asarray(stamps_s, dtype=float) - self.time_offset_s
         sos = self._sos()
-        if sos is None and self.noise_density_rad_s == 0:
+        if sos is None and self.noise_density_rad_s_rthz == 0:
             clean = np.asarray(rate_fn(t_cam), dtype=float)
         else:
             fs = self.internal_rate_hz
             settle = 0.0 if sos is None else 20.0 / self.lowpass_hz  # type: ignore[operator]
             grid = t_cam[0] - settle + np.arange(int(np.ceil((t_cam[-1] - t_cam[0] + settle) * fs)) + 2) / fs
             x = np.asarray(rate_fn(grid), dtype=float)
-            x = x + self.noise_density_rad_s * np.sqrt(fs / 2.0) * rng.standard_normal(x.shape)
+            x = x + self.noise_density_rad_s_rthz * np.sqrt(fs / 2.0) * rng.standard_normal(x.shape)
             if sos is not None:
                 zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]  # start at steady state
                 x, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
@@ -236,6 +249,26 @@ class GyroModel:
             lsb = _DEG / self.lsb_per_deg_s
             out = np.rint(out / lsb) * lsb
         return np.asarray(out), np.array(bias, dtype=float)
+
+
+_gyro_init = GyroModel.__init__
+
+
+def _gyro_init_with_alias(self: GyroModel, *args: Any, noise_density_rad_s: float | None = None, **kw: Any) -> None:
+    # the deprecated keyword of one release ago (its unit, rad/s/sqrt(Hz), was not in the name)
+    if noise_density_rad_s is not None:
+        if "noise_density_rad_s_rthz" in kw:
+            raise MethodError("give noise_density_rad_s_rthz or the deprecated noise_density_rad_s, not both")
+        warnings.warn(
+            "GyroModel(noise_density_rad_s=...) is deprecated: use noise_density_rad_s_rthz (rad/s/sqrt(Hz))",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        kw["noise_density_rad_s_rthz"] = noise_density_rad_s
+    _gyro_init(self, *args, **kw)
+
+
+GyroModel.__init__ = _gyro_init_with_alias  # type: ignore[method-assign]
 
 
 @dataclass(frozen=True)
