@@ -4,84 +4,6 @@
 #include "emd.h"
 #include "derot.h"
 
-static int get_buf(PyObject *obj, Py_buffer *view, const char *name, const char *fmt, int writable) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
-    if (strcmp(view->format, fmt) != 0) {
-        PyErr_Format(PyExc_ValueError, "%s must have buffer format '%s'; got '%s'", name, fmt, view->format);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
-/* emd_pairs(f0, f1, u, v): f0, f1 float32 C-contiguous (P, H, W); u, v float32 (P, H-1, W-1). */
-static PyObject *py_emd_pairs(PyObject *self, PyObject *args) {
-    PyObject *o0, *o1, *ou, *ov;
-    Py_buffer b0, b1, bu, bv;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "OOOO", &o0, &o1, &ou, &ov)) return NULL;
-    if (get_buf(o0, &b0, "frames0", "f", 0) < 0) return NULL;
-    if (get_buf(o1, &b1, "frames1", "f", 0) < 0) { PyBuffer_Release(&b0); return NULL; }
-    if (get_buf(ou, &bu, "u", "f", 1) < 0) { PyBuffer_Release(&b0); PyBuffer_Release(&b1); return NULL; }
-    if (get_buf(ov, &bv, "v", "f", 1) < 0) {
-        PyBuffer_Release(&b0); PyBuffer_Release(&b1); PyBuffer_Release(&bu); return NULL;
-    }
-    PyObject *ret = NULL;
-    if (b0.ndim != 3 || b1.ndim != 3 || bu.ndim != 3 || bv.ndim != 3) {
-        PyErr_SetString(PyExc_ValueError, "emd_pairs expects 3-dimensional buffers");
-    } else {
-        Py_ssize_t P = b0.shape[0], H = b0.shape[1], W = b0.shape[2];
-        if (b1.shape[0] != P || b1.shape[1] != H || b1.shape[2] != W || H < 2 || W < 2 ||
-            bu.shape[0] != P || bu.shape[1] != H - 1 || bu.shape[2] != W - 1 ||
-            bv.shape[0] != P || bv.shape[1] != H - 1 || bv.shape[2] != W - 1) {
-            PyErr_SetString(PyExc_ValueError, "emd_pairs: buffer shapes disagree");
-        } else {
-            Py_BEGIN_ALLOW_THREADS
-            ht_emd_pairs_f32(b0.buf, b1.buf, (size_t)P, (size_t)H, (size_t)W, bu.buf, bv.buf);
-            Py_END_ALLOW_THREADS
-            ret = Py_None;
-            Py_INCREF(ret);
-        }
-    }
-    PyBuffer_Release(&b0); PyBuffer_Release(&b1); PyBuffer_Release(&bu); PyBuffer_Release(&bv);
-    return ret;
-}
-
-/* emd_integrate(f0, f1, u_int, v_int): u_int, v_int float64 (P,). */
-static PyObject *py_emd_integrate(PyObject *self, PyObject *args) {
-    PyObject *o0, *o1, *ou, *ov;
-    Py_buffer b0, b1, bu, bv;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "OOOO", &o0, &o1, &ou, &ov)) return NULL;
-    if (get_buf(o0, &b0, "frames0", "f", 0) < 0) return NULL;
-    if (get_buf(o1, &b1, "frames1", "f", 0) < 0) { PyBuffer_Release(&b0); return NULL; }
-    if (get_buf(ou, &bu, "u_int", "d", 1) < 0) { PyBuffer_Release(&b0); PyBuffer_Release(&b1); return NULL; }
-    if (get_buf(ov, &bv, "v_int", "d", 1) < 0) {
-        PyBuffer_Release(&b0); PyBuffer_Release(&b1); PyBuffer_Release(&bu); return NULL;
-    }
-    PyObject *ret = NULL;
-    if (b0.ndim != 3 || b1.ndim != 3 || bu.ndim != 1 || bv.ndim != 1) {
-        PyErr_SetString(PyExc_ValueError, "emd_integrate expects (P, H, W) frames and (P,) outputs");
-    } else {
-        Py_ssize_t P = b0.shape[0], H = b0.shape[1], W = b0.shape[2];
-        if (b1.shape[0] != P || b1.shape[1] != H || b1.shape[2] != W || H < 2 || W < 2 ||
-            bu.shape[0] != P || bv.shape[0] != P) {
-            PyErr_SetString(PyExc_ValueError, "emd_integrate: buffer shapes disagree");
-        } else {
-            Py_BEGIN_ALLOW_THREADS
-            ht_emd_integrate_f32(b0.buf, b1.buf, (size_t)P, (size_t)H, (size_t)W, bu.buf, bv.buf);
-            Py_END_ALLOW_THREADS
-            ret = Py_None;
-            Py_INCREF(ret);
-        }
-    }
-    PyBuffer_Release(&b0); PyBuffer_Release(&b1); PyBuffer_Release(&bu); PyBuffer_Release(&bv);
-    return ret;
-}
-
-/* ---- the fused derotation kernel (derot.h) ---- */
-
 #define MAXBUF 16
 typedef struct { Py_buffer b[MAXBUF]; int n; } bufset;
 
@@ -115,6 +37,61 @@ static int shape_is(Py_buffer *v, const char *name, Py_ssize_t a, Py_ssize_t b, 
         }
     return 1;
 }
+
+/* The two EMD entry points share their arguments: f0, f1 float32 C-contiguous (P, H, W), and two
+ * writable outputs of format out_fmt with out_ndim dimensions: (P, H-1, W-1), or (P,). */
+typedef void (*emd_kernel)(const float *, const float *, size_t, size_t, size_t, void *, void *);
+
+static PyObject *emd_call(PyObject *args, const char *fn, const char *const out_names[2], const char *out_fmt,
+                          int out_ndim, emd_kernel kernel) {
+    PyObject *o0, *o1, *ou, *ov;
+    bufset s = {.n = 0};
+    PyObject *ret = NULL;
+    if (!PyArg_ParseTuple(args, "OOOO", &o0, &o1, &ou, &ov)) return NULL;
+    Py_buffer *b0 = take(&s, o0, "frames0", "f", 3, 0);
+    Py_buffer *b1 = b0 ? take(&s, o1, "frames1", "f", 3, 0) : NULL;
+    Py_buffer *bu = b1 ? take(&s, ou, out_names[0], out_fmt, out_ndim, 1) : NULL;
+    Py_buffer *bv = bu ? take(&s, ov, out_names[1], out_fmt, out_ndim, 1) : NULL;
+    if (bv) {
+        Py_ssize_t P = b0->shape[0], H = b0->shape[1], W = b0->shape[2];
+        if (H < 2 || W < 2) {
+            PyErr_Format(PyExc_ValueError, "%s: frames need at least 2 x 2 pixels; got %zd x %zd", fn, H, W);
+        } else if (shape_is(b1, "frames1", P, H, W, 0) && shape_is(bu, out_names[0], P, H - 1, W - 1, 0) &&
+                   shape_is(bv, out_names[1], P, H - 1, W - 1, 0)) {
+            Py_BEGIN_ALLOW_THREADS
+            kernel(b0->buf, b1->buf, (size_t)P, (size_t)H, (size_t)W, bu->buf, bv->buf);
+            Py_END_ALLOW_THREADS
+            ret = Py_None;
+            Py_INCREF(ret);
+        }
+    }
+    release_all(&s);
+    return ret;
+}
+
+static void emd_pairs_kernel(const float *f0, const float *f1, size_t P, size_t H, size_t W, void *u, void *v) {
+    ht_emd_pairs_f32(f0, f1, P, H, W, (float *)u, (float *)v);
+}
+
+static void emd_integrate_kernel(const float *f0, const float *f1, size_t P, size_t H, size_t W, void *u, void *v) {
+    ht_emd_integrate_f32(f0, f1, P, H, W, (double *)u, (double *)v);
+}
+
+/* emd_pairs(f0, f1, u, v): u, v float32 (P, H-1, W-1). */
+static PyObject *py_emd_pairs(PyObject *self, PyObject *args) {
+    static const char *const names[2] = {"u", "v"};
+    (void)self;
+    return emd_call(args, "emd_pairs", names, "f", 3, emd_pairs_kernel);
+}
+
+/* emd_integrate(f0, f1, u_int, v_int): u_int, v_int float64 (P,). */
+static PyObject *py_emd_integrate(PyObject *self, PyObject *args) {
+    static const char *const names[2] = {"u_int", "v_int"};
+    (void)self;
+    return emd_call(args, "emd_integrate", names, "d", 1, emd_integrate_kernel);
+}
+
+/* ---- the fused derotation kernel (derot.h) ---- */
 
 static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObject *oac, ht_trajectory *tr) {
     Py_buffer *bk = take(s, ok, "knots", "d", 1, 0);
