@@ -23,11 +23,9 @@ from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
 from halteres.errors import ShapeError
 from halteres.motion import trajectory
-from tests.conftest import SHARED_DATA
 
 REL = 1e-4
 NO_COMPILER = os.environ.get(fastpath.NO_COMPILER_ENV) == "1"
-KARMA = SHARED_DATA / "gopro_karma" / "karma.mp4"
 
 
 @pytest.fixture(autouse=True)
@@ -124,13 +122,8 @@ def test_mask_and_uncovered_frames_match_numpy(bar):
     _assert_close(got, want, "masked")
 
 
-@pytest.mark.skipif(not KARMA.is_file(), reason="../shared/data/gopro_karma/karma.mp4 is absent")
-def test_real_video_matches_numpy():
-    pytest.importorskip("av")
-    pytest.importorskip("telemetry_parser")
-    from halteres.io.telemetry import open_telemetry
-
-    full = open_telemetry(KARMA, resize=0.25).load()
+def test_real_video_matches_numpy(karma_h5):
+    full = ht.load(karma_h5)  # the session's one import of karma.mp4 (tests/conftest.py)
     n = 120
     rec = full.replace(frames=full.frames[:n], row_time_s=full.row_time_s[:n], mask=None, truth=None)
     for method in ("exact", "thesis"):
