@@ -280,3 +280,10 @@ def test_frames_across_a_gyro_gap_are_masked_not_interpolated():
     assert bad_pair.any() and not bad_pair.all()
     assert np.isnan(flow[bad_pair]).all()
     np.testing.assert_array_equal(flow[~bad_pair], whole[~bad_pair])
+
+
+def test_a_non_recording_is_a_type_error():
+    with pytest.raises(TypeError, match="rec must be a Recording"):
+        ht.derotated_flow(np.zeros((3, 4, 5)))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="rec must be a Recording"):
+        ht.derotate("run.h5")  # type: ignore[arg-type]

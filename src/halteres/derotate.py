@@ -263,7 +263,7 @@ def derotated_flow(
     check_choice("method", method, METHODS)
     check_choice("reference", reference, REFERENCES)
     if not isinstance(rec, Recording):
-        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_flow")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
     if reference == "pair":
@@ -322,7 +322,7 @@ def derotate(
     check_choice("method", method, METHODS)
     check_choice("reference", reference, ("sequence", "smoothed"))
     if not isinstance(rec, Recording):
-        raise ShapeError(f"rec must be a Recording; got {type(rec).__name__}")
+        raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     if rec.n_frames < 1:
         raise EmptyRecordingError("derotate needs at least one frame")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)

@@ -163,7 +163,7 @@ class Recording:
         check_shape("gyro_rad_s", g, (gt.size, 3))
         check_finite("gyro_rad_s", g)
         if not isinstance(self.camera, Camera):
-            raise ShapeError(f"camera must be a Camera; got {type(self.camera).__name__}")
+            raise TypeError(f"camera must be a Camera; got {type(self.camera).__name__}")
         if (self.camera.height, self.camera.width) != (H, W):
             raise ShapeError(
                 f"camera is {self.camera.width} x {self.camera.height} pixels but frames are "
