@@ -39,7 +39,7 @@ from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from .calibrate.model import Calibration
-from .errors import EmptyRecordingError, ShapeError, check_choice
+from .errors import EmptyRecordingError, MethodError, RangeError, check_choice
 from .flow.emd import FlowArray, emd_flow, emd_pairs
 from .gyrolog import GyroGapWarning, gap_summary, gyro_gaps
 from .motion import Trajectory, trajectory
@@ -150,13 +150,13 @@ def _pair_chunk(H: int, W: int) -> int:
 
 def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> Rotation:
     if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise ShapeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
+        raise RangeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
     q = traj.rotations.as_quat()
     flips = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))  # keep the quaternion path continuous
     q = q * np.concatenate([[1.0], np.cumprod(np.where(flips == 0, 1, flips))])[:, None]
     fs = 1.0 / float(np.median(np.diff(traj.time_s)))
     if cutoff_hz >= fs / 2:
-        raise ShapeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
+        raise RangeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
     sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
     padlen = min(len(q) - 1, 3 * int(fs / cutoff_hz))
     qs = signal.sosfiltfilt(sos, q, axis=0, padlen=padlen)
@@ -335,7 +335,7 @@ def derotate(
         ref_t = np.full(T, rt[int(np.argmax(covered)), 0])
     else:
         if method == "thesis":
-            raise ShapeError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
+            raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
         ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
     frames = np.empty(rec.frames.shape, dtype=np.float32)

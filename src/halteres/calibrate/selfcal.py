@@ -103,12 +103,13 @@ def calibrate(
     estimate_readout : bool, optional, keyword-only
         Fit the rolling-shutter readout (the rotation measured in two bands down the image). Off by
         default: on the phone and GoPro recordings in ``../shared/data`` (whose row times are
-        nominal) it made derotation worse (global motion cut 3.2x and 0.6x instead of 3.8x and
-        4.1x), the two-band measurement being far noisier than the whole-image one. When it is off
-        and the row times are nominal, ``reasons["readout_s"]`` says so.
+        nominal) it made derotation worse (global motion cut 3.2x and 0.6x, where the fit without
+        it then cut 3.8x and 4.1x; measured before the expansion term kept its mean), the two-band
+        measurement being far noisier than the whole-image one. When it is off and the row times
+        are nominal, ``reasons["readout_s"]`` says so.
     bands : int, optional, keyword-only
-        Rows down the image in which the rotation is measured (default 3 for a rolling shutter or
-        a fitted readout, else 1).
+        Rows down the image in which the rotation is measured (default 2 when the readout is
+        fitted, else 1: the rows' own capture times carry a rolling shutter either way).
     max_offset_s : float, keyword-only
         The coarse search's range of time offsets, +-.
     levels : int, keyword-only
