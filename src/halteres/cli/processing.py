@@ -335,7 +335,7 @@ def derotate_cmd(
             meta = {**der.meta, "derotated_frames": f"{lo}..{hi - 1} of {rec.n_frames} (the rest outside the gyro)"}
             der = der.replace(frames=frames, mask=mask, row_time_s=rec.row_time_s, meta=meta)
         if out.suffix.lower() in VIDEO_SUFFIXES:  # raw | stabilised side by side, for viewing
-            from ..report.video import write_video
+            from ..report import write_video
 
             write_video(frames_range(rec, lo, hi), frames_range(der, lo, hi), out)
         else:

@@ -5,7 +5,7 @@ from .figures import flow_gyro_figure, global_motion_figure
 from .metrics import GyroSpectrum
 from .page import Report, report
 from .source import load_source, spectrum
-from .video import VideoInfo, write_side_by_side
+from .video import VideoInfo, write_side_by_side, write_video
 
 __all__ = [
     "GyroSpectrum",
@@ -17,4 +17,5 @@ __all__ = [
     "report",
     "spectrum",
     "write_side_by_side",
+    "write_video",
 ]
