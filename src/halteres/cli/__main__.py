@@ -1,4 +1,4 @@
-"""``python -m halteres.cli``: the ``halteres`` command."""
+"""'python -m halteres.cli': the 'halteres' command."""
 
 import sys
 

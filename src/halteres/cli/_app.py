@@ -1,5 +1,5 @@
-"""The ``halteres`` command's typer applications: the top-level ``app`` (with ``--version``) and its
-groups ``simulate``, ``import`` and ``bench``, with no commands of their own (the group modules add them)."""
+"""The 'halteres' command's typer applications: the top-level 'app' (with '--version') and its
+groups 'simulate', 'import' and 'bench', with no commands of their own (the group modules add them)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typer.core import TyperGroup
 
 
 class BenchGroup(TyperGroup):
-    """``halteres bench``: an unknown benchmark's error lists the benchmarks there are."""
+    """'halteres bench': an unknown benchmark's error lists the benchmarks there are."""
 
     def resolve_command(self, ctx: Any, args: list[str]) -> Any:
         try:

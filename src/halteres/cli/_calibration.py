@@ -1,4 +1,4 @@
-"""The calibration a derotating command (``flow``, ``derotate``) uses: its options, the frames read
+"""The calibration a derotating command ('flow', 'derotate') uses: its options, the frames read
 for the fit, the command line's overrides, the one line that announces it, the fit's warnings, and
 the frames the gyro covers once the calibration moves it."""
 
@@ -92,7 +92,7 @@ class CalibrationChoice:
         return self.calibration is None and not self.no_calibrate
 
     def given(self) -> list[str]:
-        """The options given that only a derotating run uses (``flow`` without derotation refuses them)."""
+        """The options given that only a derotating run uses ('flow' without derotation refuses them)."""
         values = (
             ("--calibration", self.calibration),
             ("--no-calibrate", self.no_calibrate or None),
@@ -114,11 +114,11 @@ CALIBRATION_OPTIONS: dict[str, tuple[Any, Any]] = {
     "fit_frames": (FitFramesOpt, None),
 }
 calibration_options = grouped_options("options", CALIBRATION_OPTIONS, CalibrationChoice)
-"""Gives a command the calibration options; it receives them as one :class:`CalibrationChoice`, ``options``."""
+"""Gives a command the calibration options; it receives them as one :class:`CalibrationChoice`, 'options'."""
 
 
 def head_frames(path: Path, n: int) -> Recording:
-    """The first ``n`` frames of a recording file (all of it, with its truth, when it has no more)."""
+    """The first 'n' frames of a recording file (all of it, with its truth, when it has no more)."""
     from ..io import load
     from ..io.hdf5 import iter_pairs, n_frames
 
@@ -134,7 +134,7 @@ def head_frames(path: Path, n: int) -> Recording:
 
 
 def frames_range(rec: Recording, i: int, j: int) -> Recording:
-    """Frames ``i`` to ``j - 1`` of a recording (all its gyro; no truth, whose arrays follow the frames)."""
+    """Frames 'i' to 'j - 1' of a recording (all its gyro; no truth, whose arrays follow the frames)."""
     if i == 0 and j >= rec.n_frames:
         return rec
     mask = None if rec.mask is None else rec.mask[i:j]
@@ -142,13 +142,13 @@ def frames_range(rec: Recording, i: int, j: int) -> Recording:
 
 
 def covered_range(row_time_s: np.ndarray, camera: Camera, gyro_time_s: np.ndarray, cal: Calibration) -> tuple[int, int]:
-    """The frames ``lo .. hi - 1`` that the gyro covers once the calibration moves it onto the
+    """The frames 'lo .. hi - 1' that the gyro covers once the calibration moves it onto the
     camera clock (a negative offset uncovers the first frames of a gyro that starts with the video).
 
     The commands derotate the covered frames only, say so, and leave the others NaN (flow) or
     blank and masked (derotate), whatever the derotation itself would do with them. The row times
     are those that :meth:`Calibration.apply` uses (re-spread to a fitted readout, as
-    ``retime_rows``); a frame is covered when all its rows lie within one gyro sample of its span.
+    'retime_rows'); a frame is covered when all its rows lie within one gyro sample of its span.
     """
     rt = row_time_s
     s = camera.sensor_rows
@@ -174,7 +174,7 @@ def covered_range(row_time_s: np.ndarray, camera: Camera, gyro_time_s: np.ndarra
 def calibration_for(
     path: Path, T: int, frame_bytes: int, options: CalibrationChoice, *, check: bool = True
 ) -> tuple[Calibration, Recording]:
-    """The calibration of a derotating command, and the frames read for it and (``check``) for the
+    """The calibration of a derotating command, and the frames read for it and ('check') for the
     motion check: the whole recording up to FIT_BYTES; two frames when nothing is fitted or checked."""
     o = options
     bias, fov_hv = bias_triple(o.gyro_bias), fov_pair(o.fov)  # checked as the command line was read
@@ -208,7 +208,7 @@ def override(
     fov: tuple[float, float] | None = None,
 ) -> Calibration:
     """The calibration with the command line's values in place of its own: each such field
-    leaves ``estimated``, gets a NaN standard error and the reason "given on the command line"."""
+    leaves 'estimated', gets a NaN standard error and the reason "given on the command line"."""
     import dataclasses
 
     from ..calibrate import FIELDS
@@ -242,7 +242,7 @@ def summary_line(head: str, cal: Calibration, camera: Camera) -> str:
     est = set(cal.estimated)
 
     def value(text: str, unit: str, *names: str, se: str = "") -> str:
-        """``text [+- se] unit``, then "(given)" for a value from the command line."""
+        """'text [+- se] unit', then "(given)" for a value from the command line."""
         if any(n in given for n in names):
             return f"{text} {unit} (given)"
         return f"{text} +- {se} {unit}" if se and any(n in est for n in names) else f"{text} {unit}"
@@ -276,7 +276,7 @@ FOLLOW_RATIO = 0.7  # residual over rotation RMS above which the images hardly f
 def fit_warnings(cal: Calibration) -> list[str]:
     """Why derotation may not help, from a fitted calibration's diagnostics (nothing for one
     that carries none): the image rotation hardly follows the gyro on an excited axis, or no
-    axis is excited. Yaw (z) is excited when ``ifov_x_rad`` was estimated, pitch (y) ``ifov_y_rad``."""
+    axis is excited. Yaw (z) is excited when 'ifov_x_rad' was estimated, pitch (y) 'ifov_y_rad'."""
     d = cal.diagnostics
     if not d:
         return []
@@ -297,7 +297,7 @@ def fit_warnings(cal: Calibration) -> list[str]:
 
 
 def fit_calibration(rec: Recording, **options: Any) -> Calibration:
-    """:func:`halteres.calibrate` behind a spinner; its Python warnings become ``warning:`` lines."""
+    """:func:`halteres.calibrate` behind a spinner; its Python warnings become 'warning:' lines."""
     from ..calibrate import calibrate
 
     try:
@@ -320,7 +320,7 @@ def derotation_calibration(
 ) -> Calibration:
     """The calibration a derotating command uses, announced in one line.
 
-    Loaded from ``path``, or fitted to ``rec`` (``fit``; a fit that fails is a warning and the
+    Loaded from 'path', or fitted to 'rec' ('fit'; a fit that fails is a warning and the
     recording's nominal values), or the nominal one; then the command line's overrides on top.
     """
     from ..calibrate import Calibration

@@ -17,7 +17,7 @@ CHECK_BLOCKS = 5  # the motion check's frames: this many runs of consecutive fra
 
 
 def check_blocks(lo: int, hi: int, n: int) -> list[tuple[int, int]]:
-    """Up to ``n`` frames of ``lo .. hi - 1``: all of them, or CHECK_BLOCKS runs spread evenly (a
+    """Up to 'n' frames of 'lo .. hi - 1': all of them, or CHECK_BLOCKS runs spread evenly (a
     recording's motion changes along it; each run is derotated on its own, so nothing drifts)."""
     if hi - lo <= n:
         return [(lo, hi)]

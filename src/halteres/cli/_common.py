@@ -60,18 +60,18 @@ def say(text: str) -> None:
 
 
 def warn(text: str) -> None:
-    """One ``warning:`` line on stderr, never wrapped."""
+    """One 'warning:' line on stderr, never wrapped."""
     err_console.print(f"warning: {text}", markup=False, highlight=False, soft_wrap=True)
 
 
 def error(text: str) -> None:
-    """One ``error:`` line on stderr, never wrapped."""
+    """One 'error:' line on stderr, never wrapped."""
     err_console.print(f"error: {text}", markup=False, highlight=False, soft_wrap=True)
 
 
 @contextlib.contextmanager
 def warnings_as_lines(what: str) -> Iterator[None]:
-    """The library's Python warnings inside the block become ``warning: what: ...`` lines (each once)."""
+    """The library's Python warnings inside the block become 'warning: what: ...' lines (each once)."""
     import warnings
 
     caught: list[warnings.WarningMessage] = []

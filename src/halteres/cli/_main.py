@@ -1,5 +1,5 @@
-"""Running the command line: :func:`main` calls the typer ``app`` and turns every failure into one
-``error:`` line (a usage error: exit code 2; a bug of ours: its traceback in a crash file, exit
+"""Running the command line: :func:`main` calls the typer 'app' and turns every failure into one
+'error:' line (a usage error: exit code 2; a bug of ours: its traceback in a crash file, exit
 code 1); :func:`run` is the console script's entry point."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ EXIT_INTERRUPTED = 130  # Ctrl-C, as a shell reports SIGINT
 
 
 def crash_dir() -> Path:
-    """Where crash files go: ``$HALTERES_CRASH_DIR``, else ``$XDG_CACHE_HOME/halteres`` (``~/.cache/halteres``),
+    """Where crash files go: '$HALTERES_CRASH_DIR', else '$XDG_CACHE_HOME/halteres' ('~/.cache/halteres'),
     else the temporary folder when the cache cannot be written."""
     given = os.environ.get("HALTERES_CRASH_DIR")
     if given:
@@ -31,7 +31,7 @@ def crash_dir() -> Path:
 
 
 def write_crash(exc: BaseException, argv: list[str]) -> Path:
-    """Write the traceback of ``exc`` and the command line to a new crash file; returns its path."""
+    """Write the traceback of 'exc' and the command line to a new crash file; returns its path."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
     text = (
         f"halteres crashed at {stamp} (pid {os.getpid()}, python {sys.version.split()[0]})\n"
@@ -52,9 +52,9 @@ def write_crash(exc: BaseException, argv: list[str]) -> Path:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code.
 
-    A usage error (unknown option, bad value) and bad input (``halteres.errors``, ``OSError``, both
-    caught by each command's ``handled``) are one ``error:`` line and code 2. Anything else is a bug
-    of ours: one ``error:`` line naming the crash file that holds the traceback, and code 1.
+    A usage error (unknown option, bad value) and bad input ('halteres.errors', 'OSError', both
+    caught by each command's 'handled') are one 'error:' line and code 2. Anything else is a bug
+    of ours: one 'error:' line naming the crash file that holds the traceback, and code 1.
     """
     args = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -95,5 +95,5 @@ def _crashed(exc: Exception, args: list[str]) -> int:
 
 
 def run(argv: list[str] | None = None) -> int:
-    """Console-script entry point (``halteres = "halteres.cli:run"``): the exit code of :func:`main`."""
+    """Console-script entry point ('halteres = "halteres.cli:run"'): the exit code of :func:`main`."""
     return main(argv)

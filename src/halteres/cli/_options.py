@@ -1,8 +1,8 @@
 """How every command reads and checks its option values, with one set of rules: the library's
-choice tuples as choices, lists of numbers as one comma-separated word (``--fov H,V``), numbers in
+choice tuples as choices, lists of numbers as one comma-separated word ('--fov H,V'), numbers in
 range (:func:`positive`, :func:`non_negative`, :func:`finite`, :func:`at_least`, :func:`in_range`)
 and outputs that are not folders. All are typer callbacks or parsers, so a bad value is the
-option's usage error (one ``error:`` line naming the option and the value, exit code 2) while the
+option's usage error (one 'error:' line naming the option and the value, exit code 2) while the
 command line is read, before any work."""
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from ..errors import HalteresError, NonFiniteError, ShapeError
 
 
 def choice_option(values: tuple[str, ...], text: str) -> Any:
-    """A typer option that takes one of the library's ``values`` (its own choice tuple), listed in the help."""
+    """A typer option that takes one of the library's 'values' (its own choice tuple), listed in the help."""
     return typer.Option(parser=choice(values), metavar="CHOICE", help=f"{text} One of: {', '.join(values)}.")
 
 
 def choice(values: tuple[str, ...]) -> Callable[[str], str]:
-    """A typer ``parser`` accepting exactly the library's ``values`` (its choice tuple)."""
+    """A typer 'parser' accepting exactly the library's 'values' (its choice tuple)."""
 
     def parse(text: str) -> str:
         if text not in values:
@@ -36,9 +36,9 @@ def choice(values: tuple[str, ...]) -> Callable[[str], str]:
 
 
 def numbers(text: str, n: int, form: str) -> tuple[float, ...]:
-    """``n`` comma-separated finite numbers (``form`` names them, e.g. 'H,V (degrees)').
+    """'n' comma-separated finite numbers ('form' names them, e.g. 'H,V (degrees)').
 
-    One word, not ``n`` (typer would read a tuple option as ``n`` separate words); a bad value
+    One word, not 'n' (typer would read a tuple option as 'n' separate words); a bad value
     raises :class:`ShapeError`, which :func:`comma_list` turns into the option's usage error.
     """
     try:
@@ -58,7 +58,7 @@ MIN_FOV_DEG = 0.1
 
 
 def fov_pair(text: str | None) -> tuple[float, float] | None:
-    """``H,V`` in degrees, each in [MIN_FOV_DEG, 180); None stays None."""
+    """'H,V' in degrees, each in [MIN_FOV_DEG, 180); None stays None."""
     if text is None:
         return None
     h, v = numbers(text, 2, "H,V (degrees)")
@@ -68,7 +68,7 @@ def fov_pair(text: str | None) -> tuple[float, float] | None:
 
 
 def bias_triple(text: str | None) -> tuple[float, float, float] | None:
-    """``WX,WY,WZ`` in rad/s; None stays None."""
+    """'WX,WY,WZ' in rad/s; None stays None."""
     if text is None:
         return None
     x, y, z = numbers(text, 3, "WX,WY,WZ (rad/s)")
@@ -76,7 +76,7 @@ def bias_triple(text: str | None) -> tuple[float, float, float] | None:
 
 
 def intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
-    """``fx,fy,cx,cy`` in pixels, focal lengths positive; None stays None."""
+    """'fx,fy,cx,cy' in pixels, focal lengths positive; None stays None."""
     if text is None:
         return None
     fx, fy, cx, cy = numbers(text, 4, "fx,fy,cx,cy (pixels)")
@@ -86,7 +86,7 @@ def intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
 
 
 def still_pair(text: str | None) -> tuple[float, float] | None:
-    """``START,STOP`` in s; None stays None."""
+    """'START,STOP' in s; None stays None."""
     if text is None:
         return None
     a, b = numbers(text, 2, "START,STOP (s)")
@@ -96,7 +96,7 @@ def still_pair(text: str | None) -> tuple[float, float] | None:
 
 
 def offsets_triple(text: str | None) -> tuple[float, float, float] | None:
-    """``X,Y,Z`` gyro offsets in LSB; None stays None."""
+    """'X,Y,Z' gyro offsets in LSB; None stays None."""
     if text is None:
         return None
     x, y, z = numbers(text, 3, "X,Y,Z (LSB)")
@@ -104,7 +104,7 @@ def offsets_triple(text: str | None) -> tuple[float, float, float] | None:
 
 
 def crop_box(text: str | None) -> tuple[int, int, int, int] | None:
-    """``X0,Y0,W,H`` in stored pixels: whole numbers, the corner at least 0, the size at least 1."""
+    """'X0,Y0,W,H' in stored pixels: whole numbers, the corner at least 0, the size at least 1."""
     if text is None:
         return None
     v = numbers(text, 4, "X0,Y0,W,H (pixels)")
@@ -115,7 +115,7 @@ def crop_box(text: str | None) -> tuple[int, int, int, int] | None:
 
 
 def comma_list(parse: Callable[[str | None], Any]) -> Callable[[str | None], str | None]:
-    """A typer ``callback`` that checks a comma-separated option with ``parse`` (one of the above)
+    """A typer 'callback' that checks a comma-separated option with 'parse' (one of the above)
     while the command line is read, before any work: a bad value is the option's usage error."""
 
     def check(value: str | None) -> str | None:
@@ -129,13 +129,13 @@ def comma_list(parse: Callable[[str | None], Any]) -> Callable[[str | None], str
 
 
 def fov_option(text: str) -> Any:
-    """The ``--fov H,V`` option (full field of view in degrees, horizontal and vertical), one word as
-    every command spells it (``--K``, ``--gyro-bias`` and ``--axis-map`` too); read with :func:`fov_pair`."""
+    """The '--fov H,V' option (full field of view in degrees, horizontal and vertical), one word as
+    every command spells it ('--K', '--gyro-bias' and '--axis-map' too); read with :func:`fov_pair`."""
     return typer.Option("--fov", metavar="H,V", callback=comma_list(fov_pair), help=f"{text} One word H,V, e.g. 60,40.")
 
 
 def bias_option(text: str) -> Any:
-    """The ``--gyro-bias WX,WY,WZ`` option in rad/s; read with :func:`bias_triple`."""
+    """The '--gyro-bias WX,WY,WZ' option in rad/s; read with :func:`bias_triple`."""
     return typer.Option("--gyro-bias", metavar="WX,WY,WZ", callback=comma_list(bias_triple), help=text)
 
 
@@ -150,9 +150,9 @@ def rule(
     low_open: bool = False,
     high_open: bool = False,
 ) -> Callable[[Any], Any]:
-    """A typer ``callback`` that refuses a value (or any element of a tuple value) that is not
-    finite or lies outside ``low .. high`` (open ends excluded): click's error then names the
-    option, and ``what`` says the rule (e.g. "positive"), with the value given. None passes."""
+    """A typer 'callback' that refuses a value (or any element of a tuple value) that is not
+    finite or lies outside 'low .. high' (open ends excluded): click's error then names the
+    option, and 'what' says the rule (e.g. "positive"), with the value given. None passes."""
 
     def inside(x: float) -> bool:
         return (low is None or (x > low if low_open else x >= low)) and (
@@ -187,7 +187,7 @@ def in_range(low: float, high: float, *, low_open: bool = False, high_open: bool
 
 
 def output_file(value: Path | None) -> Path | None:
-    """A typer ``callback`` for an output file: refused before any work when it is a folder, or
+    """A typer 'callback' for an output file: refused before any work when it is a folder, or
     when the folder it would go in does not exist (the write at the end would fail)."""
     if value is None:
         return None
@@ -200,23 +200,23 @@ def output_file(value: Path | None) -> Path | None:
 
 
 def output_folder(value: Path | None) -> Path | None:
-    """A typer ``callback`` for an output folder (created if missing): refused before any work when it is a file."""
+    """A typer 'callback' for an output folder (created if missing): refused before any work when it is a file."""
     if value is not None and value.exists() and not value.is_dir():
         raise typer.BadParameter(f"{str(value)!r} is a file; give a folder")
     return value
 
 
 def out_option(text: str) -> Any:
-    """The ``-o/--out`` option of a command that writes one file (checked by :func:`output_file`)."""
+    """The '-o/--out' option of a command that writes one file (checked by :func:`output_file`)."""
     return typer.Option("-o", "--out", callback=output_file, help=text)
 
 
 def grouped_options(
     name: str, options: dict[str, tuple[Any, Any]], build: Callable[..., Any]
 ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """A decorator that gives a command the ``options`` (parameter name: (annotation, default)),
-    declared once for every command that takes them; the command receives ``build(**values)`` as
-    its keyword-only parameter ``name`` instead (its own signature names ``name``, typer never sees it)."""
+    """A decorator that gives a command the 'options' (parameter name: (annotation, default)),
+    declared once for every command that takes them; the command receives 'build(**values)' as
+    its keyword-only parameter 'name' instead (its own signature names 'name', typer never sees it)."""
 
     def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
         sig = inspect.signature(fn, eval_str=True)

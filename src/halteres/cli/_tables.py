@@ -1,5 +1,5 @@
-"""How calibrations are shown: field of view <-> pixel angle, and the tables that ``halteres
-calibrate`` prints (every field with its standard error, the fit's diagnostics, a flow sensor's fit)."""
+"""How calibrations are shown: field of view <-> pixel angle, and the tables that 'halteres
+calibrate' prints (every field with its standard error, the fit's diagnostics, a flow sensor's fit)."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def rows_spanned(camera: Camera) -> float:
 
 def fov_deg(camera: Camera, ifov_x_rad: float, ifov_y_rad: float) -> tuple[float, float]:
     """Full field of view (horizontal, vertical) in degrees of a pinhole with these pixel angles:
-    ``2 atan(ifov * n / 2)`` over the frame's width and the sensor rows it spans."""
+    '2 atan(ifov * n / 2)' over the frame's width and the sensor rows it spans."""
     return (
         math.degrees(2 * math.atan(ifov_x_rad * camera.width / 2)),
         math.degrees(2 * math.atan(ifov_y_rad * rows_spanned(camera) / 2)),
@@ -46,8 +46,8 @@ def fov_stderr_deg(camera: Camera, cal: Calibration) -> tuple[float, float]:
 
 
 def ifov_from_fov(camera: Camera, h_deg: float, v_deg: float) -> tuple[float, float]:
-    """The pixel angles of a pinhole with this full field of view: ``ifov = 1 / f`` with
-    ``f = n / 2 / tan(fov / 2)``, as :func:`halteres.io._common.pinhole` turns a FOV into ``fx, fy``."""
+    """The pixel angles of a pinhole with this full field of view: 'ifov = 1 / f' with
+    'f = n / 2 / tan(fov / 2)', as :func:`halteres.io._common.pinhole` turns a FOV into 'fx, fy'."""
     return (
         2 * math.tan(math.radians(h_deg) / 2) / camera.width,
         2 * math.tan(math.radians(v_deg) / 2) / rows_spanned(camera),

@@ -1,5 +1,5 @@
-"""``halteres avoid`` (closed-loop obstacle avoidance trials or, with ``--tune``, the gains' tuning)
-and ``halteres bench avoid`` (the comparison of arms); the work is :mod:`halteres.avoid`'s."""
+"""'halteres avoid' (closed-loop obstacle avoidance trials or, with '--tune', the gains' tuning)
+and 'halteres bench avoid' (the comparison of arms); the work is :mod:`halteres.avoid`'s."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``halteres batch DIR -o OUT``: calibrate, derotate and report every recording in a folder, as
+"""'halteres batch DIR -o OUT': calibrate, derotate and report every recording in a folder, as
 Dask tasks, resumable (thin over :func:`halteres.batch.batch_folder`)."""
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""``halteres bench [speed|accuracy]``: print the benchmarks' tables (plain ``halteres bench``: speed).
+"""'halteres bench [speed|accuracy]': print the benchmarks' tables (plain 'halteres bench': speed).
 
 The numbers come from :func:`halteres.bench.speed_tables`, :func:`halteres.bench.run_render_bench`
 and :func:`halteres.bench_accuracy.run_accuracy`; this module only prints them. Other benchmarks
-join the group from their own module (see ``halteres.cli``).
+join the group from their own module (see 'halteres.cli').
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ QuickOpt = Annotated[bool, typer.Option(help="Fewer repeats and shorter runs (a 
 
 
 class Printable(Protocol):
-    """What the benchmark modules' tables have (``SpeedTable``, ``AccuracyTable``)."""
+    """What the benchmark modules' tables have ('SpeedTable', 'AccuracyTable')."""
 
     @property
     def title(self) -> str: ...
@@ -51,7 +51,7 @@ def print_tables(tables: Sequence[Printable]) -> None:
 @bench_app.callback(invoke_without_command=True)
 @handled
 def bench(ctx: typer.Context, repeats: RepeatsOpt = 5, quick: QuickOpt = False) -> None:
-    """Benchmarks; with no name, the speed tables (as ``halteres bench speed``)."""
+    """Benchmarks; with no name, the speed tables (as 'halteres bench speed')."""
     if ctx.invoked_subcommand is None:
         speed(repeats=repeats, quick=quick)
 

@@ -1,4 +1,4 @@
-"""``halteres demo``: the thesis's experiments end to end (the work and its tables in :mod:`halteres.demo`)."""
+"""'halteres demo': the thesis's experiments end to end (the work and its tables in :mod:`halteres.demo`)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``halteres fixed RUN`` and ``halteres bench embedded``: the fixed-point on-board core against the
+"""'halteres fixed RUN' and 'halteres bench embedded': the fixed-point on-board core against the
 float pipeline on a recording, and its emulated Cortex-M4 benchmark (logic in :mod:`halteres.fixed`)."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""``halteres bench fuzz``: mutation fuzzing of the readers the library seeds itself (board, table,
+"""'halteres bench fuzz': mutation fuzzing of the readers the library seeds itself (board, table,
 gcsv, hdf5), one table row per reader; the work is :func:`halteres.fuzzing.fuzz`'s. The other
-readers' seeds need the test suite's writers: ``python benchmarks/fuzz.py`` fuzzes every reader."""
+readers' seeds need the test suite's writers: 'python benchmarks/fuzz.py' fuzzes every reader."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""``halteres import board|frames|euroc|tumvi|rosbag|telemetry|ulog|realsense|betaflight SRC -o OUT``: one
+"""'halteres import board|frames|euroc|tumvi|rosbag|telemetry|ulog|realsense|betaflight SRC -o OUT': one
 command per source. The readers' warnings (unknown field of view, frames trimmed, gyro gaps) are
-``warning:`` lines, one each."""
+'warning:' lines, one each."""
 
 from __future__ import annotations
 
@@ -69,7 +69,7 @@ def _K(text: str | None) -> np.ndarray | None:
 
 
 def _write_source(open_source: Callable[[], Any], out: Path, chunk: int, what: str) -> None:
-    """Open the source (its reader's warnings become lines), write it to ``out`` a chunk at a time."""
+    """Open the source (its reader's warnings become lines), write it to 'out' a chunk at a time."""
     from ..io.hdf5 import save_source
 
     with warnings_as_lines(f"import {what}"):
@@ -287,7 +287,7 @@ def import_ulog(
 
 
 def _write_gyrolog(read: Callable[[], Any], out: Path, what: str) -> None:
-    """Read a gyro-only log (its reader's warnings become lines) and write it to ``out``."""
+    """Read a gyro-only log (its reader's warnings become lines) and write it to 'out'."""
     from ..gyrolog import gap_summary, gyro_gaps, save_gyrolog
 
     with warnings_as_lines(f"import {what}"):

@@ -1,4 +1,4 @@
-"""``halteres info PATH``: durations, rates, sizes, clock span and gaps of a recording, a flow-sensor
+"""'halteres info PATH': durations, rates, sizes, clock span and gaps of a recording, a flow-sensor
 log or a gyro-only log (the logs' rows come from :mod:`halteres.flowsensor` and :mod:`halteres.gyrolog`)."""
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ def info(
 ) -> None:
     """Durations, rates, sizes, clock span and gaps of a recording (frames are not read).
 
-    A flow-sensor log (``halteres import ulog``) shows its gyro and flow; a gyro-only log
-    (``halteres import realsense|betaflight``) its gyro. The gyro's gaps (stretches that lost
+    A flow-sensor log ('halteres import ulog') shows its gyro and flow; a gyro-only log
+    ('halteres import realsense|betaflight') its gyro. The gyro's gaps (stretches that lost
     samples) are listed for every kind.
     """
     from .. import flowsensor, gyrolog

@@ -1,6 +1,6 @@
-"""``halteres flow|derotate|calibrate PATH``: the processing commands, thin over the library's
-``emd_flow``, ``derotated_integrated`` (the fused C path) or ``derotated_flow``, ``derotate`` and
-``calibrate`` (calibration and motion check from ``_calibration`` and ``_check``)."""
+"""'halteres flow|derotate|calibrate PATH': the processing commands, thin over the library's
+'emd_flow', 'derotated_integrated' (the fused C path) or 'derotated_flow', 'derotate' and
+'calibrate' (calibration and motion check from '_calibration' and '_check')."""
 
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def flow(
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV.
 
-    With --derotate exact or thesis, the ``pair`` reference and one pyramid level, each pair is
+    With --derotate exact or thesis, the 'pair' reference and one pyramid level, each pair is
     derotated, its EMD taken and integrated in one C kernel (halteres.derotated_integrated: no
     field is kept; the same numbers to float32 rounding). The numpy path (derotated_flow, then
     integrate) runs for what the kernel does not do: --reference sequence or smoothed, --levels
@@ -77,7 +77,7 @@ def flow(
     motion is measured on --check-frames frames (runs spread over the recording), raw and
     derotated, with a warning when derotation removes little of it. Frames that the gyro does not
     cover once the time offset moves it get NaN flow, with a warning. With no derotation or the
-    ``pair`` reference, the recording is read and processed a few frames at a time, so a file
+    'pair' reference, the recording is read and processed a few frames at a time, so a file
     larger than memory works (calibration and check read up to 1 GiB of frames); other references
     load it whole.
     """
@@ -142,13 +142,13 @@ def flow(
 
 
 def fused(derotate: str, reference: str, levels: int) -> bool:
-    """Whether ``halteres flow`` runs the fused C kernel (:func:`halteres.derotated_integrated`) for
-    these options: a derotation, the ``pair`` reference and one pyramid level."""
+    """Whether 'halteres flow' runs the fused C kernel (:func:`halteres.derotated_integrated`) for
+    these options: a derotation, the 'pair' reference and one pyramid level."""
     return derotate != "none" and reference == "pair" and levels == 1
 
 
 def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: Any) -> np.ndarray:
-    """u_int, v_int, u_int of the left half, u_int of the right half of each pair of ``part``: (4, T - 1)."""
+    """u_int, v_int, u_int of the left half, u_int of the right half of each pair of 'part': (4, T - 1)."""
     from ..derotate import derotated_flow
     from ..fastpath import derotated_integrated
     from ..flow.emd import emd_flow, integrate, integrate_halves
@@ -172,7 +172,7 @@ def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: An
 
 
 def require_recording(path: Path, what: str) -> None:
-    """Raise when ``path`` is a gyro-only log (:func:`halteres.gyrolog.require_frames`: ``what`` needs
+    """Raise when 'path' is a gyro-only log (:func:`halteres.gyrolog.require_frames`: 'what' needs
     frames) or a flow-sensor log (no frames either)."""
     from .. import flowsensor, gyrolog
 
@@ -183,7 +183,7 @@ def require_recording(path: Path, what: str) -> None:
 
 
 def gyro_at(t_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
-    """The gyro's rates (N, 3) in rad/s at the times ``t_s`` (N,), on the gyro's own clock, as the
+    """The gyro's rates (N, 3) in rad/s at the times 't_s' (N,), on the gyro's own clock, as the
     derotation reads them (:meth:`halteres.motion.Trajectory.rate_at`); NaN outside the gyro's
     samples, where it has no value (never its first or last sample carried on)."""
     from ..motion import integrate_gyro
@@ -243,7 +243,7 @@ def calibrate(
 
     Prints every field (time offset, gyro bias, field of view, EMD scales in both conventions, axis
     map, readout, lever arm) with its standard error, or why it was not estimated, and writes it
-    with -o. On a flow-sensor log (``halteres import ulog``) it fits the sensor's scale the way
+    with -o. On a flow-sensor log ('halteres import ulog') it fits the sensor's scale the way
     ArduPilot's in-flight calibrator does.
     """
     from .. import flowsensor, gyrolog
@@ -307,7 +307,7 @@ def derotate_cmd(
     """Write a recording with stabilised frames (invalid pixels masked), or, when OUT ends in
     .mp4, .mkv or .mov, a video of the raw and stabilised frames side by side (PyAV).
 
-    Calibrates first, as ``halteres flow`` does (same options), then reports how much of the global
+    Calibrates first, as 'halteres flow' does (same options), then reports how much of the global
     image motion the derotation removed on --check-frames frames (runs spread over the recording).
     """
     from ..derotate import derotate as run

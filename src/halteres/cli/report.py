@@ -1,6 +1,6 @@
-"""``halteres report RUN.h5 -o DIR`` and ``halteres spectrum LOG``: the recording's web page, and the
+"""'halteres report RUN.h5 -o DIR' and 'halteres spectrum LOG': the recording's web page, and the
 gyro's spectra on their own (thin over :mod:`halteres.report`). Importing it also registers
-``halteres batch`` (:mod:`.batch`) and ``halteres reproduce`` (:mod:`.reproduce`)."""
+'halteres batch' (:mod:`.batch`) and 'halteres reproduce' (:mod:`.reproduce`)."""
 
 from __future__ import annotations
 

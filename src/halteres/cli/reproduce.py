@@ -1,4 +1,4 @@
-"""``halteres reproduce NAME -o DIR``: the thesis's tables in simulation, each number beside the
+"""'halteres reproduce NAME -o DIR': the thesis's tables in simulation, each number beside the
 thesis's (thin over :func:`halteres.reproduce.reproduce`)."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def reproduce(
     scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler instead.")] = None,
     seeds: Annotated[int, typer.Option(min=1, max=100, help="Seeds per approach angle (Tables 4.1, 4.2).")] = 10,
 ) -> None:
-    """Run an experiment of the thesis in simulation; ``all`` also writes DIR/index.html.
+    """Run an experiment of the thesis in simulation; 'all' also writes DIR/index.html.
 
     Finished runs are kept in DIR/_items, so an interrupted reproduction resumes where it stopped.
     """

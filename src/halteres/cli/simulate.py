@@ -1,4 +1,4 @@
-"""``halteres simulate bar2d|looming|translation -o OUT``: write a simulated recording."""
+"""'halteres simulate bar2d|looming|translation -o OUT': write a simulated recording."""
 
 from __future__ import annotations
 
