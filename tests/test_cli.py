@@ -8,7 +8,7 @@ import pytest
 
 import halteres as ht
 from halteres.cli import main
-from tests.cli.expect import assert_fastpath_close
+from tests.fastpath_expect import assert_fastpath_close
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ import pytest
 import halteres as ht
 from halteres.calibrate import FIELDS
 from halteres.cli import main
-from tests.cli.expect import assert_fastpath_close
+from tests.fastpath_expect import assert_fastpath_close
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ import pytest
 
 import halteres as ht
 from halteres.cli import main
-from tests.cli.expect import assert_fastpath_close
 from tests.conftest import SHARED_DATA
+from tests.fastpath_expect import assert_fastpath_close
 from tests.io.test_euroc import write_euroc
 from tests.io.test_frames import make_folder
 from tests.io.test_rosbag import write_bag

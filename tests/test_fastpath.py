@@ -6,7 +6,8 @@ the kernel. The kernel repeats numpy's float32 operations in numpy's order, so t
 pixels and the field agree bit for bit and only the order of the final sums differs.
 
 Tolerances (relative to the RMS of the reference's u_int or v_int over the pairs):
-  REL = 1e-4: the bound the fused path is held to; measured 2e-6 (L2) and 4e-7 (plain sums) on bar2d,
+  FASTPATH_REL = 1e-4 (tests/fastpath_expect.py): the bound the fused path is held to; measured 2e-6 (L2)
+  and 4e-7 (plain sums) on bar2d,
   the float32 partial sums of the kernel (derot.h) against numpy's float64 pairwise sums.
 """
 
@@ -23,8 +24,8 @@ from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
 from halteres.errors import ShapeError
 from halteres.motion import trajectory
+from tests.fastpath_expect import assert_fastpath_close
 
-REL = 1e-4
 NO_COMPILER = os.environ.get(fastpath.NO_COMPILER_ENV) == "1"
 
 
@@ -39,12 +40,7 @@ def _core_required():
 
 def _assert_close(got, want, what):
     for g, w, name in zip(got, want, ("u", "v"), strict=True):
-        assert np.array_equal(np.isnan(g), np.isnan(w)), f"{what} {name}: NaN pattern differs"
-        ok = np.isfinite(w)
-        rms = float(np.sqrt(np.mean(w[ok] ** 2)))
-        assert rms > 0, f"{what} {name}: the reference is all zero (a test that cannot fail)"
-        err = float(np.max(np.abs(g[ok] - w[ok])))
-        assert err <= REL * rms, f"{what} {name}: max |diff| {err:.3g} > {REL} x RMS {rms:.3g}"
+        assert_fastpath_close(g, w, f"{what} {name}")
 
 
 def _reference_contrast(rec, method):

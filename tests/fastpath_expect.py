@@ -1,4 +1,5 @@
-"""What the CLI tests expect of numbers the fused kernel computes: tests/test_fastpath.py's tolerance."""
+"""The fused kernel's tolerance against the numpy reference (tests/test_fastpath.py derives it), for every
+test that compares the two."""
 
 from __future__ import annotations
 
