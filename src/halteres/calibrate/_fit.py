@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from scipy import optimize
 
 from ..errors import EmptyRecordingError
-from ._gyro import AXES, _Data, _gyro_rotation, _row_rotation
+from ._gyro import AXES, _Data, _gyro_rotation, _pose_prior, _PosePrior, _row_rotation
 from .model import axis_map_matrix
 
 FloatArray = NDArray[np.float64]
@@ -136,10 +136,12 @@ def _fine(
         foe[fit_foe] = x[i:]
         return float(x[0]), ro, bias, gain, foe
 
+    second = 0.0 if d.second_order is None else np.nan_to_num(d.second_order)
+
     def predict(x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         off, ro, bias, gain, foe = unpack(x)
         rot, covered = _gyro_rotation(d, off, ro, M, bias)
-        return gain * rot + foe * expansion[:, None, None], covered
+        return gain * rot + foe * expansion[:, None, None] + second, covered
 
     meas = d.rot.reshape(d.rot.shape[0], -1)
     model_var = np.zeros(3 * B)
@@ -213,12 +215,11 @@ def _fine(
     return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev))
 
 
-def _prior(d: _Data, fit: _Fit, M: FloatArray) -> FloatArray:
-    """Each row's rotation between the two frames (P, H, 3) predicted by a fit, for the images' frame."""
-    dA, dt, _covered = _row_rotation(d, fit.offset, fit.readout)
+def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _PosePrior:
+    """A fit's prediction of every row's orientation in both frames of each pair (exact), to
+    re-measure the images on top of."""
     e = np.nan_to_num(d.expansion)
-    e = e - e.mean()
-    return np.asarray(fit.gain * (dA @ M.T - fit.bias * dt[..., None]) + fit.foe * e[:, None, None])
+    return _pose_prior(d, fit.offset, fit.readout, M, fit.bias, fit.gain, fit.foe[None, :] * e[:, None])
 
 
 def _jackknife(

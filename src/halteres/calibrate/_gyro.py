@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 from ..flow.rotation import band_rows, rotation_flow
+from ..motion import integrate_gyro
 from ..recording import Recording
 from .model import nominal_readout_s, readout_fraction
 
@@ -53,6 +55,13 @@ class _Data:
     readout0: float
     angle: Any  # A(t): integrated raw gyro (3,) per time, on the gyro clock
     gyro_span: tuple[float, float]
+    gyro_time_s: FloatArray  # the raw samples, for the exact (Magnus) integration of a prior
+    gyro_rad_s: FloatArray
+    # what the exact relative rotation adds to the first-order one (the integrated rate) as each
+    # estimate weighs the rows (P, B, 3): coning and the other products of rates, which the
+    # rectification of an oscillating motion turns into a steady drift. Taken at the prior's
+    # parameters and held fixed while the fit moves them (its dependence on them is second order).
+    second_order: FloatArray | None = None
 
 
 def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
@@ -64,11 +73,14 @@ def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
     return min(max(levels, finest + 2), most), finest
 
 
-def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None = None) -> _Data:
-    """Measure the images' rotations; with a ``prior`` (P, H, 3) per-row rotation, what the images
-    show on top of it, returned with the prior added back (as weighed by each estimate)."""
+def _measure(rec: Recording, bands: int, levels: int, prior: _PosePrior | None = None) -> _Data:
+    """Measure the images' rotations; with a ``prior``, what the images show on top of it (each
+    pixel looked for with the orientation of the row it lands on), returned with the prior's
+    same-row rotation added back (as weighed by each estimate)."""
     lv, finest = _pyramid(rec, levels)
-    rot, cov, weights, expansion = rotation_flow(rec, bands=bands, levels=lv, prior=prior, finest_level=finest)
+    rot, cov, weights, expansion = rotation_flow(
+        rec, bands=bands, levels=lv, prior=None if prior is None else prior.pose, finest_level=finest
+    )
     s = rec.camera.sensor_rows
     if bands > 1:
         # each band's estimate is the rotation at its centre row (linear in between): weigh that row
@@ -77,8 +89,10 @@ def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None =
         hat = np.array([[np.interp(np.interp(b, s, k), k, (k == i).astype(float)) for i in range(s.size)] for b in br])
         weights = np.broadcast_to(hat[None, :, None, :], weights.shape).copy()
     weights = np.nan_to_num(weights)
+    second = None
     if prior is not None:
-        rot = rot + np.einsum("pbjh,phj->pbj", weights, prior)
+        rot = rot + np.einsum("pbjh,phj->pbj", weights, prior.same_row)
+        second = np.einsum("pbjh,phj->pbj", weights, prior.same_row - prior.first_order)
     spline = CubicSpline(rec.gyro_time_s, rec.gyro_rad_s, axis=0)
     return _Data(
         rot=rot,
@@ -91,7 +105,51 @@ def _measure(rec: Recording, bands: int, levels: int, prior: FloatArray | None =
         readout0=nominal_readout_s(rec),
         angle=spline.antiderivative(),
         gyro_span=(float(rec.gyro_time_s[0]), float(rec.gyro_time_s[-1])),
+        gyro_time_s=np.asarray(rec.gyro_time_s, float),
+        gyro_rad_s=np.asarray(rec.gyro_rad_s, float),
+        second_order=second,
     )
+
+
+@dataclass
+class _PosePrior:
+    """A fit's gyro prediction for re-measuring the images: ``pose`` (P, 2, H, 3), the orientation
+    of every row of both frames of each pair in the pair's own reference (as
+    :func:`~halteres.flow.rotation.rotation_flow` takes it), and each row's turn between the two
+    frames, exact (``same_row``) and to first order (``first_order``, the model of the fit), (P, H, 3)."""
+
+    pose: FloatArray
+    same_row: FloatArray
+    first_order: FloatArray
+
+
+def _pose_prior(
+    d: _Data,
+    offset: float,
+    readout_s: float | None,
+    M: FloatArray,
+    bias: FloatArray,
+    gain: FloatArray,
+    extra: FloatArray,
+) -> _PosePrior:
+    """The exact (4th-order Magnus) orientations the gyro gives for a fit's parameters.
+
+    ``gain`` scales each camera axis's rotation (the image's gain), ``extra`` (P, 3) is a turn of
+    each pair's second frame on top (the fit's expansion term)."""
+    t0, t1 = d.t0, d.t1
+    if readout_s is not None:
+        shift = (readout_s - d.readout0) * d.frac[None, :]
+        t0, t1 = t0 + shift, t1 + shift
+    traj = integrate_gyro(d.gyro_time_s, d.gyro_rad_s @ M.T, bias_rad_s=bias)
+    lo, hi = d.gyro_span
+    a, b = np.clip(t0 + offset, lo, hi), np.clip(t1 + offset, lo, hi)
+    ref = traj.at(np.repeat(a[:, :1], a.shape[1], axis=1))  # each pair's frame of reference: its first row
+    A = (ref.inv() * traj.at(a)).as_rotvec().reshape(*a.shape, 3) * gain
+    B = (ref.inv() * traj.at(b)).as_rotvec().reshape(*b.shape, 3) * gain + extra[:, None, :]
+    same = (Rotation.from_rotvec(A.reshape(-1, 3)).inv() * Rotation.from_rotvec(B.reshape(-1, 3))).as_rotvec()
+    dA, dt, _covered = _row_rotation(d, offset, readout_s)
+    first = gain * (dA @ M.T - bias * dt[..., None]) + extra[:, None, :]
+    return _PosePrior(np.stack([A, B], axis=1), same.reshape(*a.shape, 3), np.asarray(first))
 
 
 def _row_rotation(d: _Data, offset: float, readout_s: float | None) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:

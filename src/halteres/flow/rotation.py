@@ -83,6 +83,70 @@ def rotation_basis(camera: Camera) -> FloatArray:
     return out
 
 
+def _matrices(rotvec: FloatArray) -> FloatArray:
+    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3)."""
+    return np.asarray(Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(*rotvec.shape[:-1], 3, 3))
+
+
+class _PosePrior:
+    """A prior given as each kept row's orientation in both frames of a pair (see ``prior``).
+
+    A pixel of row ``h`` of frame ``k`` is the direction ``A_h r`` in the pair's reference; frame
+    ``k + 1`` sees it as ``B(h')^T A_h r`` in the row ``h'`` it lands on. ``B`` between kept rows
+    follows the increments between neighbours, summed (first order in a row-to-row turn of a few
+    mrad, so the error is far below a pixel's footprint).
+    """
+
+    def __init__(self, pose: FloatArray, rays: FloatArray, jj: NDArray[np.intp]) -> None:
+        A = _matrices(pose[:, 0][:, jj])  # (P, Hl, 3, 3)
+        Bm = _matrices(pose[:, 1])  # (P, H, 3, 3)
+        inc = Rotation.from_matrix(np.einsum("phji,phjk->phik", Bm[:, :-1], Bm[:, 1:]).reshape(-1, 3, 3))
+        steps = inc.as_rotvec().reshape(pose.shape[0], -1, 3)
+        self.S = np.concatenate([np.zeros((pose.shape[0], 1, 3)), np.cumsum(steps, axis=1)], axis=1)  # (P, H, 3)
+        self.dS = np.concatenate([steps, steps[:, -1:]], axis=1)  # S[i + 1] - S[i], the last one extended
+        self.S_src = self.S[:, jj][:, :, None, :]
+        self.jj = jj
+        self.krow: FloatArray | None = None
+        # the direction in frame k + 1's source row, before the turn between rows: B_h^T A_h r
+        self.base = np.einsum("phji,phjk,hwk->phwi", Bm[:, jj], A, rays)
+
+    def seen(self, R_fit: FloatArray, krow: FloatArray) -> FloatArray:
+        """Directions (P, Hl, Wl, 3) in frame ``k + 1``'s camera, for landing rows ``krow`` (kept-row index)."""
+        P, H = self.S.shape[:2]
+        i = np.clip(np.floor(krow), 0, H - 2).astype(np.intp)
+        f = (krow - i)[..., None]
+        flat = (np.arange(P)[:, None, None] * H + i).ravel()
+        S = self.S.reshape(-1, 3)
+        dS = self.dS.reshape(-1, 3)
+        delta = (S[flat] + f.reshape(-1, 1) * dS[flat]).reshape(self.base.shape) - self.S_src
+        b = self.base
+        # exp(-[delta]x) b = b - delta x b, to first order
+        d = np.empty_like(b)
+        d[..., 0] = b[..., 0] - (delta[..., 1] * b[..., 2] - delta[..., 2] * b[..., 1])
+        d[..., 1] = b[..., 1] - (delta[..., 2] * b[..., 0] - delta[..., 0] * b[..., 2])
+        d[..., 2] = b[..., 2] - (delta[..., 0] * b[..., 1] - delta[..., 1] * b[..., 0])
+        return np.asarray(np.matmul(d, R_fit))  # then the fitted turn, row by row: R^T d
+
+    def project(self, R_fit: FloatArray, camera: Camera, srow_all: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Where each pixel lands in frame ``k + 1``: (columns, kept rows), each (P, Hl, Wl).
+
+        The landing row is a fixed point (the row's orientation depends on it). The map from a
+        guess to the next moves by (turn rate x row period) over (a kept row's angle) per row, a
+        few percent: two steps from the source row, then one per call from the last call's answer
+        (the fit moves little between its iterations), leave well under a thousandth of a row.
+        """
+        krow = self.krow
+        steps = 1
+        if krow is None:
+            krow = np.broadcast_to(self.jj.astype(float)[None, :, None], self.base.shape[:3])
+            steps = 2
+        for _ in range(steps):
+            cols, srows, _front = camera.project(self.seen(R_fit, np.clip(krow, -1.0, self.S.shape[1])))
+            krow = _row_index(srow_all, srows)
+        self.krow = np.asarray(krow)
+        return np.asarray(cols), self.krow
+
+
 class RotationFlow(NamedTuple):
     """What :func:`rotation_flow` measures (see there)."""
 
@@ -124,10 +188,15 @@ def rotation_flow(
     initial : ndarray, shape (T - 1, bands, 3), optional, keyword-only
         A first guess (for example the gyro's rotation): the fit starts there, so that large
         rotations stay within the pyramid's range. The result is still the images' own estimate.
-    prior : ndarray, shape (T - 1, H, 3), optional, keyword-only
-        A known rotation of every kept row between the two frames (rotation vectors, e.g. from a
-        gyro with a rolling shutter's row times): the fit then measures what is left on top of it,
-        common to all rows in a band.
+    prior : ndarray, shape (T - 1, H, 3) or (T - 1, 2, H, 3), optional, keyword-only
+        A known rotation (rotation vectors, e.g. from a gyro with a rolling shutter's row times):
+        the fit then measures what is left on top of it, common to all rows in a band. Shape
+        (T - 1, H, 3): each kept row's turn between the two frames, the same row in both. Shape
+        (T - 1, 2, H, 3): the orientation of every kept row of frame ``k`` (``[:, 0]``) and of
+        frame ``k + 1`` (``[:, 1]``) in a frame of reference of the pair's own; a point seen in
+        row ``h`` of frame ``k`` is then looked for in frame ``k + 1`` with the orientation of the
+        row it lands on (found by fixed-point iteration), which is exact under a rolling shutter,
+        where the same-row form misses the time between the two rows.
     finest_level : int, keyword-only
         Stop the coarse-to-fine fit at this pyramid level (0: full resolution); large images
         measure a rotation well enough, and much faster, a level or two up.
@@ -170,8 +239,11 @@ def rotation_flow(
     nb3 = 3 * hats.shape[0]
     pri = None
     if prior is not None:
-        pri = as_array("prior", prior, ndim=3)
-        check_shape("prior", pri, (arr.shape[0] - 1, H, 3))
+        pri = as_array("prior", prior, ndim=4 if np.ndim(prior) == 4 else 3)
+        if pri.ndim == 4:
+            check_shape("prior", pri, (arr.shape[0] - 1, 2, H, 3))
+        else:
+            check_shape("prior", pri, (arr.shape[0] - 1, H, 3))
         check_finite("prior", pri)
 
     def basis(level: int, Hl: int, Wl: int, pairs: slice) -> tuple[FloatArray, Displace]:
@@ -186,18 +258,24 @@ def rotation_flow(
         B, rays, hl, jj, ii = cache[level]
         sc = 2**level
         Rp = None
-        if pri is not None:
+        pose = None
+        if pri is not None and pri.ndim == 3:
             pr = pri[pairs][:, jj.astype(int)]
-            Rp = Rotation.from_rotvec(pr.reshape(-1, 3)).as_matrix().reshape(*pr.shape[:2], 3, 3)
+            Rp = _matrices(pr)
+        elif pri is not None:
+            pose = _PosePrior(pri[pairs], rays, jj.astype(int))
 
         def displace(p: FloatArray) -> FloatArray:
             phi = np.einsum("pbj,bh->phj", p[:, :nb3].reshape(p.shape[0], -1, 3), hl)
-            R = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix().reshape(*phi.shape[:2], 3, 3)
-            if Rp is not None:
-                R = Rp @ R  # the prior's turn, then the fitted one
-            d = np.matmul(rays[None], R)  # R^T d, row by row: the direction seen after the turn
-            cols, srows, _front = camera.project(d)
-            krow = _row_index(srow_all, srows)
+            R = _matrices(phi)
+            if pose is not None:
+                cols, krow = pose.project(R, camera, srow_all)
+            else:
+                if Rp is not None:
+                    R = Rp @ R  # the prior's turn, then the fitted one
+                d = np.matmul(rays[None], R)  # R^T d, row by row: the direction seen after the turn
+                cols, srows, _front = camera.project(d)
+                krow = _row_index(srow_all, srows)
             D = np.stack([(cols - ii[None, None, :]) / sc, (krow - jj[None, :, None]) / sc], axis=-1)
             if p.shape[1] > nb3:
                 D += np.einsum("pn,nhwc->phwc", p[:, nb3:], B[nb3:])
