@@ -52,6 +52,9 @@ Reference = Literal["pair", "sequence", "smoothed"]
 METHODS: tuple[str, ...] = ("exact", "thesis")
 REFERENCES: tuple[str, ...] = ("pair", "sequence", "smoothed")
 FloatArray = NDArray[np.float64]
+#: fixed-point steps of the rolling-shutter inverse in the exact warp (see warp_rows); the fused
+#: C kernel takes the same number (derot.c, HT_RS_STEPS)
+_RS_STEPS = 2
 
 
 def _sample(
@@ -125,6 +128,20 @@ def warp_rows(
             M[:, :, i, 0, None] + M[:, :, i, 1, None] * ray_y + M[:, :, i, 2, None] * ray_z for i in range(3)
         )
         src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
+        # Rolling shutter: the source pixel lies in another row, captured at another time, so its
+        # orientation is that row's. Solve for it by fixed-point iteration, the matrices linear
+        # between kept rows. Each step shrinks the row's error by about (turn rate x row period)
+        # / (a row's angle), a few percent on a shaking robot: two steps are far below 1e-3 row.
+        Mf = M.reshape(P * H, 9)
+        first = (np.arange(P, dtype=np.intp) * H)[:, None, None]
+        kept = np.arange(H, dtype=float)
+        for _ in range(_RS_STEPS):
+            k = np.interp(np.clip(src_s, camera.sensor_rows[0], camera.sensor_rows[-1]), camera.sensor_rows, kept)
+            i0 = first + np.minimum(k.astype(np.intp), H - 2)
+            f = (k - (i0 - first)).astype(np.float32)
+            Mi = [Mf[i0, c] + (Mf[i0 + 1, c] - Mf[i0, c]) * f for c in range(9)]
+            d_x, d_y, d_z = (Mi[3 * i] + Mi[3 * i + 1] * ray_y + Mi[3 * i + 2] * ray_z for i in range(3))
+            src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         out, valid = _sample(frames, camera, src_c, src_s)
         valid &= front
         out[~front] = 0.0

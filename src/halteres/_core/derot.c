@@ -27,6 +27,7 @@ typedef struct {
     float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
     float *q00;                  /* (4, W) the four neighbours of each sample */
+    float *Mall;                 /* (H, 9) each kept row's matrix R_row^T R_ref (exact), float32 */
     int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */
 } geometry;
 
@@ -152,12 +153,15 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
     float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
     int *restrict idx = g->idx;
     const float *restrict ray_y = g->ray_y;
+    float *restrict Mall = g->Mall;
     for (size_t j = 0; j < H; ++j) {
         const double *A = Rrow + 9 * j;
-        float M[9];
         for (int i = 0; i < 3; ++i)
             for (int k = 0; k < 3; ++k)
-                M[3 * i + k] = (float)(A[i] * Rref[k] + A[3 + i] * Rref[3 + k] + A[6 + i] * Rref[6 + k]);
+                Mall[9 * j + 3 * i + k] = (float)(A[i] * Rref[k] + A[3 + i] * Rref[3 + k] + A[6 + i] * Rref[6 + k]);
+    }
+    for (size_t j = 0; j < H; ++j) {
+        const float *M = Mall + 9 * j;
         const float rz = g->ray_z[j];
         const float m0 = M[0], m1 = M[1], m2 = M[2] * rz, m3 = M[3], m4 = M[4], m5 = M[5] * rz;
         const float m6 = M[6], m7 = M[7], m8 = M[8] * rz;
@@ -173,6 +177,34 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
             okb[i] = ok ? row_ok : 0.0f;
             const float cc0 = c < 0 ? 0.0f : c;
             fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
+            frb[i] = sr;
+        }
+        /* pass 1b, the rolling-shutter inverse: the source pixel's own row's orientation, by
+         * fixed-point iteration with the matrices linear between kept rows (warp_rows) */
+        for (size_t i = 0; i < W; ++i) {
+            const float ry = ray_y[i];
+            float sr = frb[i], c = 0.0f;
+            int front = 0;
+            for (int it = 0; it < HT_RS_STEPS; ++it) {
+                const double x = (double)sr < s0 ? s0 : ((double)sr > sN ? sN : (double)sr);
+                const double kr = row_index(g, x);
+                size_t i0 = (size_t)kr;
+                if (i0 > H - 2) i0 = H - 2;
+                const float f = (float)(kr - (double)i0);
+                const float *a = Mall + 9 * i0, *b = a + 9;
+                float Mi[9];
+                for (int q = 0; q < 9; ++q) Mi[q] = a[q] + (b[q] - a[q]) * f;
+                const float dx = (Mi[0] + Mi[1] * ry) + Mi[2] * rz, dy = (Mi[3] + Mi[4] * ry) + Mi[5] * rz;
+                const float dz = (Mi[6] + Mi[7] * ry) + Mi[8] * rz;
+                front = dx > 1e-12f;
+                const float xs = front ? dx : 1.0f;
+                c = cxf - dy / xs / ifx;
+                sr = cyf - dz / xs / ify;
+            }
+            const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
+            okb[i] = ok ? row_ok : 0.0f;
+            const float cc0 = c < 0 ? 0.0f : c;
+            fcb[i] = cc0 > wm1 ? wm1 : cc0;
             frb[i] = sr;
         }
         if (g->float_rows) {
@@ -268,7 +300,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     const size_t per_row = method == HT_EXACT ? 9 : 3;
     /* one block: doubles (row tables, slopes, columns), then floats (two frames, their validity,
      * the both-valid map, the rays, three row buffers), then three byte maps */
-    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 8 * W + H;
+    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 8 * W + H + 9 * H;
     unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + W * sizeof(int) + 3 * n);
     if (!blk) return -1;
     double *slope = (double *)blk;
@@ -276,8 +308,8 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     double *cb = xcol + W, *sb = cb + W;
     float *fa = (float *)(sb + W), *fb = fa + n, *va = fb + n, *vb = va + n, *m = vb + n;
     float *ray_y = m + n, *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    float *q00 = frb + W;
-    int *idx = (int *)(q00 + 4 * W);
+    float *q00 = frb + W, *Mall = q00 + 4 * W;
+    int *idx = (int *)(Mall + 9 * H);
     unsigned char *ok = (unsigned char *)(idx + W), *wx = ok + n, *wy = wx + n;
 
     const double *s = cam->sensor_rows;
@@ -293,7 +325,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     g.clo = (float)-1e-9; g.chi = (float)((double)(W - 1) + 1e-9);
     g.slo = float_bound(g.s0 - 1e-9, 1); g.shi = float_bound(g.sN + 1e-9, 0);
     g.slope = slope; g.ray_y = ray_y; g.ray_z = ray_z; g.xcol = xcol; g.cb = cb; g.sb = sb;
-    g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx; g.q00 = q00;
+    g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx; g.q00 = q00; g.Mall = Mall;
 #if HT_AVX2_GATHER
     g.avx2 = __builtin_cpu_supports("avx2");
 #else

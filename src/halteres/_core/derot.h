@@ -6,7 +6,9 @@
  *
  *   HT_EXACT   the pinhole warp K R^T K^-1 of every kept row, with R = R(t_row)^T R(t_ref) the exact
  *              relative rotation (orientation at the row's time by one 4th-order Magnus step from the
- *              nearest knot's quaternion, as halteres.motion.Trajectory.at).
+ *              nearest knot's quaternion, as halteres.motion.Trajectory.at); under a rolling shutter
+ *              each source pixel then takes the orientation of the row it lies in, by HT_RS_STEPS
+ *              fixed-point steps with the matrices linear between kept rows.
  *   HT_THESIS  thesis section 4.3: shift by the row's yaw and pitch angle, rotate by its roll about
  *              the image centre; angles are the per-axis integrated rates (Trajectory.angle_at) since
  *              the reference time.
@@ -31,6 +33,8 @@
 #include "traj.h"
 
 enum { HT_EXACT = 0, HT_THESIS = 1 };
+/* fixed-point steps of the rolling-shutter inverse (halteres.derotate._RS_STEPS) */
+#define HT_RS_STEPS 2
 enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };
 
 /* Geometry of the kept pixels (halteres.Camera). */
