@@ -154,7 +154,7 @@ def test_flow_calibrates_by_default_and_removes_the_motion(runs, tmp_path, capsy
     out, err = run(["flow", runs["tr"], "--derotate", "exact", "-o", tmp_path / "f.csv"], capsys)
     line = one_line(out, "calibrated on 26 frames: offset ")
     assert "FOV" in line and "(estimated: time_offset_s, bias_rad_s, ifov_x_rad, ifov_y_rad" in line
-    motion = one_line(out, "global image motion (RMS px/frame, exact/sequence derotation")
+    motion = one_line(out, "global image motion (RMS px/frame, exact/smoothed derotation")
     x_before, x_after = (float(v) for v in motion.split(": x ")[1].split(",")[0].split(" -> "))
     assert x_after < 0.1 * x_before
     assert "warning" not in err, err
@@ -247,7 +247,7 @@ def test_derotate_with_a_calibration_file(calibrated, runs, tmp_path, capsys):
         (["--time-offset-s", "inf"], "'--time-offset-s': must be a finite number"),
         (["--no-calibrate", "--calibration", "c.json"], "--calibration and --no-calibrate exclude each other"),
         (["--no-calibrate", "--fit-frames", "10"], "--fit-frames applies only to the automatic calibration"),
-        (["--reference", "bogus"], "must be one of 'pair', 'sequence', 'smoothed'; got 'bogus'"),
+        (["--reference", "bogus"], "must be one of 'auto', 'pair', 'sequence', 'smoothed'; got 'bogus'"),
         (["--reference", "smoothed", "--derotate", "thesis"], "reference 'smoothed' needs --derotate exact"),
     ],
 )

@@ -221,18 +221,21 @@ def test_levels_agree_on_slow_motion_and_fix_the_fast(levels):
     rec = _still_grating()
     for d, plain_right in ((0.3, True), (3.0, False)):
         b = d * 25.0 * rec.camera.ifov_x_rad
-        plain, _ = ht.integrate(ht.derotated_flow(rec, bias_rad_s=np.array([0.0, 0.0, -b])))
-        pyr, _ = ht.integrate(ht.derotated_flow(rec, bias_rad_s=np.array([0.0, 0.0, -b]), levels=levels))
+        # the pair reference: a smoothed path would follow the false bias's steady drift
+        kw = {"bias_rad_s": np.array([0.0, 0.0, -b]), "reference": "pair"}
+        plain, _ = ht.integrate(ht.derotated_flow(rec, **kw))
+        pyr, _ = ht.integrate(ht.derotated_flow(rec, levels=levels, **kw))
         assert np.all(pyr < 0), (d, pyr)
         assert np.all((plain < 0) == plain_right), (d, plain)
 
 
 def test_smoothed_reference_keeps_what_is_slower_than_its_cutoff(bar):
-    # The smoothed path is a zero-phase 2nd-order Butterworth (forward and back): its gain at f is
-    # 1 / (1 + (f / fc)**4). bar2d's 3 Hz yaw through fc = 0.3 Hz: gain 1e-4, the motion is taken
-    # out as with the fixed 'sequence' reference (the renderer's floor is left, the same for
-    # both); through fc = 20 Hz: gain 0.9995, the path follows the camera, each frame is expressed
-    # in its own orientation and the frame-to-frame motion stays in the flow, as raw.
+    # The smoothed path is a local quadratic whose -3 dB point is fc: bar2d's 3 Hz yaw through
+    # fc = 0.3 Hz (a window longer than the 1.5 s run: one quadratic through it) is taken out as
+    # with the fixed 'sequence' reference (the renderer's floor is left, the same for both);
+    # through fc = 20 Hz (a 0.1 s window, under a third of the 3 Hz period: gain near 1) the path
+    # follows the camera, each frame is expressed in its own orientation and the
+    # frame-to-frame motion stays in the flow, as raw.
     raw = _raw_sum(ht.emd_flow(bar))
     sequence = _summed_u_std(ht.derotated_flow(bar, reference="sequence"))
     low_flow = ht.derotated_flow(bar, reference="smoothed", smooth_cutoff_hz=0.3)

@@ -1,6 +1,6 @@
 """ht.derotated_integrated, the fused C path, against the numpy reference.
 
-The reference is ``ht.integrate(ht.derotated_flow(rec, method=m, reference="pair"))``: numpy's
+The reference is ``ht.integrate(ht.derotated_flow(rec, method=m, reference=r))``: numpy's
 per-row warp (halteres.derotate.warp_rows), the EMD and the integration, written independently of
 the kernel. The kernel repeats numpy's float32 operations in numpy's order, so the derotated
 pixels and the field agree bit for bit and only the order of the final sums differs.
@@ -22,7 +22,7 @@ import pytest
 import halteres as ht
 from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
-from halteres.errors import ShapeError
+from halteres.errors import MethodError, ShapeError
 from halteres.motion import trajectory
 from tests.fastpath_expect import assert_fastpath_close
 
@@ -50,7 +50,7 @@ def _reference_contrast(rec, method):
     ref = rt.mean(axis=1)[:-1]
     a, _va = warp_rows(rec.frames[:-1], rt[:-1], ref, rec.camera, traj, method=method)
     b, _vb = warp_rows(rec.frames[1:], rt[1:], ref, rec.camera, traj, method=method)
-    flow = ht.derotated_flow(rec, method=method)
+    flow = ht.derotated_flow(rec, method=method, reference="pair")
     u = np.empty(len(a))
     v = np.empty(len(a))
     for k in range(len(a)):
@@ -64,17 +64,27 @@ def bar():
     return ht.sim.bar2d(duration_s=1.5, pixel_noise=2.0, seed=4)
 
 
-@pytest.mark.parametrize("method", ["exact", "thesis"])
+@pytest.mark.parametrize(("method", "reference"), [("exact", "pair"), ("exact", "smoothed"), ("thesis", "pair")])
 @pytest.mark.parametrize("normalize", ["l2", "none"])
-def test_bar2d_matches_numpy(bar, method, normalize):
-    want = ht.integrate(ht.derotated_flow(bar, method=method, reference="pair"), normalize=normalize)
-    _assert_close(ht.derotated_integrated(bar, method=method, normalize=normalize), want, f"bar2d {method}")
+def test_bar2d_matches_numpy(bar, method, reference, normalize):
+    want = ht.integrate(ht.derotated_flow(bar, method=method, reference=reference), normalize=normalize)
+    got = ht.derotated_integrated(bar, method=method, reference=reference, normalize=normalize)
+    _assert_close(got, want, f"bar2d {method} {reference}")
+
+
+def test_the_default_reference_is_the_same_on_both_paths(bar):
+    # smoothed for the exact method, pair for the thesis's (which has no orientation path)
+    for method in ("exact", "thesis"):
+        want = ht.integrate(ht.derotated_flow(bar, method=method))
+        _assert_close(ht.derotated_integrated(bar, method=method), want, method)
+    with pytest.raises(MethodError, match="needs method='exact'"):
+        ht.derotated_integrated(bar, method="thesis", reference="smoothed")
 
 
 @pytest.mark.parametrize("method", ["exact", "thesis"])
 def test_bar2d_contrast_matches_numpy(method):
     rec = ht.sim.bar2d(duration_s=0.4, pixel_noise=2.0, seed=5)
-    got = ht.derotated_integrated(rec, method=method, normalize="contrast")
+    got = ht.derotated_integrated(rec, method=method, reference="pair", normalize="contrast")
     _assert_close(got, _reference_contrast(rec, method), f"contrast {method}")
 
 

@@ -132,7 +132,7 @@ def _pair_rows(rec: Recording, repeats: int, slow_repeats: int) -> tuple[list[tu
     for m in ("exact", "thesis"):
 
         def fused(method: str = m) -> object:
-            return derotated_integrated(rec, method=method)  # type: ignore[arg-type]
+            return derotated_integrated(rec, method=method, reference="pair")  # type: ignore[arg-type]
 
         rows.append((f"derotated_integrated {m} ({core})", *_time(fused, pairs, repeats)))
     for m in ("exact", "thesis"):
@@ -183,9 +183,9 @@ before = status_mb("VmRSS:")
 with open("/proc/self/clear_refs", "w") as f:
     f.write("5")  # reset the peak (VmHWM): building the recording does not count
 if what == "fused":
-    ht.derotated_integrated(rec, method="exact")
+    ht.derotated_integrated(rec, method="exact", reference="pair")
 else:
-    ht.integrate(ht.derotated_flow(rec, method="exact"))
+    ht.integrate(ht.derotated_flow(rec, method="exact", reference="pair"))
 print(json.dumps({"before_mb": before, "peak_mb": status_mb("VmHWM:")}))
 """
 
@@ -220,8 +220,12 @@ def speed_tables(*, repeats: int = 5, quick: bool = False, seed: int = 0) -> lis
     for T in lengths:
         long = synthetic_recording(T, 30, 152, seed=seed)
         for name, fn, reps in (
-            ("derotated_integrated exact", lambda r=long: derotated_integrated(r), repeats),
-            ("numpy reference exact", lambda r=long: integrate(derotated_flow(r)), 1 if T > 500 else 2),
+            ("derotated_integrated exact", lambda r=long: derotated_integrated(r, reference="pair"), repeats),
+            (
+                "numpy reference exact",
+                lambda r=long: integrate(derotated_flow(r, reference="pair")),
+                1 if T > 500 else 2,
+            ),
         ):
             med, iqr = _time(fn, T - 1, reps)
             base.setdefault(name, med)

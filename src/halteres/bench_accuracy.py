@@ -93,8 +93,9 @@ def looming_table(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), progress: Progres
         "+ exact warp",
         "+ pair reference",
         "+ self-calibration (offset, bias, FOV)",
-        "+ smoothed reference",
-        "pair, self-calibrated, + lever-arm regression (15 frames)",
+        "+ smoothed reference (the default)",
+        "+ lever-arm regression (15 frames)",
+        "pair, self-calibrated, + lever-arm regression",
         "oracle: perfect gyro, no lever arm, true calibration",
     )
     per_row: dict[str, list[tuple[float, ...]]] = {n: [] for n in names}
@@ -130,16 +131,16 @@ def looming_table(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), progress: Progres
             for name, kw, c, err in runs:
                 u, _v = integrate(derotated_flow(rec, calibration=c, **kw))  # type: ignore[arg-type]
                 per_row[name].append((*_looming_measures(u, twin), *err))
-                if name == names[3]:
+                if name in (names[3], names[4]):
                     u2 = remove_rate_following(u, rec, calibration=c, window_frames=15)
-                    per_row[names[5]].append((*_looming_measures(u2, twin), *err))
+                    per_row[names[6 if name == names[3] else 5]].append((*_looming_measures(u2, twin), *err))
             oracle = looming(
                 platform="legged", angle_deg=angle, seed=seed, gyro=GyroModel.ideal(), camera_offset_m=(0, 0, 0)
             )
             assert oracle.truth is not None and oracle.truth.smooth is not None
             tw_o, _ = emd_integrated(oracle.truth.smooth)
-            u, _v = integrate(derotated_flow(oracle, method="exact", reference="pair"))
-            per_row[names[6]].append((*_looming_measures(u, tw_o), 0.0, 0.0, 0.0))
+            u, _v = integrate(derotated_flow(oracle, method="exact"))
+            per_row[names[7]].append((*_looming_measures(u, tw_o), 0.0, 0.0, 0.0))
     rows = []
     for name in names:
         vals = np.array(per_row[name], dtype=float).reshape(-1, 7)

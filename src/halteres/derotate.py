@@ -16,13 +16,17 @@ sampling it bilinearly (subsampled sensor rows at their true vertical positions)
 
 References (which orientation the frames are expressed in), for a pair of frames ``k, k + 1``:
 
+``"smoothed"`` (the default of :func:`derotated_flow`)
+    Each frame in a low-pass orientation taken at its own mean time: a local quadratic
+    (Savitzky-Golay) through the quaternion path whose -3 dB point is ``smooth_cutoff_hz``, one
+    quadratic through the whole run when it is shorter than the window. The path's slow turns stay
+    in the flow, the gait's wobble goes, and every frame looks where the robot is heading, as the
+    smooth twin does. On simulated legged looming it beats ``"pair"`` (``halteres bench accuracy``).
 ``"pair"``
-    Both frames in the orientation at the mean capture time of frame ``k`` (no drift builds up).
+    Both frames in the orientation at the mean capture time of frame ``k`` (no drift builds up),
+    each pair looking where the wobble points it.
 ``"sequence"``
     Every frame in the orientation at the first row of the first frame (the thesis).
-``"smoothed"``
-    Each frame in a low-pass orientation (zero-phase Butterworth on the quaternion path,
-    ``smooth_cutoff_hz``) taken at its own mean time: the path's slow turns stay in the flow.
 
 Pixels whose source falls outside the captured rows and columns are invalid: they are NaN in
 the flow and left out of :func:`halteres.integrate`, never filled with a value that fakes an edge.
@@ -30,6 +34,7 @@ the flow and left out of :func:`halteres.integrate`, never filled with a value t
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Any, Literal
 
@@ -45,7 +50,7 @@ from .gyrolog import GyroGapWarning, gap_summary, gyro_gaps
 from .motion import Trajectory, trajectory
 from .recording import Camera, Recording
 
-__all__ = ["Method", "Reference", "derotate", "derotated_flow", "warp_rows"]
+__all__ = ["Method", "Reference", "derotate", "derotated_flow", "smoothed_reference", "warp_rows"]
 
 Method = Literal["exact", "thesis"]
 Reference = Literal["pair", "sequence", "smoothed"]
@@ -174,11 +179,28 @@ def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> 
     fs = 1.0 / float(np.median(np.diff(traj.time_s)))
     if cutoff_hz >= fs / 2:
         raise RangeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
-    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
-    padlen = min(len(q) - 1, 3 * int(fs / cutoff_hz))
-    qs = signal.sosfiltfilt(sos, q, axis=0, padlen=padlen)
+    # A local quadratic (Savitzky-Golay) whose -3 dB point is the cutoff (Schafer 2011: f_c =
+    # (p + 1) / (3.2 m - 4.6) cycles per sample for half-width m and degree p). At the ends it fits the
+    # last window instead of padding, so a run shorter than the window gets one quadratic through
+    # it: a forward-filtered Butterworth with padding bent the first and last second of short runs
+    # (oracle legged looming, 4 thesis angles x 2 seeds: per-frame corr with the twin 0.54 there at
+    # 1 Hz; this gave 0.63 at 1 Hz and 0.70 at the default 0.3 Hz, the pair reference 0.56).
+    half = math.ceil((3.0 * fs / cutoff_hz + 4.6) / 3.2)
+    window = min(2 * half + 1, len(q) if len(q) % 2 else len(q) - 1)
+    if window < 5:
+        raise RangeError(f"the gyro has {len(q)} samples: too few to smooth the orientation path")
+    qs = signal.savgol_filter(q, window, 2, axis=0, mode="interp")
     qi = np.stack([np.interp(t_s, traj.time_s, qs[:, i]) for i in range(4)], axis=-1)
     return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
+
+
+def smoothed_reference(row_time_s: FloatArray, traj: Trajectory, cutoff_hz: float = 0.3) -> Rotation:
+    """The ``"smoothed"`` reference of every frame (T,): the low-pass orientation path (see the
+    module docstring) at each frame's mean row time, clamped to the gyro's span (a frame outside
+    it is masked anyway). Shared by :func:`derotated_flow` and the fused kernel's callers, which
+    may stream the frames while the path is taken from the whole gyro."""
+    t = np.clip(np.asarray(row_time_s, dtype=float).mean(axis=1), traj.time_s[0], traj.time_s[-1])
+    return _smoothed_rotations(traj, t, cutoff_hz)
 
 
 def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -244,11 +266,11 @@ def derotated_flow(
     rec: Recording,
     *,
     method: Method = "exact",
-    reference: Reference = "pair",
+    reference: Reference | None = None,
     levels: int = 1,
     bias_rad_s: FloatArray | None = None,
     time_offset_s: float | None = None,
-    smooth_cutoff_hz: float = 1.0,
+    smooth_cutoff_hz: float = 0.3,
     calibration: Calibration | None = None,
 ) -> FlowArray:
     """EMD flow of derotated frame pairs.
@@ -257,8 +279,9 @@ def derotated_flow(
     ----------
     rec : Recording
     method : {"exact", "thesis"}, keyword-only
-    reference : {"pair", "sequence", "smoothed"}, keyword-only
-        See the module docstring.
+    reference : {"pair", "sequence", "smoothed"}, optional, keyword-only
+        See the module docstring. Default ``"smoothed"`` for ``method="exact"`` and ``"pair"`` for
+        ``"thesis"`` (which has no orientation path to smooth).
     levels : int, keyword-only
         Pyramid levels of :func:`halteres.emd_flow`.
     bias_rad_s : ndarray, shape (3,), optional, keyword-only
@@ -278,25 +301,35 @@ def derotated_flow(
         NaN where a pixel rotated in from outside the frame.
     """
     check_choice("method", method, METHODS)
+    if reference is None:
+        reference = "smoothed" if method == "exact" else "pair"
     check_choice("reference", reference, REFERENCES)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_flow")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
-    if reference == "pair":
+    if reference in ("pair", "smoothed"):
+        if method == "thesis" and reference == "smoothed":
+            raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
         frames = rec.frames
         rt, covered = _covered(rec, traj)
-        # Frame k and frame k + 1 both in the orientation at frame k's mean time; a chunk of
-        # pairs at a time, so the temporaries do not grow with the recording.
+        # "pair": frame k and frame k + 1 both in the orientation at frame k's mean time;
+        # "smoothed": each frame in the low-pass path at its own mean time. A chunk of pairs at a
+        # time, so the temporaries do not grow with the recording.
         ref = rt.mean(axis=1)
+        path = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz) if reference == "smoothed" else None
         T, H, W = frames.shape
         out = np.empty((T - 1, H - 1, W - 1, 2), dtype=np.float32)
         step = _pair_chunk(H, W)
         for s in range(0, T - 1, step):
             e = min(T - 1, s + step)
-            a, va = warp_rows(frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method)
-            b, vb = warp_rows(frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method)
+            ra = None if path is None else path[s:e]
+            rb = None if path is None else path[s + 1 : e + 1]
+            a, va = warp_rows(frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method, ref_rotations=ra)
+            b, vb = warp_rows(
+                frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method, ref_rotations=rb
+            )
             va[~covered[s:e]] = False
             vb[~covered[s + 1 : e + 1]] = False
             if rec.mask is not None:
@@ -326,7 +359,7 @@ def derotate(
     reference: Literal["sequence", "smoothed"] = "sequence",
     bias_rad_s: FloatArray | None = None,
     time_offset_s: float | None = None,
-    smooth_cutoff_hz: float = 1.0,
+    smooth_cutoff_hz: float = 0.3,
     calibration: Calibration | None = None,
 ) -> Recording:
     """A Recording whose frames are stabilised (for viewing and for further flow).

@@ -1,7 +1,8 @@
 """The fused fast path: derotation, EMD and integration of every frame pair in one C kernel.
 
 :func:`derotated_integrated` computes what
-``ht.integrate(ht.derotated_flow(rec, method=..., reference="pair"))`` does, pair by pair in the C
+``ht.integrate(ht.derotated_flow(rec, method=..., reference=...))`` does (the ``"pair"`` and
+``"smoothed"`` references), pair by pair in the C
 core (``src/halteres/_core/derot.c``), without building the derotated frames or the field: memory
 is the input, the output and a few frames. The numpy path (:func:`halteres.derotated_flow`) stays
 the readable reference that ``tests/test_fastpath.py`` compares against, and is what runs (after a
@@ -13,14 +14,24 @@ from __future__ import annotations
 import importlib.util
 import os
 import warnings
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from .calibrate.model import Calibration
-from .derotate import METHODS, Method, _calibrated, _covered, _covered_span, _pair_chunk, warp_rows
-from .errors import ShapeError, check_choice
+from .derotate import (
+    METHODS,
+    Method,
+    _calibrated,
+    _covered,
+    _covered_span,
+    _pair_chunk,
+    smoothed_reference,
+    warp_rows,
+)
+from .errors import MethodError, ShapeError, check_choice
 from .flow.emd import emd_pairs
 from .flow.integrate import _NORMALIZE, Normalize, integrate
 from .motion import Trajectory, remove_bias, trajectory
@@ -99,6 +110,9 @@ def derotated_integrated(
     rec: Recording,
     *,
     method: Method = "exact",
+    reference: Literal["pair", "smoothed"] | None = None,
+    smooth_cutoff_hz: float = 0.3,
+    ref_rotations: Rotation | None = None,
     normalize: Normalize = "l2",
     bias_rad_s: FloatArray | None = None,
     time_offset_s: float | None = None,
@@ -108,17 +122,26 @@ def derotated_integrated(
 ) -> tuple[FloatArray, FloatArray]:
     """Integrated EMD flow of derotated frame pairs, fused (the fast path; no field kept).
 
-    The same numbers as ``ht.integrate(ht.derotated_flow(rec, method=method, reference="pair",
-    ...), normalize=normalize)`` (to float32 rounding; ``tests/test_fastpath.py``): frames ``k`` and
-    ``k + 1`` are both expressed, row by row, in the orientation at frame ``k``'s mean time, the
-    masked EMD is taken and integrated. With ``normalize="contrast"`` each pair's response is
-    taken from its two derotated frames (what the EMD saw).
+    The same numbers as ``ht.integrate(ht.derotated_flow(rec, method=method, reference=reference,
+    ...), normalize=normalize)`` (to float32 rounding; ``tests/test_fastpath.py``): each frame of a
+    pair is expressed, row by row, in the reference orientation, the masked EMD is taken and
+    integrated. With ``normalize="contrast"`` each pair's response is taken from its two derotated
+    frames (what the EMD saw).
 
     Parameters
     ----------
     rec : Recording
     method : {"exact", "thesis"}, keyword-only
         See :mod:`halteres.derotate`.
+    reference : {"pair", "smoothed"}, optional, keyword-only
+        As :func:`halteres.derotated_flow` (default ``"smoothed"`` for ``"exact"``, ``"pair"`` for
+        ``"thesis"``).
+    smooth_cutoff_hz : float, keyword-only
+        The ``"smoothed"`` path's cutoff.
+    ref_rotations : scipy Rotation of length T, optional, keyword-only
+        Each frame's reference orientation on the calibrated trajectory (``"smoothed"`` only), for
+        a caller that streams a recording in pieces: :func:`halteres.derotate.smoothed_reference`
+        of the whole run, sliced to the piece. Default: the path of ``rec``'s own gyro.
     normalize : {"l2", "none", "contrast"}, keyword-only
         See :func:`halteres.integrate`.
     bias_rad_s, time_offset_s, calibration : keyword-only
@@ -135,10 +158,19 @@ def derotated_integrated(
         Dimensionless (``"l2"``), intensity squared (``"none"``) or pixels per frame (``"contrast"``).
     """
     check_choice("method", method, METHODS)
+    if reference is None:
+        reference = "smoothed" if method == "exact" else "pair"
+    check_choice("reference", reference, ("pair", "smoothed"))
+    if reference == "smoothed" and method != "exact":
+        raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
+    if ref_rotations is not None and reference != "smoothed":
+        raise MethodError("ref_rotations are the 'smoothed' reference's; got reference='pair'")
     check_choice("normalize", normalize, _NORMALIZE)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_integrated")
+    if ref_rotations is not None and len(ref_rotations) != rec.n_frames:
+        raise ShapeError(f"ref_rotations must hold one rotation per frame ({rec.n_frames}); got {len(ref_rotations)}")
     T, H, W = rec.frames.shape
     if out_flow is not None:
         if not isinstance(out_flow, np.ndarray):
@@ -160,11 +192,15 @@ def derotated_integrated(
         if normalize == "contrast":
             raise ShapeError("out_halves needs normalize='l2' or 'none'; got normalize='contrast'")
     rec, bias, offset = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
+    refs = ref_rotations
+    if reference == "smoothed" and refs is None:
+        path = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
+        refs = smoothed_reference(rec.row_time_s, path, smooth_cutoff_hz)
     if _core is None or rec.gyro_time_s.size < 4:  # the warned-about fallback; or a tiny gyro log
         traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
         rt, covered = _covered(rec, traj)
         if _core is None:  # pragma: no cover
-            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves)
+            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves, refs)
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
         knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
@@ -194,6 +230,7 @@ def derotated_integrated(
         v,
         out_flow,
         None if out_halves is None else out_halves.reshape(T - 1, 4),
+        None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9)),
     )
     return u, v
 
@@ -207,6 +244,7 @@ def _numpy_path(
     normalize: Normalize,
     out_flow: NDArray[np.float32] | None,
     out_halves: FloatArray | None = None,
+    refs: Rotation | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
     T, H, W = rec.frames.shape
@@ -216,8 +254,12 @@ def _numpy_path(
     step = _pair_chunk(H, W)
     for s in range(0, T - 1, step):
         e = min(T - 1, s + step)
-        a, va = warp_rows(rec.frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method)
-        b, vb = warp_rows(rec.frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method)
+        ra = None if refs is None else refs[s:e]
+        rb = None if refs is None else refs[s + 1 : e + 1]
+        a, va = warp_rows(rec.frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method, ref_rotations=ra)
+        b, vb = warp_rows(
+            rec.frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method, ref_rotations=rb
+        )
         va[~covered[s:e]] = False
         vb[~covered[s + 1 : e + 1]] = False
         if rec.mask is not None:

@@ -291,9 +291,9 @@ static void frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int 
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field, double *halves) {
+                       double *u_int, double *v_int, float *field, double *halves, const double *refs) {
     const size_t W = cam->width, H = cam->height, n = W * H;
-    if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) ||
+    if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) || (refs && method != HT_EXACT) ||
         normalize < HT_NORM_L2 || normalize > HT_NORM_CONTRAST || (halves && normalize == HT_NORM_CONTRAST))
         return -2;
     if (p1 <= p0) return 0;
@@ -347,7 +347,10 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         size_t guess = 0;
         const float *img0 = frames + p * n, *img1 = img0 + n;
         const unsigned char *m0 = mask ? mask + p * n : NULL, *m1 = mask ? m0 + n : NULL;
-        if (method == HT_EXACT) {
+        if (method == HT_EXACT && refs) {
+            warp_exact(&g, img0, m0, covered[p], rows_a, refs + 9 * p, fa, va);
+            warp_exact(&g, img1, m1, covered[p + 1], rows_b, refs + 9 * (p + 1), fb, vb);
+        } else if (method == HT_EXACT) {
             ht_orientation(traj, tref, &guess, ref);
             warp_exact(&g, img0, m0, covered[p], rows_a, ref, fa, va);
             warp_exact(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);

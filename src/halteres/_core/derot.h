@@ -55,10 +55,13 @@ typedef struct {
  *               invalid pixel), or NULL
  *   halves      (p1 - p0, 4) output: u, v of the field's left columns [0, (W - 1) / 2) and u, v of
  *               the rest (halteres.integrate_halves), L2 or plain only; or NULL
+ *   refs        (T, 9) row-major rotation matrices: frame f is expressed in refs[f] (HT_EXACT only;
+ *               halteres.derotated_flow's reference="smoothed" passes its low-pass path), or NULL for
+ *               the pair reference (both frames of a pair in the orientation at frame k's mean time)
  * Returns 0, or -1 if the workspace could not be allocated, -2 for bad arguments. */
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field, double *halves);
+                       double *u_int, double *v_int, float *field, double *halves, const double *refs);
 
 #endif

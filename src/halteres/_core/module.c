@@ -110,15 +110,15 @@ static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObj
 
 /* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
  *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None,
- *             halves|None) */
+ *             halves|None, refs|None) */
 static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
-    PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl, *oh = Py_None;
+    PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl, *oh = Py_None, *oref = Py_None;
     double cx, cy, ifx, ify;
     int method, normalize;
     Py_ssize_t p0, p1;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|O", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
-                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh))
+    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|OO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
+                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh, &oref))
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
@@ -161,15 +161,22 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         if (!bh || !shape_is(bh, "halves", P, 4, 0, 0)) goto done;
         halves = bh->buf;
     }
+    const double *refs = NULL;
+    if (oref != Py_None) {
+        Py_buffer *bref = take(&s, oref, "refs", "d", 2, 0);
+        if (!bref || !shape_is(bref, "refs", T, 9, 0, 0)) goto done;
+        refs = bref->buf;
+    }
     ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf};
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
-                            bu->buf, bv->buf, field, halves);
+                            bu->buf, bv->buf, field, halves, refs);
     Py_END_ALLOW_THREADS
     if (rc == -1) { PyErr_NoMemory(); goto done; }
     if (rc != 0) {
-        PyErr_Format(PyExc_ValueError, "derot_pairs: bad method %d or normalize %d (halves: L2 or plain only)", method,
+        PyErr_Format(PyExc_ValueError,
+                     "derot_pairs: bad method %d or normalize %d (halves: L2 or plain only; refs: exact only)", method,
                      normalize);
         goto done;
     }

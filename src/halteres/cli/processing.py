@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 # The choices are the library's own tuples, checked by a parser, not enums declared again here.
 DEROTATE_CHOICES: tuple[str, ...] = ("none", *METHODS)
 DEROTATE_REFERENCES: tuple[str, ...] = tuple(r for r in REFERENCES if r != "pair")  # derotate(): whole frames
+FLOW_REFERENCES: tuple[str, ...] = ("auto", *REFERENCES)
 AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
 
 
@@ -52,8 +53,12 @@ def flow(
     ] = "none",
     reference: Annotated[
         str,
-        choice_option(REFERENCES, "Orientation the pairs are expressed in (pair: the fused kernel; others: numpy)."),
-    ] = "pair",
+        choice_option(
+            FLOW_REFERENCES,
+            "Orientation the frames are expressed in (auto: smoothed for exact, pair for thesis; "
+            "pair and smoothed run the fused kernel, sequence numpy).",
+        ),
+    ] = "auto",
     levels: Annotated[
         int,
         typer.Option(
@@ -65,11 +70,13 @@ def flow(
 ) -> None:
     """Integrated EMD flow of every frame pair, written as CSV.
 
-    With --derotate exact or thesis, the 'pair' reference and one pyramid level, each pair is
-    derotated, its EMD taken and integrated in one C kernel (halteres.derotated_integrated: no
-    field is kept; the same numbers to float32 rounding). The numpy path (derotated_flow, then
-    integrate) runs for what the kernel does not do: --reference sequence or smoothed, --levels
-    over 1.
+    With --derotate exact or thesis, the 'pair' or 'smoothed' reference and one pyramid level,
+    each pair is derotated, its EMD taken and integrated in one C kernel
+    (halteres.derotated_integrated: no field is kept; the same numbers to float32 rounding). The
+    numpy path (derotated_flow, then integrate) runs for what the kernel does not do: --reference
+    sequence, --levels over 1. The default reference is 'smoothed' for --derotate exact (each frame
+    in the low-pass orientation path: the gait's wobble goes, the path's turns stay) and 'pair' for
+    thesis.
 
     With derotation, the camera is first calibrated against its gyro (time offset, bias, field of
     view; one line says what came out), unless --calibration or --no-calibrate says otherwise;
@@ -77,9 +84,9 @@ def flow(
     motion is measured on --check-frames frames (runs spread over the recording), raw and
     derotated, with a warning when derotation removes little of it. Frames that the gyro does not
     cover once the time offset moves it get NaN flow, with a warning. With no derotation or the
-    'pair' reference, the recording is read and processed a few frames at a time, so a file
-    larger than memory works (calibration and check read up to 1 GiB of frames); other references
-    load it whole.
+    fused kernel, the recording is read and processed a few frames at a time, so a file larger
+    than memory works (calibration and check read up to 1 GiB of frames); the numpy path loads it
+    whole.
     """
     from ..derotate import derotate as derotate_frames
     from ..io import load
@@ -96,13 +103,20 @@ def flow(
         if options.given():
             raise MethodError(f"{', '.join(options.given())} applies only with --derotate exact or thesis")
     else:
+        if reference == "auto":
+            reference = "smoothed" if derotate == "exact" else "pair"
         if derotate == "thesis" and reference == "smoothed":
             raise MethodError("reference 'smoothed' needs --derotate exact (the thesis method has no orientation path)")
         cal, head = calibration_for(path, h.n_frames, H * W * 4, options)
     lo, hi = (0, h.n_frames) if cal is None else covered_range(h.row_time_s, h.camera, h.gyro_time_s, cal)
     per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
     chunk = max(2, (256 << 20) // per_frame)
-    pieces = iter_pairs(path, chunk=chunk) if derotate == "none" or reference == "pair" else [load(path)]
+    streamed = derotate == "none" or fused(derotate, reference, levels)
+    pieces = iter_pairs(path, chunk=chunk) if streamed else [load(path)]
+    # the smoothed path comes from the whole gyro, whatever piece of the frames is in hand
+    refs = None
+    if derotate != "none" and reference == "smoothed":
+        refs = smoothed_path(h.row_time_s, h.gyro_time_s, h.gyro_rad_s, cal)
     cols = np.full((4, h.n_frames - 1), np.nan)  # u, v, left u, right u per pair; NaN outside the gyro
     t = np.empty(h.n_frames - 1)  # each pair's time, as halteres.analysis.pair_time_s gives it
     with progress(bar=True) as p, warnings_as_lines("flow" if cal is None else "derotation"):
@@ -112,7 +126,10 @@ def flow(
             t[a : a + rec.n_frames - 1] = pair_time_s(rec)
             i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
             if j - i >= 2:
-                cols[:, a + i : a + j - 1] = _pair_columns(frames_range(rec, i, j), derotate, reference, levels, cal)
+                piece_refs = None if refs is None else refs[a + i : a + j]
+                cols[:, a + i : a + j - 1] = _pair_columns(
+                    frames_range(rec, i, j), derotate, reference, levels, cal, piece_refs
+                )
             p.advance(task, rec.n_frames - 1)
             a += rec.n_frames - 1
     u, v, ul, ur = cols
@@ -143,11 +160,27 @@ def flow(
 
 def fused(derotate: str, reference: str, levels: int) -> bool:
     """Whether 'halteres flow' runs the fused C kernel (:func:`halteres.derotated_integrated`) for
-    these options: a derotation, the 'pair' reference and one pyramid level."""
-    return derotate != "none" and reference == "pair" and levels == 1
+    these options: a derotation, the 'pair' reference (or 'smoothed' with the exact method) and one
+    pyramid level."""
+    kernel_ref = reference == "pair" or (reference == "smoothed" and derotate == "exact")
+    return derotate != "none" and kernel_ref and levels == 1
 
 
-def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: Any) -> np.ndarray:
+def smoothed_path(row_time_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: np.ndarray, cal: Any) -> Any:
+    """Every frame's 'smoothed' reference orientation from the whole gyro, calibrated as
+    :meth:`halteres.Calibration.apply` calibrates it (clock, axis map, bias)."""
+    from ..calibrate.model import axis_map_matrix
+    from ..derotate import smoothed_reference
+    from ..motion import integrate_gyro
+
+    t, w = np.asarray(gyro_time_s, float), np.asarray(gyro_rad_s, float)
+    if cal is not None:
+        t = t - cal.time_offset_s
+        w = w @ axis_map_matrix(cal.axis_map).T - np.asarray(cal.bias_rad_s, float)
+    return smoothed_reference(row_time_s, integrate_gyro(t, w))
+
+
+def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: Any, refs: Any = None) -> np.ndarray:
     """u_int, v_int, u_int of the left half, u_int of the right half of each pair of 'part': (4, T - 1)."""
     from ..derotate import derotated_flow
     from ..fastpath import derotated_integrated
@@ -155,7 +188,14 @@ def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: An
 
     if fused(derotate, reference, levels):
         halves = np.empty((part.n_frames - 1, 2, 2))
-        u, v = derotated_integrated(part, method=cast("Method", derotate), calibration=cal, out_halves=halves)
+        u, v = derotated_integrated(
+            part,
+            method=cast("Method", derotate),
+            reference=cast("Any", reference),
+            ref_rotations=refs,
+            calibration=cal,
+            out_halves=halves,
+        )
         return np.stack([u, v, halves[:, 0, 0], halves[:, 1, 0]])
     if cal is None:
         f = emd_flow(part, levels=levels)
