@@ -134,18 +134,24 @@ def warp_rows(
         )
         src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         # Rolling shutter: the source pixel lies in another row, captured at another time, so its
-        # orientation is that row's. Solve for it by fixed-point iteration, the matrices linear
-        # between kept rows. Each step shrinks the row's error by about (turn rate x row period)
-        # / (a row's angle), a few percent on a shaking robot: two steps are far below 1e-3 row.
-        Mf = M.reshape(P * H, 9)
-        first = (np.arange(P, dtype=np.intp) * H)[:, None, None]
+        # orientation is that row's. Solve for it by fixed-point iteration, the matrix linear in the
+        # row about the output row (the next row's difference; its change from row to row is the
+        # angular acceleration's, ~1e-5 rad over a row). Each step shrinks the row's error by about
+        # (turn rate x row period) / (a row's angle), a few percent on a shaking robot: two steps
+        # leave far below 1e-3 row. The fused kernel (derot.c) does the same in the same order.
+        D = np.empty_like(M)
+        D[:, :-1] = M[:, 1:] - M[:, :-1]
+        D[:, -1] = D[:, -2]
         kept = np.arange(H, dtype=float)
+        col = [(M[:, :, i, 0, None], M[:, :, i, 1, None], M[:, :, i, 2, None] * ray_z) for i in range(3)]
+        dcol = [(D[:, :, i, 0, None], D[:, :, i, 1, None], D[:, :, i, 2, None] * ray_z) for i in range(3)]
         for _ in range(_RS_STEPS):
             k = np.interp(np.clip(src_s, camera.sensor_rows[0], camera.sensor_rows[-1]), camera.sensor_rows, kept)
-            i0 = first + np.minimum(k.astype(np.intp), H - 2)
-            f = (k - (i0 - first)).astype(np.float32)
-            Mi = [Mf[i0, c] + (Mf[i0 + 1, c] - Mf[i0, c]) * f for c in range(9)]
-            d_x, d_y, d_z = (Mi[3 * i] + Mi[3 * i + 1] * ray_y + Mi[3 * i + 2] * ray_z for i in range(3))
+            t = (k - kept[None, :, None]).astype(np.float32)
+            d_x, d_y, d_z = (
+                ((col[i][0] + dcol[i][0] * t) + (col[i][1] + dcol[i][1] * t) * ray_y) + (col[i][2] + dcol[i][2] * t)
+                for i in range(3)
+            )
             src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         out, valid = _sample(frames, camera, src_c, src_s)
         valid &= front

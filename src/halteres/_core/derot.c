@@ -31,8 +31,16 @@ typedef struct {
     int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */
 } geometry;
 
+/* Inlined into each caller, the AVX2 clones included: a call from AVX code into this function's
+ * SSE form stalled on the register-state switch (the rolling-shutter pass ran 60x slower). */
+#if defined(__GNUC__)
+#define HT_INLINE static inline __attribute__((always_inline))
+#else
+#define HT_INLINE static inline
+#endif
+
 /* Kept-row index of sensor row x in [s0, sN]: np.interp(x, sensor_rows, arange(H)). */
-static double row_index(const geometry *g, double x) {
+HT_INLINE double row_index(const geometry *g, double x) {
     const double *s = g->cam->sensor_rows;
     const size_t H = g->H;
     if (x >= g->sN) return (double)(H - 1);
@@ -180,32 +188,31 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
             frb[i] = sr;
         }
         /* pass 1b, the rolling-shutter inverse: the source pixel's own row's orientation, by
-         * fixed-point iteration with the matrices linear between kept rows (warp_rows) */
-        for (size_t i = 0; i < W; ++i) {
-            const float ry = ray_y[i];
-            float sr = frb[i], c = 0.0f;
-            int front = 0;
-            for (int it = 0; it < HT_RS_STEPS; ++it) {
-                const double x = (double)sr < s0 ? s0 : ((double)sr > sN ? sN : (double)sr);
-                const double kr = row_index(g, x);
-                size_t i0 = (size_t)kr;
-                if (i0 > H - 2) i0 = H - 2;
-                const float f = (float)(kr - (double)i0);
-                const float *a = Mall + 9 * i0, *b = a + 9;
-                float Mi[9];
-                for (int q = 0; q < 9; ++q) Mi[q] = a[q] + (b[q] - a[q]) * f;
-                const float dx = (Mi[0] + Mi[1] * ry) + Mi[2] * rz, dy = (Mi[3] + Mi[4] * ry) + Mi[5] * rz;
-                const float dz = (Mi[6] + Mi[7] * ry) + Mi[8] * rz;
-                front = dx > 1e-12f;
-                const float xs = front ? dx : 1.0f;
-                c = cxf - dy / xs / ifx;
-                sr = cyf - dz / xs / ify;
+         * fixed-point iteration with the matrix linear in the row about this one (warp_rows) */
+        const float *D = Mall + 9 * (j + 1 < H ? j : j - 1);
+        float d9[9];
+        for (int q = 0; q < 9; ++q) d9[q] = D[9 + q] - D[q];
+        const float m2r = M[2] * rz, m5r = M[5] * rz, m8r = M[8] * rz;
+        const float d2r = d9[2] * rz, d5r = d9[5] * rz, d8r = d9[8] * rz;
+        for (int it = 0; it < HT_RS_STEPS; ++it) {
+            for (size_t i = 0; i < W; ++i) { /* the landing row (kept-row index) of the last guess */
+                const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
+                sb[i] = g->uniform ? (x >= sN ? (double)(H - 1) : (x - s0) * g->inv_pitch) : row_index(g, x);
             }
-            const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
-            okb[i] = ok ? row_ok : 0.0f;
-            const float cc0 = c < 0 ? 0.0f : c;
-            fcb[i] = cc0 > wm1 ? wm1 : cc0;
-            frb[i] = sr;
+            for (size_t i = 0; i < W; ++i) { /* vectorised */
+                const float ry = ray_y[i], t = (float)(sb[i] - (double)j);
+                const float dx = ((M[0] + d9[0] * t) + (M[1] + d9[1] * t) * ry) + (m2r + d2r * t);
+                const float dy = ((M[3] + d9[3] * t) + (M[4] + d9[4] * t) * ry) + (m5r + d5r * t);
+                const float dz = ((M[6] + d9[6] * t) + (M[7] + d9[7] * t) * ry) + (m8r + d8r * t);
+                const int front = dx > 1e-12f;
+                const float xs = front ? dx : 1.0f;
+                const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
+                const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
+                okb[i] = ok ? row_ok : 0.0f;
+                const float cc0 = c < 0 ? 0.0f : c;
+                fcb[i] = cc0 > wm1 ? wm1 : cc0;
+                frb[i] = sr;
+            }
         }
         if (g->float_rows) {
             for (size_t i = 0; i < W; ++i) { /* pass 2 in float32: numpy's double numbers exactly */
