@@ -347,14 +347,8 @@ def derotated_flow(
                 for k in range(e - s):
                     out[s + k] = emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]]))[0]
         return out
-    der = derotate(
-        rec,
-        method=method,
-        reference=reference,
-        bias_rad_s=bias_rad_s,
-        time_offset_s=time_offset_s,
-        smooth_cutoff_hz=smooth_cutoff_hz,
-    )
+    # "sequence": every frame in one orientation, the whole recording derotated first
+    der = derotate(rec, method=method, reference="sequence", bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     return emd_flow(der, levels=levels)
 
 
