@@ -176,13 +176,16 @@ def _pair_chunk(H: int, W: int) -> int:
     return max(1, 2**17 // (H * W))
 
 
-def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> Rotation:
+def _smoothed_rotations(
+    traj: Trajectory | tuple[FloatArray, FloatArray], t_s: FloatArray, cutoff_hz: float
+) -> Rotation:
+    """The low-pass path at times ``t_s`` of a trajectory, or of (knot times, knot quaternions)."""
     if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
         raise RangeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
-    q = traj.rotations.as_quat()
+    time_s, q = (traj.time_s, traj.rotations.as_quat()) if isinstance(traj, Trajectory) else traj
     flips = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))  # keep the quaternion path continuous
     q = q * np.concatenate([[1.0], np.cumprod(np.where(flips == 0, 1, flips))])[:, None]
-    fs = 1.0 / float(np.median(np.diff(traj.time_s)))
+    fs = 1.0 / float(np.median(np.diff(time_s)))
     if cutoff_hz >= fs / 2:
         raise RangeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
     # A local quadratic (Savitzky-Golay) whose -3 dB point is the cutoff (Schafer 2011: f_c =
@@ -191,21 +194,34 @@ def _smoothed_rotations(traj: Trajectory, t_s: FloatArray, cutoff_hz: float) -> 
     # it: a forward-filtered Butterworth with padding bent the first and last second of short runs
     # (oracle legged looming, 4 thesis angles x 2 seeds: per-frame corr with the twin 0.54 there at
     # 1 Hz; this gave 0.63 at 1 Hz and 0.70 at the default 0.3 Hz, the pair reference 0.56).
-    half = math.ceil((3.0 * fs / cutoff_hz + 4.6) / 3.2)
-    window = min(2 * half + 1, len(q) if len(q) % 2 else len(q) - 1)
-    if window < 5:
+    # The path is first averaged over blocks to about 40 samples per cutoff period (12 Hz at 0.3 Hz:
+    # a legged gait's 5 Hz stays under the Nyquist rate, its harmonics are damped by the block mean
+    # and the filter), so the filter costs a few operations per gyro sample, not a window's worth.
+    m = max(1, round(fs / (40.0 * cutoff_hz)))
+    n_blocks = -(-len(q) // m)
+    edges = np.minimum(np.arange(n_blocks + 1) * m, len(q))
+    counts = np.diff(edges)[:, None]
+    qb = np.add.reduceat(q, edges[:-1], axis=0) / counts
+    tb = np.add.reduceat(time_s, edges[:-1]) / counts[:, 0]
+    half = math.ceil((3.0 * fs / m / cutoff_hz + 4.6) / 3.2)
+    window = min(2 * half + 1, n_blocks if n_blocks % 2 else n_blocks - 1)
+    if window < 3:
         raise RangeError(f"the gyro has {len(q)} samples: too few to smooth the orientation path")
-    qs = signal.savgol_filter(q, window, 2, axis=0, mode="interp")
-    qi = np.stack([np.interp(t_s, traj.time_s, qs[:, i]) for i in range(4)], axis=-1)
+    qs = signal.savgol_filter(qb, window, min(2, window - 1), axis=0, mode="interp")
+    qi = np.stack([np.interp(t_s, tb, qs[:, i]) for i in range(4)], axis=-1)
     return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
 
 
-def smoothed_reference(row_time_s: FloatArray, traj: Trajectory, cutoff_hz: float = 0.3) -> Rotation:
+def smoothed_reference(
+    row_time_s: FloatArray, traj: Trajectory | tuple[FloatArray, FloatArray], cutoff_hz: float = 0.3
+) -> Rotation:
     """The ``"smoothed"`` reference of every frame (T,): the low-pass orientation path (see the
     module docstring) at each frame's mean row time, clamped to the gyro's span (a frame outside
-    it is masked anyway). Shared by :func:`derotated_flow` and the fused kernel's callers, which
-    may stream the frames while the path is taken from the whole gyro."""
-    t = np.clip(np.asarray(row_time_s, dtype=float).mean(axis=1), traj.time_s[0], traj.time_s[-1])
+    it is masked anyway). ``traj`` is a :class:`~halteres.motion.Trajectory` or its knot times and
+    quaternions (scalar last). Shared by :func:`derotated_flow` and the fused kernel's callers,
+    which may stream the frames while the path is taken from the whole gyro."""
+    knots = traj.time_s if isinstance(traj, Trajectory) else np.asarray(traj[0], dtype=float)
+    t = np.clip(np.asarray(row_time_s, dtype=float).mean(axis=1), knots[0], knots[-1])
     return _smoothed_rotations(traj, t, cutoff_hz)
 
 

@@ -192,19 +192,20 @@ def derotated_integrated(
         if normalize == "contrast":
             raise ShapeError("out_halves needs normalize='l2' or 'none'; got normalize='contrast'")
     rec, bias, offset = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
-    refs = ref_rotations
-    if reference == "smoothed" and refs is None:
-        path = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
-        refs = smoothed_reference(rec.row_time_s, path, smooth_cutoff_hz)
     if _core is None or rec.gyro_time_s.size < 4:  # the warned-about fallback; or a tiny gyro log
         traj = trajectory(rec, bias_rad_s=bias, time_offset_s=offset)
         rt, covered = _covered(rec, traj)
         if _core is None:  # pragma: no cover
-            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves, refs)
+            if reference == "smoothed" and ref_rotations is None:
+                ref_rotations = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)
+            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves, ref_rotations)
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
         knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
         rt, covered = _covered_span(rec, knots)
+    refs = ref_rotations
+    if reference == "smoothed" and refs is None:
+        refs = smoothed_reference(rec.row_time_s, (knots, quat), smooth_cutoff_hz)
     cam = rec.camera
     u = np.empty(T - 1)
     v = np.empty(T - 1)
