@@ -290,3 +290,23 @@ def test_a_non_recording_is_a_type_error():
         ht.derotated_flow(np.zeros((3, 4, 5)))  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="rec must be a Recording"):
         ht.derotate("run.h5")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("n", [1494, 1495, 1600, 9000])
+def test_smoothed_reference_follows_a_steady_pan_to_both_ends(n):
+    # A constant 0.2 rad/s pan under a 5 Hz, 0.05 rad roll wobble, gyro at 1 kHz: the path keeps the
+    # pan at every frame, the first and last included (a local quadratic through the ends, not a
+    # held value), and drops most of the wobble. Runs shorter than the 0.3 Hz window (6.3 s) get
+    # one quadratic; 9000 samples the local one.
+    from halteres.derotate import smoothed_reference
+    from halteres.motion import integrate_gyro
+
+    t = np.arange(n) / 1000.0
+    w = np.zeros((n, 3))
+    w[:, 2] = 0.2
+    w[:, 0] = 0.05 * 2 * np.pi * 5 * np.cos(2 * np.pi * 5 * t)
+    frames = np.linspace(t[0], t[-1], 30)[:, None] + np.zeros((1, 3))  # three rows at each frame's time
+    ref = smoothed_reference(frames, integrate_gyro(t, w), 0.3).as_rotvec()
+    step = 0.2 * (frames[1, 0] - frames[0, 0])
+    np.testing.assert_allclose(np.diff(ref[:, 2]), step, rtol=0.05)
+    assert np.abs(ref[:, 0]).max() < 0.3 * 0.05

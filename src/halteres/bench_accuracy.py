@@ -17,7 +17,8 @@ Three tables, every number measured in the run that prints it:
    proper signed permutations of the gyro and the readout time of a rolling-shutter run whose row
    times are given as nominal.
 3. **Real recordings** in ``../shared/data`` (phone, karma): the estimated offset and its error, and
-   the global image motion (phase correlation) before and after derotation with the CLI defaults.
+   the global image motion (phase correlation) before and after derotation with ``halteres
+   derotate``'s defaults (exact warp, ``sequence`` reference).
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@ Two methods, both mapping each output pixel to a source position in the captured
 sampling it bilinearly (subsampled sensor rows at their true vertical positions):
 
 ``"exact"``
-    The pinhole warp ``K R^T K^-1`` of each row, with ``R`` the rotation of the camera at that
-    row's capture time relative to the reference orientation.
+    The pinhole warp ``K R^T K^-1`` of each row, with ``R`` the rotation of the camera relative to
+    the reference orientation at the capture time of the row the source pixel lies in (under a
+    rolling shutter that row is found by fixed-point iteration; see :func:`warp_rows`).
 ``"thesis"``
     Thesis section 4.3: for each row, shift the whole frame by that row's yaw and pitch angles,
     rotate the shifted frame by its roll angle about the image centre, resample the row. The
@@ -189,26 +190,30 @@ def _smoothed_rotations(
     if cutoff_hz >= fs / 2:
         raise RangeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
     # A local quadratic (Savitzky-Golay) whose -3 dB point is the cutoff (Schafer 2011: f_c =
-    # (p + 1) / (3.2 m - 4.6) cycles per sample for half-width m and degree p). At the ends it fits the
-    # last window instead of padding, so a run shorter than the window gets one quadratic through
-    # it: a forward-filtered Butterworth with padding bent the first and last second of short runs
+    # (p + 1) / (3.2 m - 4.6) cycles per sample for half-width m and degree p), as scipy's
+    # savgol_filter(mode="interp") computes it: the interior by convolution (here by FFT, so it costs
+    # a few operations per gyro sample whatever the window), each end by the quadratic fitted to its
+    # last window, evaluated there. A run shorter than the window gets one quadratic through it, in
+    # time. A forward-backward Butterworth with padding bent the first and last second of short runs
     # (oracle legged looming, 4 thesis angles x 2 seeds: per-frame corr with the twin 0.54 there at
     # 1 Hz; this gave 0.63 at 1 Hz and 0.70 at the default 0.3 Hz, the pair reference 0.56).
-    # The path is first averaged over blocks to about 40 samples per cutoff period (12 Hz at 0.3 Hz:
-    # a legged gait's 5 Hz stays under the Nyquist rate, its harmonics are damped by the block mean
-    # and the filter), so the filter costs a few operations per gyro sample, not a window's worth.
-    m = max(1, round(fs / (40.0 * cutoff_hz)))
-    n_blocks = -(-len(q) // m)
-    edges = np.minimum(np.arange(n_blocks + 1) * m, len(q))
-    counts = np.diff(edges)[:, None]
-    qb = np.add.reduceat(q, edges[:-1], axis=0) / counts
-    tb = np.add.reduceat(time_s, edges[:-1]) / counts[:, 0]
-    half = math.ceil((3.0 * fs / m / cutoff_hz + 4.6) / 3.2)
-    window = min(2 * half + 1, n_blocks if n_blocks % 2 else n_blocks - 1)
-    if window < 3:
-        raise RangeError(f"the gyro has {len(q)} samples: too few to smooth the orientation path")
-    qs = signal.savgol_filter(qb, window, min(2, window - 1), axis=0, mode="interp")
-    qi = np.stack([np.interp(t_s, tb, qs[:, i]) for i in range(4)], axis=-1)
+    n = len(q)
+    half = math.ceil((3.0 * fs / cutoff_hz + 4.6) / 3.2)
+    window = 2 * half + 1
+    if window >= n:
+        span = max(float(time_s[-1] - time_s[0]), 1e-300)
+        coef = np.polynomial.polynomial.polyfit((time_s - time_s[0]) / span, q, min(2, n - 1))
+        x = (np.asarray(t_s, dtype=float) - time_s[0]) / span
+        qi = np.moveaxis(np.asarray(np.polynomial.polynomial.polyval(x, coef)), 0, -1)
+    else:
+        taps = signal.savgol_coeffs(window, 2, use="conv")
+        qs = signal.oaconvolve(q, taps[:, None], mode="same", axes=0)
+        k = np.arange(window, dtype=float)
+        head = np.polynomial.polynomial.polyfit(k, q[:window], 2)
+        tail = np.polynomial.polynomial.polyfit(k, q[n - window :], 2)
+        qs[:half] = np.asarray(np.polynomial.polynomial.polyval(k[:half], head)).T
+        qs[n - half :] = np.asarray(np.polynomial.polynomial.polyval(k[half + 1 :], tail)).T
+        qi = np.stack([np.interp(t_s, time_s, qs[:, c]) for c in range(4)], axis=-1)
     return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
 
 
@@ -403,7 +408,7 @@ def derotate(
         if method == "thesis":
             raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
-        ref_rot = _smoothed_rotations(traj, t_mid, smooth_cutoff_hz)
+        ref_rot = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)  # as derotated_flow's
     frames = np.empty(rec.frames.shape, dtype=np.float32)
     valid = np.empty(rec.frames.shape, dtype=bool)
     step = _pair_chunk(*rec.frames.shape[1:])

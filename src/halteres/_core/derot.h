@@ -2,13 +2,14 @@
  * (on x86-64 with GCC or Clang, AVX2 forms of the hot loops are chosen at run time: derot.c).
  *
  * For the pair of frames k, k + 1 both frames are expressed in the camera orientation at frame k's
- * mean row time (halteres.derotated_flow's reference="pair"), row by row from the gyro trajectory:
+ * mean row time (halteres.derotated_flow's reference="pair"), or each frame in its own given
+ * orientation (refs: reference="smoothed"), row by row from the gyro trajectory:
  *
  *   HT_EXACT   the pinhole warp K R^T K^-1 of every kept row, with R = R(t_row)^T R(t_ref) the exact
  *              relative rotation (orientation at the row's time by one 4th-order Magnus step from the
  *              nearest knot's quaternion, as halteres.motion.Trajectory.at); under a rolling shutter
  *              each source pixel then takes the orientation of the row it lies in, by HT_RS_STEPS
- *              fixed-point steps with the matrices linear between kept rows.
+ *              fixed-point steps with the row matrix linear in the row about the output row.
  *   HT_THESIS  thesis section 4.3: shift by the row's yaw and pitch angle, rotate by its roll about
  *              the image centre; angles are the per-axis integrated rates (Trajectory.angle_at) since
  *              the reference time.
