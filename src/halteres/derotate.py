@@ -130,23 +130,21 @@ def warp_rows(
         # Reference rays are (1, y(column), z(row)): apply M component by component.
         ray_y = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
         ray_z = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
-        d_x, d_y, d_z = (
-            M[:, :, i, 0, None] + M[:, :, i, 1, None] * ray_y + M[:, :, i, 2, None] * ray_z for i in range(3)
-        )
-        src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
         # Rolling shutter: the source pixel lies in another row, captured at another time, so its
-        # orientation is that row's. Solve for it by fixed-point iteration, the matrix linear in the
-        # row about the output row (the next row's difference; its change from row to row is the
-        # angular acceleration's, ~1e-5 rad over a row). Each step shrinks the row's error by about
-        # (turn rate x row period) / (a row's angle), a few percent on a shaking robot: two steps
-        # leave far below 1e-3 row. The fused kernel (derot.c) does the same in the same order.
+        # orientation is that row's. Solve for it by fixed-point iteration from the output row
+        # (t = 0, the same-row warp), the matrix linear in the row about the output row (the next
+        # row's difference; its change from row to row is the angular acceleration's, ~1e-5 rad
+        # over a row). Each step shrinks the row's error by about (turn rate x row period) / (a
+        # row's angle), a few percent on a shaking robot: two steps leave far below 1e-3 row. The
+        # fused kernel (derot.c) does the same in the same order.
         D = np.empty_like(M)
         D[:, :-1] = M[:, 1:] - M[:, :-1]
         D[:, -1] = D[:, -2]
         kept = np.arange(H, dtype=float)
         col = [(M[:, :, i, 0, None], M[:, :, i, 1, None], M[:, :, i, 2, None] * ray_z) for i in range(3)]
         dcol = [(D[:, :, i, 0, None], D[:, :, i, 1, None], D[:, :, i, 2, None] * ray_z) for i in range(3)]
-        for _ in range(_RS_STEPS):
+        src_s = np.broadcast_to(srows, (P, H, W))  # the first guess, the output row: t = 0 exactly
+        for _ in range(_RS_STEPS + 1):
             k = np.interp(np.clip(src_s, camera.sensor_rows[0], camera.sensor_rows[-1]), camera.sensor_rows, kept)
             t = (k - kept[None, :, None]).astype(np.float32)
             d_x, d_y, d_z = (

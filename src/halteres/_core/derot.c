@@ -171,36 +171,24 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
     for (size_t j = 0; j < H; ++j) {
         const float *M = Mall + 9 * j;
         const float rz = g->ray_z[j];
-        const float m0 = M[0], m1 = M[1], m2 = M[2] * rz, m3 = M[3], m4 = M[4], m5 = M[5] * rz;
-        const float m6 = M[6], m7 = M[7], m8 = M[8] * rz;
         const unsigned char *mo = msk ? msk + j * W : NULL;
         const float row_ok = covered ? 1.0f : 0.0f;
-        for (size_t i = 0; i < W; ++i) { /* pass 1: positions and validity (vectorised) */
-            const float ry = ray_y[i];
-            const float dx = (m0 + m1 * ry) + m2, dy = (m3 + m4 * ry) + m5, dz = (m6 + m7 * ry) + m8;
-            const int front = dx > 1e-12f;
-            const float xs = front ? dx : 1.0f;
-            const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
-            const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
-            okb[i] = ok ? row_ok : 0.0f;
-            const float cc0 = c < 0 ? 0.0f : c;
-            fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
-            frb[i] = sr;
-        }
-        /* pass 1b, the rolling-shutter inverse: the source pixel's own row's orientation, by
-         * fixed-point iteration with the matrix linear in the row about this one (warp_rows) */
+        /* pass 1: positions and validity, then the rolling-shutter inverse: the source pixel's own
+         * row's orientation, by fixed-point iteration from this row (t = 0, the same-row warp) with
+         * the matrix linear in the row about this one (warp_rows) */
         const float *D = Mall + 9 * (j + 1 < H ? j : j - 1);
         float d9[9];
         for (int q = 0; q < 9; ++q) d9[q] = D[9 + q] - D[q];
         const float m2r = M[2] * rz, m5r = M[5] * rz, m8r = M[8] * rz;
         const float d2r = d9[2] * rz, d5r = d9[5] * rz, d8r = d9[8] * rz;
-        for (int it = 0; it < HT_RS_STEPS; ++it) {
-            for (size_t i = 0; i < W; ++i) { /* the landing row (kept-row index) of the last guess */
-                const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
-                sb[i] = g->uniform ? (x >= sN ? (double)(H - 1) : (x - s0) * g->inv_pitch) : row_index(g, x);
-            }
+        for (int it = 0; it <= HT_RS_STEPS; ++it) {
+            if (it > 0)
+                for (size_t i = 0; i < W; ++i) { /* the landing row (kept-row index) of the last guess */
+                    const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
+                    sb[i] = g->uniform ? (x >= sN ? (double)(H - 1) : (x - s0) * g->inv_pitch) : row_index(g, x);
+                }
             for (size_t i = 0; i < W; ++i) { /* vectorised */
-                const float ry = ray_y[i], t = (float)(sb[i] - (double)j);
+                const float ry = ray_y[i], t = it > 0 ? (float)(sb[i] - (double)j) : 0.0f;
                 const float dx = ((M[0] + d9[0] * t) + (M[1] + d9[1] * t) * ry) + (m2r + d2r * t);
                 const float dy = ((M[3] + d9[3] * t) + (M[4] + d9[4] * t) * ry) + (m5r + d5r * t);
                 const float dz = ((M[6] + d9[6] * t) + (M[7] + d9[7] * t) * ry) + (m8r + d8r * t);
@@ -210,7 +198,7 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
                 const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
                 okb[i] = ok ? row_ok : 0.0f;
                 const float cc0 = c < 0 ? 0.0f : c;
-                fcb[i] = cc0 > wm1 ? wm1 : cc0;
+                fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
                 frb[i] = sr;
             }
         }
