@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from scipy import optimize
 
 from ..errors import EmptyRecordingError
-from ._gyro import AXES, _Data, _gyro_rotation, _pose_prior, _PosePrior, _row_rotation
+from ._gyro import AXES, _Data, _gyro_rotation, _GyroPrior, _pose_prior, _row_rotation
 from .model import axis_map_matrix
 
 FloatArray = NDArray[np.float64]
@@ -215,7 +215,7 @@ def _fine(
     return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev))
 
 
-def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _PosePrior:
+def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _GyroPrior:
     """A fit's prediction of every row's orientation in both frames of each pair (exact), to
     re-measure the images on top of."""
     e = np.nan_to_num(d.expansion)

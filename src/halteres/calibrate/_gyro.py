@@ -73,7 +73,7 @@ def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
     return min(max(levels, finest + 2), most), finest
 
 
-def _measure(rec: Recording, bands: int, levels: int, prior: _PosePrior | None = None) -> _Data:
+def _measure(rec: Recording, bands: int, levels: int, prior: _GyroPrior | None = None) -> _Data:
     """Measure the images' rotations; with a ``prior``, what the images show on top of it (each
     pixel looked for with the orientation of the row it lands on), returned with the prior's
     same-row rotation added back (as weighed by each estimate)."""
@@ -112,7 +112,7 @@ def _measure(rec: Recording, bands: int, levels: int, prior: _PosePrior | None =
 
 
 @dataclass
-class _PosePrior:
+class _GyroPrior:
     """A fit's gyro prediction for re-measuring the images: ``pose`` (P, 2, H, 3), the orientation
     of every row of both frames of each pair in the pair's own reference (as
     :func:`~halteres.flow.rotation.rotation_flow` takes it), and each row's turn between the two
@@ -131,7 +131,7 @@ def _pose_prior(
     bias: FloatArray,
     gain: FloatArray,
     extra: FloatArray,
-) -> _PosePrior:
+) -> _GyroPrior:
     """The exact (4th-order Magnus) orientations the gyro gives for a fit's parameters.
 
     ``gain`` scales each camera axis's rotation (the image's gain), ``extra`` (P, 3) is a turn of
@@ -149,7 +149,7 @@ def _pose_prior(
     same = (Rotation.from_rotvec(A.reshape(-1, 3)).inv() * Rotation.from_rotvec(B.reshape(-1, 3))).as_rotvec()
     dA, dt, _covered = _row_rotation(d, offset, readout_s)
     first = gain * (dA @ M.T - bias * dt[..., None]) + extra[:, None, :]
-    return _PosePrior(np.stack([A, B], axis=1), same.reshape(*a.shape, 3), np.asarray(first))
+    return _GyroPrior(np.stack([A, B], axis=1), same.reshape(*a.shape, 3), np.asarray(first))
 
 
 def _row_rotation(d: _Data, offset: float, readout_s: float | None) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
