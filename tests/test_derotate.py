@@ -298,8 +298,8 @@ def test_smoothed_reference_follows_a_steady_pan_to_both_ends(n):
     # pan at every frame, the first and last included (a local quadratic through the ends, not a
     # held value), and drops most of the wobble. Runs shorter than the 0.3 Hz window (6.3 s) get
     # one quadratic; 9000 samples the local one.
-    from halteres.derotate import smoothed_reference
     from halteres.motion import integrate_gyro
+    from halteres.smoothpath import smoothed_reference
 
     t = np.arange(n) / 1000.0
     w = np.zeros((n, 3))

@@ -23,6 +23,7 @@ References (which orientation the frames are expressed in), for a pair of frames
     quadratic through the whole run when it is shorter than the window. The path's slow turns stay
     in the flow, the gait's wobble goes, and every frame looks where the robot is heading, as the
     smooth twin does. On simulated legged looming it beats ``"pair"`` (``halteres bench accuracy``).
+    The path is :func:`halteres.smoothpath.smoothed_reference`.
 ``"pair"``
     Both frames in the orientation at the mean capture time of frame ``k`` (no drift builds up),
     each pair looking where the wobble points it.
@@ -35,23 +36,22 @@ the flow and left out of :func:`halteres.integrate`, never filled with a value t
 
 from __future__ import annotations
 
-import math
 import warnings
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from .calibrate.model import Calibration
-from .errors import EmptyRecordingError, MethodError, RangeError, check_choice
+from .errors import EmptyRecordingError, MethodError, check_choice
 from .flow.emd import FlowArray, emd_flow, emd_pairs
 from .gyrolog import GyroGapWarning, gap_summary, gyro_gaps
 from .motion import Trajectory, trajectory
 from .recording import Camera, Recording
+from .smoothpath import smoothed_reference
 
-__all__ = ["Method", "Reference", "derotate", "derotated_flow", "smoothed_reference", "warp_rows"]
+__all__ = ["Method", "Reference", "derotate", "derotated_flow", "warp_rows"]
 
 Method = Literal["exact", "thesis"]
 Reference = Literal["pair", "sequence", "smoothed"]
@@ -173,59 +173,6 @@ def _pair_chunk(H: int, W: int) -> int:
     """Frames (or pairs) per block of the warps: about 2**17 pixels, whose float64 temporaries
     (about 100 bytes per pixel) stay near 13 MB whatever the recording's length."""
     return max(1, 2**17 // (H * W))
-
-
-def _smoothed_rotations(
-    traj: Trajectory | tuple[FloatArray, FloatArray], t_s: FloatArray, cutoff_hz: float
-) -> Rotation:
-    """The low-pass path at times ``t_s`` of a trajectory, or of (knot times, knot quaternions)."""
-    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise RangeError(f"smooth_cutoff_hz must be positive; got {cutoff_hz!r}")
-    time_s, q = (traj.time_s, traj.rotations.as_quat()) if isinstance(traj, Trajectory) else traj
-    flips = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))  # keep the quaternion path continuous
-    q = q * np.concatenate([[1.0], np.cumprod(np.where(flips == 0, 1, flips))])[:, None]
-    fs = 1.0 / float(np.median(np.diff(time_s)))
-    if cutoff_hz >= fs / 2:
-        raise RangeError(f"smooth_cutoff_hz must be below half the gyro rate ({fs / 2:.1f} Hz); got {cutoff_hz!r}")
-    # A local quadratic (Savitzky-Golay) whose -3 dB point is the cutoff (Schafer 2011: f_c =
-    # (p + 1) / (3.2 m - 4.6) cycles per sample for half-width m and degree p), as scipy's
-    # savgol_filter(mode="interp") computes it: the interior by convolution (here by FFT, so it costs
-    # a few operations per gyro sample whatever the window), each end by the quadratic fitted to its
-    # last window, evaluated there. A run shorter than the window gets one quadratic through it, in
-    # time. A forward-backward Butterworth with padding bent the first and last second of short runs
-    # (oracle legged looming, 4 thesis angles x 2 seeds: per-frame corr with the twin 0.54 there at
-    # 1 Hz; this gave 0.63 at 1 Hz and 0.70 at the default 0.3 Hz, the pair reference 0.56).
-    n = len(q)
-    half = math.ceil((3.0 * fs / cutoff_hz + 4.6) / 3.2)
-    window = 2 * half + 1
-    if window >= n:
-        span = max(float(time_s[-1] - time_s[0]), 1e-300)
-        coef = np.polynomial.polynomial.polyfit((time_s - time_s[0]) / span, q, min(2, n - 1))
-        x = (np.asarray(t_s, dtype=float) - time_s[0]) / span
-        qi = np.moveaxis(np.asarray(np.polynomial.polynomial.polyval(x, coef)), 0, -1)
-    else:
-        taps = signal.savgol_coeffs(window, 2, use="conv")
-        qs = signal.oaconvolve(q, taps[:, None], mode="same", axes=0)
-        k = np.arange(window, dtype=float)
-        head = np.polynomial.polynomial.polyfit(k, q[:window], 2)
-        tail = np.polynomial.polynomial.polyfit(k, q[n - window :], 2)
-        qs[:half] = np.asarray(np.polynomial.polynomial.polyval(k[:half], head)).T
-        qs[n - half :] = np.asarray(np.polynomial.polynomial.polyval(k[half + 1 :], tail)).T
-        qi = np.stack([np.interp(t_s, time_s, qs[:, c]) for c in range(4)], axis=-1)
-    return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
-
-
-def smoothed_reference(
-    row_time_s: FloatArray, traj: Trajectory | tuple[FloatArray, FloatArray], cutoff_hz: float = 0.3
-) -> Rotation:
-    """The ``"smoothed"`` reference of every frame (T,): the low-pass orientation path (see the
-    module docstring) at each frame's mean row time, clamped to the gyro's span (a frame outside
-    it is masked anyway). ``traj`` is a :class:`~halteres.motion.Trajectory` or its knot times and
-    quaternions (scalar last). Shared by :func:`derotated_flow` and the fused kernel's callers,
-    which may stream the frames while the path is taken from the whole gyro."""
-    knots = traj.time_s if isinstance(traj, Trajectory) else np.asarray(traj[0], dtype=float)
-    t = np.clip(np.asarray(row_time_s, dtype=float).mean(axis=1), knots[0], knots[-1])
-    return _smoothed_rotations(traj, t, cutoff_hz)
 
 
 def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.bool_]]:

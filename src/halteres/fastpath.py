@@ -28,7 +28,6 @@ from .derotate import (
     _covered,
     _covered_span,
     _pair_chunk,
-    smoothed_reference,
     warp_rows,
 )
 from .errors import MethodError, ShapeError, check_choice
@@ -36,6 +35,7 @@ from .flow.emd import emd_pairs
 from .flow.integrate import _NORMALIZE, Normalize, integrate
 from .motion import Trajectory, remove_bias, trajectory
 from .recording import Recording
+from .smoothpath import smoothed_reference
 
 __all__ = ["core_info", "derotated_integrated", "has_fused_core"]
 
@@ -140,7 +140,7 @@ def derotated_integrated(
         The ``"smoothed"`` path's cutoff.
     ref_rotations : scipy Rotation of length T, optional, keyword-only
         Each frame's reference orientation on the calibrated trajectory (``"smoothed"`` only), for
-        a caller that streams a recording in pieces: :func:`halteres.derotate.smoothed_reference`
+        a caller that streams a recording in pieces: :func:`halteres.smoothpath.smoothed_reference`
         of the whole run, sliced to the piece. Default: the path of ``rec``'s own gyro.
     normalize : {"l2", "none", "contrast"}, keyword-only
         See :func:`halteres.integrate`.

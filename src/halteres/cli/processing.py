@@ -115,7 +115,7 @@ def flow(
     pieces = iter_pairs(path, chunk=chunk) if streamed else [load(path)]
     # the smoothed path comes from the whole gyro, whatever piece of the frames is in hand
     refs = None
-    if derotate != "none" and reference == "smoothed":
+    if streamed and derotate != "none" and reference == "smoothed":  # the numpy path smooths its own
         refs = smoothed_path(h.row_time_s, h.gyro_time_s, h.gyro_rad_s, cal)
     cols = np.full((4, h.n_frames - 1), np.nan)  # u, v, left u, right u per pair; NaN outside the gyro
     t = np.empty(h.n_frames - 1)  # each pair's time, as halteres.analysis.pair_time_s gives it
@@ -170,8 +170,8 @@ def smoothed_path(row_time_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: n
     """Every frame's 'smoothed' reference orientation from the whole gyro, calibrated as
     :meth:`halteres.Calibration.apply` calibrates it (clock, axis map, bias)."""
     from ..calibrate.model import axis_map_matrix
-    from ..derotate import smoothed_reference
     from ..motion import integrate_gyro
+    from ..smoothpath import smoothed_reference
 
     t, w = np.asarray(gyro_time_s, float), np.asarray(gyro_rad_s, float)
     if cal is not None:
