@@ -20,13 +20,11 @@ CRASHERS = (
 )
 NAME = re.compile(r"^(?P<reader>[a-z0-9-]+?)-(?P<kind>escape|hang|memory|crash)-(?P<index>\d+)(?:--(?P<rel>.+))?")
 FIXED_HERE = {"board", "table", "hdf5", "ulog", "realsense", "betaflight"}  # readers hardened here
-# crashers still open in readers owned elsewhere: name -> reason (strict xfails until fixed). The other ROS 1 /
-# MCAP bags and PNGs that allocated over 1 GiB end in our errors since the ROS and image readers' checks
-# (rosbag.py, _bagcheck.py, _images.py); the ULog KeyError was fixed in ulog.py.
-OPEN = {
-    "ros1-memory-2471.bag": "rosbags' ROS 1 reader allocates 1.4 GiB for this damaged 17 KB bag before "
-    "refusing it (the ROS reader's memory check)",
-}
+# crashers still open: name -> reason (strict xfails until fixed). None is open: the ROS 1 / MCAP bags and PNGs
+# that allocated over 1 GiB end in our errors since the ROS and image readers' checks (rosbag.py, _bagcheck.py,
+# _images.py; ros1-memory-2471 since the bag header's counts and rosbags' looser version line are checked); the
+# ULog KeyError was fixed in ulog.py.
+OPEN: dict[str, str] = {}
 
 REPLAY = """
 import json, os, resource, shutil, signal, sys, tempfile

@@ -42,7 +42,10 @@ def write_bag(
     K_info: np.ndarray = K,
     D_info: tuple[float, ...] = (0.0,) * 5,
     info_model: str = "plumb_bob",
+    chunk_compression: str = "",
 ) -> Path:
+    """A bag of ``rgb`` frames and a gyro; ``chunk_compression`` is ROS 1's "bz2" or "lz4", or ROS 2's zstd "file",
+    "message" or (MCAP chunks) "storage"."""
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     T = ts.types
     rgb = frames() if rgb is None else rgb
@@ -59,10 +62,14 @@ def write_bag(
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     if ros1:
         writer = Writer1(path)
+        if chunk_compression:
+            writer.set_compression(Writer1.CompressionFormat[chunk_compression.upper()])
     else:
-        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 
         writer = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3)
+        if chunk_compression:
+            writer.set_compression(CompressionMode[chunk_compression.upper()], CompressionFormat.ZSTD)
     with writer as w:
         img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
         c_img = w.add_connection("/cam/image_raw", img_type, typestore=ts)
