@@ -22,7 +22,7 @@ from halteres.io.board import ROW_NUMBERS, encode_board
 OUT = Path(__file__).resolve().parent / "vectors"
 
 
-def _board_stream() -> tuple[fx.EventStream, fx.FixedConfig, str]:
+def _board_stream(reference: str) -> tuple[fx.EventStream, fx.FixedConfig, str]:
     """A legged run as a board dump whose clock wraps mid-run, with rows dropped in frame 2."""
     rec = fx.quantised(ht.sim.looming(platform="legged", duration_s=0.36, seed=3))
     drop = np.zeros(rec.frames.shape[:2], dtype=bool)
@@ -30,7 +30,8 @@ def _board_stream() -> tuple[fx.EventStream, fx.FixedConfig, str]:
     data = encode_board(rec, start_us=(1 << 32) - 120_000, drop_rows=drop)  # wraps 120 ms in
     assert len(ROW_NUMBERS) == rec.frames.shape[1]
     desc = "legged looming (seed 3) as a board dump: clock wraps 120 ms in, rows 7 and 8 of frame 2 dropped"
-    return fx.stream_from_board(data), fx.fixed_config(rec.camera, contrast=True), desc
+    cfg = fx.fixed_config(rec.camera, reference=reference, contrast=True)  # type: ignore[arg-type]
+    return fx.stream_from_board(data), cfg, desc + f" (reference={reference!r}, contrast on)"
 
 
 def vectors() -> dict[str, tuple[fx.EventStream, fx.FixedConfig, str]]:
@@ -40,25 +41,26 @@ def vectors() -> dict[str, tuple[fx.EventStream, fx.FixedConfig, str]]:
     return {
         "bar2d": (
             fx.stream_from_recording(bar),
-            fx.fixed_config(bar.camera, contrast=True),
-            "ht.sim.bar2d(duration_s=0.24), 6 frames, with the contrast-normalised u",
+            fx.fixed_config(bar.camera, reference="mean", contrast=True),
+            "ht.sim.bar2d(duration_s=0.24), 6 frames, with the contrast-normalised u (reference='mean')",
         ),
         "bar2d_row": (
             fx.stream_from_recording(bar),
             fx.fixed_config(bar.camera, reference="row", contrast=True),
-            "as bar2d, with the per-row reference (reference='row')",
+            "as bar2d, with the per-row reference (reference='row', the default)",
         ),
         "legged_looming": (
             fx.stream_from_recording(leg, start_us=5_000),
-            fx.fixed_config(leg.camera),
-            "ht.sim.looming(platform='legged', duration_s=0.24), 6 frames",
+            fx.fixed_config(leg.camera, reference="mean", contrast=False),
+            "ht.sim.looming(platform='legged', duration_s=0.24), 6 frames (reference='mean', contrast off)",
         ),
         "legged_looming_row": (
             fx.stream_from_recording(leg, start_us=5_000),
-            fx.fixed_config(leg.camera, reference="row"),
-            "as legged_looming, with the core's per-row reference (reference='row')",
+            fx.fixed_config(leg.camera, reference="row", contrast=False),
+            "as legged_looming, with the core's per-row reference (reference='row', contrast off)",
         ),
-        "board_wrap_drop": _board_stream(),
+        "board_wrap_drop": _board_stream("mean"),
+        "board_wrap_drop_row": _board_stream("row"),
     }
 
 

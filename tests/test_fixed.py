@@ -32,7 +32,14 @@ def _vector(name: str) -> tuple[fx.EventStream, fx.FixedConfig, dict[str, object
 
 
 def test_vectors_present():
-    assert set(NAMES) == {"bar2d", "bar2d_row", "legged_looming", "legged_looming_row", "board_wrap_drop"}
+    assert set(NAMES) == {
+        "bar2d",
+        "bar2d_row",
+        "legged_looming",
+        "legged_looming_row",
+        "board_wrap_drop",
+        "board_wrap_drop_row",
+    }
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -62,21 +62,25 @@ def test_every_stage_is_counted(bar_run):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="the mean reference warps both frames of a pair (~27 instructions a pixel): "
-    "about 360,000 per frame, over the 250,000 budget; reference='row' fits (see docs/embedded.md)",
+    reason="the mean reference warps both frames of a pair (~26 instructions a pixel): about 300,000 per frame, "
+    "over the 250,000 budget; the default reference='row' fits (see docs/embedded.md)",
 )
 def test_instructions_per_frame_within_budget_mean_reference(build):
     run = _m4.emulate(build, (VECTORS / "legged_looming.bin").read_bytes())
-    assert int(run.per_pair[1:].sum(axis=1).max()) <= INSTR_MAX
+    assert int(run.per_frame().sum(axis=1).max()) <= INSTR_MAX
 
 
-def test_instructions_per_frame_within_budget_row_reference(build):
-    run = _m4.emulate(build, (VECTORS / "legged_looming_row.bin").read_bytes())
-    meta = json.loads((VECTORS / "legged_looming_row.json").read_text())
+@pytest.mark.parametrize("name", ["legged_looming_row", "bar2d_row", "board_wrap_drop_row"])
+def test_instructions_per_frame_within_budget_row_reference(build, name):
+    # the default configuration (row reference, contrast on) on bar2d and the board dump; contrast off on legged
+    run = _m4.emulate(build, (VECTORS / f"{name}.bin").read_bytes())
+    meta = json.loads((VECTORS / f"{name}.json").read_text())
     assert run.results.tolist() == meta["results"]
-    per = run.per_pair[1:]
+    per = run.per_frame()  # pairs one frame after the previous pair: one frame's work each
+    assert per.shape[0] >= 4
     assert (per[:, _m4.STAGES.index("emd")] > 0).all()
-    assert (per[:, _m4.STAGES.index("contrast")] == 0).all()  # off in this vector
+    contrast_on = meta["config"][14] == 1
+    assert ((per[:, _m4.STAGES.index("contrast")] > 0) == contrast_on).all()
     assert int(per.sum(axis=1).max()) <= INSTR_MAX
 
 

@@ -25,11 +25,11 @@ CODE_BUDGET = 16 * 1024
 @handled
 def fixed(
     run: Annotated[Path, typer.Argument(help="A halteres HDF5 recording (.h5), or a raw board dump (anything else).")],
-    reference: Annotated[str, choice_option(REFERENCES, "The core's reference (see docs/embedded.md).")] = "mean",
+    reference: Annotated[str, choice_option(REFERENCES, "The core's reference (see docs/embedded.md).")] = "row",
     backend: Annotated[str, choice_option(BACKENDS, "c: the host build of the C; python: the model.")] = "c",
     bias: Annotated[str | None, typer.Option(help="Gyro bias to remove, rad/s: 'x,y,z'.")] = None,
     check_model: Annotated[bool, typer.Option(help="Also run the Python model and compare its integers.")] = False,
-    contrast: Annotated[bool, typer.Option(help="Also the contrast-normalised u (px/frame) on board.")] = False,
+    contrast: Annotated[bool, typer.Option(help="Also the contrast-normalised u (px/frame) on board.")] = True,
     csv: Annotated[Path | None, typer.Option(help="Write the per-pair numbers to this CSV file.")] = None,
 ) -> None:
     """Run a recording through the fixed-point core and compare it with the float pipeline."""

@@ -79,7 +79,7 @@ def embedded_bench(*, work_dir: Path | None = None, accuracy: bool = True) -> Em
             model = run_stream(cfg, stream, backend="python")
             host = run_stream(cfg, stream, backend="c") if has_fixed_core() else None
             m4 = emulate(build, data)
-            per = m4.per_pair[1:] if m4.per_pair.shape[0] > 1 else m4.per_pair
+            per = m4.per_frame() if m4.per_frame().shape[0] else m4.per_pair  # one frame's work per row
             rows.append(
                 VectorRow(
                     name=path.stem,

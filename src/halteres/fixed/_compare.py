@@ -114,8 +114,8 @@ def compare_fixed(
     backend: Backend = "c",
     check_model: bool = False,
     start_us: int = 0,
-    reference: Reference = "mean",
-    contrast: bool = False,
+    reference: Reference = "row",
+    contrast: bool = True,
 ) -> FixedComparison:
     """Run ``rec`` through the fixed-point core and the float pipeline and compare them.
 

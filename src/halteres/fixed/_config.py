@@ -40,13 +40,16 @@ class FixedConfig:
         Principal point (column, sensor row), the sensor row of kept row 0 and the kept rows'
         spacing in sensor rows and its inverse, Q16.
     reference : int
-        0 (``"mean"``): both frames of a pair in the orientation at the first frame's mean row
-        time, as ``derotated_flow(reference="pair")``; 1 (``"row"``): row ``j`` of the second
-        frame in the orientation of row ``j`` of the first, which stays as captured (one warp
-        per pair instead of two).
+        1 (``"row"``, the default): row ``j`` of the second frame in the orientation of row ``j``
+        of the first, which stays as captured: the pair's own reference, one warp per pair, and
+        within the 250,000-instruction frame budget on a Cortex-M4; 0 (``"mean"``): both frames
+        of a pair in the orientation at the first frame's mean row time, exactly as
+        ``derotated_flow(reference="pair")``, two warps per pair (about 300,000 instructions a
+        frame: over the budget, see docs/embedded.md).
     contrast : int
-        1: also the contrast-normalised u (``u_px_q16``), as ``integrate(normalize="contrast")``
-        along the rows; 0: not (it costs about 90,000 instructions a frame).
+        1 (the default): also the contrast-normalised u (``u_px_q16``), as
+        ``integrate(normalize="contrast")`` along the rows (about 35,000 instructions a frame);
+        0: not.
     width, height : int
         Pixels per row and rows (the C core is compiled for 152 x 30).
     """
@@ -62,8 +65,8 @@ class FixedConfig:
     row0_q16: int
     pitch_q16: int
     inv_pitch_q16: int
-    reference: int = 0
-    contrast: int = 0
+    reference: int = 1
+    contrast: int = 1
     width: int = 152
     height: int = 30
 
@@ -93,8 +96,8 @@ def fixed_config(
     camera: Camera,
     *,
     bias_rad_s: NDArray[np.float64] | None = None,
-    reference: Reference = "mean",
-    contrast: bool = False,
+    reference: Reference = "row",
+    contrast: bool = True,
 ) -> FixedConfig:
     """The core's constants for ``camera`` (kept rows evenly spaced) and a gyro bias.
 

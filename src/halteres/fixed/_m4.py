@@ -32,8 +32,8 @@ _STAGE_OF = {
     "ht_fx__process": "derotation",
     "map_row": "derotation",
     "warp_row": "derotation",
+    "warp_row_beside": "derotation",
     "emd_row": "emd",
-    "emd_row_raw": "emd",
     "finish": "integration",
     "contrast_row": "contrast",
 }
@@ -131,7 +131,8 @@ class M4Run:
     frames_dropped, gyro_refused : int
     per_pair : ndarray of int64, shape (P, 6)
         Instructions executed per stage (:data:`STAGES`) since the previous result: one frame's
-        rows and gyro samples and one pair's derotation, EMD and integration.
+        rows and gyro samples and one pair's derotation, EMD and integration (more frames' rows
+        and gyro where frames were dropped in between; :meth:`per_frame` leaves those out).
     total : dict of str to int
         Instructions per stage over the whole run (``"harness"``: the test loop, not the core).
     stack_bytes : int
@@ -144,6 +145,14 @@ class M4Run:
     per_pair: NDArray[np.int64]
     total: dict[str, int]
     stack_bytes: int
+
+    def per_frame(self) -> NDArray[np.int64]:
+        """The rows of :attr:`per_pair` that are one frame's work: a pair that follows the previous
+        pair by one frame (not the first, which carries the start-up, nor one after dropped frames)."""
+        frame = self.results[:, RESULT_FIELDS.index("frame")]
+        keep = np.zeros(frame.size, dtype=bool)
+        keep[1:] = np.diff(frame) == 1
+        return self.per_pair[keep]
 
 
 def emulate(build: M4Build, vector: bytes) -> M4Run:

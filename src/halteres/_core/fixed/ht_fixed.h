@@ -105,7 +105,9 @@ typedef struct {
     uint8_t pix[3 * HT_FX_W * HT_FX_H + HT_FX_W + 1];
     ht_fx_slot slot[3];
     ht_fx_gyro_entry ring[HT_FX_RING];
-    uint16_t warp[4][HT_FX_W]; /* rolling derotated rows: a_j, a_j+1, b_j, b_j+1 */
+    /* Two derotated rows (j - 1 and j, alternating), the pair's frames interleaved: a_i at 2i, b_i at
+     * 2i + 1, so one 32-bit word holds both frames' pixel i (the EMD's dual multiplies read it whole). */
+    uint16_t warp[2][2 * HT_FX_W];
     uint64_t acc_q5[3];
     int32_t last_rate_q4[3];
     uint32_t last_t_us;
