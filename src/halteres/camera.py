@@ -97,7 +97,8 @@ class Camera:
         R = as_array("Camera.R_cam_gyro", self.R_cam_gyro, ndim=2)
         check_shape("Camera.R_cam_gyro", R, (3, 3))
         check_finite("Camera.R_cam_gyro", R)
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        # a rotation's entries lie in [-1, 1]: anything larger is refused before R R^T could overflow
+        if np.abs(R).max() > 1 + 1e-6 or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise ShapeError(f"Camera.R_cam_gyro must be a rotation matrix; got {R.tolist()}")
         R.setflags(write=False)
         _set(self, "R_cam_gyro", R)
