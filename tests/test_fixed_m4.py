@@ -95,3 +95,9 @@ def test_model_agrees_with_emulation_on_a_fresh_stream(build):
     emu = _m4.emulate(build, fx.to_bytes(stream, cfg.words()))
     assert model.results.shape[0] >= 1
     assert np.array_equal(emu.results, model.results)
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in VECTORS.glob("*.bin")))
+def test_emulated_m4_equals_every_vector(build, name):
+    run = _m4.emulate(build, (VECTORS / f"{name}.bin").read_bytes())
+    assert run.results.tolist() == json.loads((VECTORS / f"{name}.json").read_text())["results"]

@@ -96,3 +96,47 @@ def test_extreme_inputs_no_undefined_behaviour(driver, tmp_path, reference):
     assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()
     assert np.abs(model.field("u_sum")).max() > 0
     assert (model.field("u_px_q16") != -(2**31)).any()  # the contrast path ran
+
+
+def _turning_stream(seed: int, mean_lsb: tuple[int, int, int], noise_lsb: float):
+    """Random 8-bit frames and a gyro turning at ``mean_lsb`` with noise, in arrival order (7 frames)."""
+    from halteres import fixed as fx
+
+    rng = np.random.default_rng(seed)
+    n_gyro, T, H, W = 420, 7, 30, 152
+    g_t = np.cumsum(rng.integers(900, 1100, n_gyro)) + 1000
+    gyro = np.clip(rng.normal(0, noise_lsb, (n_gyro, 3)) + np.asarray(mean_lsb), -32768, 32767).astype(np.int16)
+    kinds, stamps, g_rows, rownum, pixels = [], [], [], [], []
+    gi = 0
+    for k in range(T):
+        for j in range(H):
+            t_row = 5_000 + k * 40_000 + j * 1_300
+            while gi < n_gyro and g_t[gi] - g_t[0] <= t_row + 900:
+                kinds.append(0), stamps.append(int(g_t[gi])), g_rows.append(gyro[gi])
+                gi += 1
+            kinds.append(1), stamps.append(int(g_t[0] + t_row)), rownum.append(j)
+            pixels.append(rng.integers(0, 256, W).astype(np.uint8))
+    return fx.EventStream(
+        np.array(kinds, np.uint8), np.array(stamps, np.uint32), np.array(g_rows, np.int16),
+        np.array(rownum, np.int32), np.array(pixels, np.uint8),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("reference", ["mean", "row"])
+def test_fast_turns_leave_empty_spans_without_undefined_behaviour(driver, tmp_path, reference):
+    # 4000 LSB of pitch (4.9 rad/s) and a little roll: rows rotate wholly out of the frame, and the empty
+    # span's start once made lo * ac pass int32 (found by review under this sanitizer build).
+    import halteres as ht
+    from halteres import fixed as fx
+
+    cfg = fx.fixed_config(ht.Camera.thesis_board(), reference=reference, contrast=True)
+    stream = _turning_stream(203, (0, 4000, 0), 100.0)
+    model = fx.run_stream(cfg, stream, backend="python")
+    assert model.results.shape[0] >= 5
+    vec = tmp_path / "turn.bin"
+    vec.write_bytes(fx.to_bytes(stream, cfg.words()))
+    proc = subprocess.run([str(driver), str(vec)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()

@@ -108,10 +108,10 @@ def test_ros2_message_bomb_is_refused_in_bounded_memory(tmp_path):
     assert "refused:" in out and "message 0 decompresses to more than" in out
 
 
-def test_ros2_file_that_inflates_over_a_thousandfold_is_refused(tmp_path):
+def test_ros2_file_that_inflates_past_any_real_ratio_is_refused(tmp_path):
     bag = write_bag(tmp_path / "b", ros1=False, chunk_compression="file")
     db = next(bag.glob("*.zstd"))
-    db.write_bytes(zstd.compress(bytes(64 << 20)))  # a few KB that would fill 64 MiB of temporary disk
+    db.write_bytes(zstd.compress(bytes(64 << 20)))  # 2 KB that would fill 64 MiB of disk: 30,000x, past FILE_RATIO
     with pytest.raises(FormatError, match=r"the zstd file .* decompresses to more than \d+ bytes"):
         read_rosbag(bag, fov_deg=(60.0, 40.0))
 
@@ -154,3 +154,126 @@ def test_compressed_bags_still_read(tmp_path, ros1, mcap, how):
     rec = read_rosbag(bag)
     np.testing.assert_allclose(rec.frames, grey(rgb), atol=1e-3)
     assert len(rec.gyro_time_s) == len(np.arange(9.9, 10.3, 0.005))
+
+
+# The cases a review found (each once passed the check and then made rosbags allocate gigabytes, loop, or
+# refused a valid bag).
+
+
+def _mcap_rec(op: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def _mcap_str(b: bytes) -> bytes:
+    return struct.pack("<I", len(b)) + b
+
+
+def test_mcap_chunk_index_must_describe_its_chunk(tmp_path):
+    # rosbags reads a chunk by its index's compression and sizes: an index claiming 3 GiB for an empty chunk
+    magic = b"\x89MCAP0\r\n"
+    out = bytearray(magic) + _mcap_rec(1, _mcap_str(b"ros2") + _mcap_str(b"lib"))
+    c = len(out)
+    out += _mcap_rec(6, struct.pack("<QQQI", 10, 10, 0, 0) + _mcap_str(b"") + struct.pack("<Q", 0))
+    index = struct.pack("<QQQQ", 10, 10, c, len(out) - c) + _mcap_str(b"")  # times, chunk, no message indexes
+    index += struct.pack("<Q", 0) + _mcap_str(b"") + struct.pack("<QQ", 3 << 30, 0)  # ... 3 GiB compressed
+    out += _mcap_rec(8, index) + _mcap_rec(2, struct.pack("<QQI", 0, 0, 0)) + magic
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "x.mcap").write_bytes(bytes(out))
+    with pytest.raises(FormatError, match=r"chunk index at byte \d+ does not describe the chunk"):
+        read_rosbag(tmp_path / "m", fov_deg=(60.0, 40.0))
+
+
+def _ros1_records(raw: bytes) -> list[tuple[int, int, int, dict[bytes, bytes]]]:
+    """(start, header length, data length, fields) of each top-level record of a ROS 1 bag."""
+    out, pos = [], raw.index(b"\n") + 1
+    while pos < len(raw):
+        hlen = struct.unpack_from("<I", raw, pos)[0]
+        head, fields, i = raw[pos + 4 : pos + 4 + hlen], {}, 0
+        while i < hlen:
+            n = struct.unpack_from("<I", head, i)[0]
+            k, _, v = head[i + 4 : i + 4 + n].partition(b"=")
+            fields[k] = v
+            i += 4 + n
+        dlen = struct.unpack_from("<I", raw, pos + 4 + hlen)[0]
+        out.append((pos, hlen, dlen, fields))
+        pos += 8 + hlen + dlen
+    return out
+
+
+def test_ros1_index_records_must_share_the_first_ones_layout(tmp_path):
+    # rosbags reads every index record at the first one's field offsets: a later one with its fields in
+    # another order (same length) would have it read its count and length from the wrong bytes
+    bag = write_bag(tmp_path / "r.bag", ros1=True)
+    raw = bytearray(bag.read_bytes())
+    pos, hlen, _dlen, fields = [r for r in _ros1_records(bytes(raw)) if r[3].get(b"op") == b"\x04"][1]
+    order = [b"op", b"ver", b"count", b"conn"]  # conn and count swapped
+    head = b"".join(struct.pack("<I", len(k) + 1 + len(fields[k])) + k + b"=" + fields[k] for k in order)
+    assert len(head) == hlen
+    raw[pos + 4 : pos + 4 + hlen] = head
+    bag.write_bytes(bytes(raw))
+    with pytest.raises(FormatError, match="not laid out as the first one"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+def test_ros1_two_chunk_infos_for_one_chunk_are_refused(tmp_path):
+    # rosbags re-reads a chunk's index once per chunk info: K copies make K times the index in memory
+    bag = write_bag(tmp_path / "r.bag", ros1=True)
+    raw = bytearray(bag.read_bytes())
+    recs = _ros1_records(bytes(raw))
+    info = [r for r in recs if r[3].get(b"op") == b"\x06"][-1]
+    assert info[0] + 8 + info[1] + info[2] == len(raw)  # chunk infos end the file
+    raw += raw[info[0] :]
+    at = raw.index(b"chunk_count=") + len(b"chunk_count=")
+    raw[at : at + 4] = struct.pack("<I", struct.unpack_from("<I", raw, at)[0] + 1)
+    bag.write_bytes(bytes(raw))
+    with pytest.raises(FormatError, match="two chunk infos point to the chunk"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+def test_ros2_file_mode_storage_is_walked_after_inflating(tmp_path):
+    # a zstd storage file holding an MCAP whose record claims 2 GiB: rosbags inflates it, then allocates
+    magic = b"\x89MCAP0\r\n"
+    inner = magic + _mcap_rec(1, _mcap_str(b"ros2") + _mcap_str(b"lib")) + struct.pack("<BQ", 6, 2 << 30) + magic
+    bag = write_bag(tmp_path / "b", ros1=False, mcap=True, chunk_compression="file")
+    next(bag.glob("*.zstd")).write_bytes(zstd.compress(inner))
+    with pytest.raises(FormatError, match=r"declares 2147483648 bytes; too long"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+def test_ros2_metadata_is_read_as_rosbags_reads_it(tmp_path):
+    # YAML 1.1 reads a file named yes as True; rosbags' YAML 1.2 as the name "yes": the check must inflate it
+    bag = write_bag(tmp_path / "b", ros1=False, chunk_compression="message")
+    db = next(bag.glob("*.db3"))
+    _set_first_message(db, zstd.compress(bytes(CHUNK_MAX + (1 << 20))))
+    db.rename(bag / "yes")
+    (bag / "metadata.yaml").write_text((bag / "metadata.yaml").read_text().replace(db.name, "yes"))
+    with pytest.raises(FormatError, match="'yes', message 0 decompresses to more than"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+def test_ros2_messages_must_be_a_table_of_bytes(tmp_path):
+    bag = write_bag(tmp_path / "v", ros1=False, chunk_compression="message")
+    con = sqlite3.connect(next(bag.glob("*.db3")))
+    con.executescript(  # a view that never ends
+        "DROP TABLE messages; CREATE VIEW messages AS WITH RECURSIVE c(x) AS "
+        "(SELECT 1 UNION ALL SELECT x + 1 FROM c) SELECT x AS data FROM c;"
+    )
+    con.close()
+    with pytest.raises(FormatError, match="has no table 'messages'"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+    bag = write_bag(tmp_path / "t", ros1=False, chunk_compression="message")
+    con = sqlite3.connect(next(bag.glob("*.db3")))
+    with con:
+        con.execute("UPDATE messages SET data = 'abc'")
+    con.close()
+    with pytest.raises(FormatError, match="message 0 holds no bytes"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+def test_blank_frames_compressed_five_thousandfold_still_read(tmp_path):
+    rgb = np.zeros((50, 480, 640, 3), np.uint8)
+    t = 10.0 + 0.04 * np.arange(50)
+    bag = write_bag(tmp_path / "b", ros1=False, mcap=True, rgb=rgb, chunk_compression="file", img_t=t)
+    f = next(bag.glob("*.zstd"))
+    assert len(zstd.decompress(f.read_bytes())) > 1000 * f.stat().st_size  # past the former 1000x cap
+    assert read_rosbag(bag).frames.shape == (50, 480, 640)

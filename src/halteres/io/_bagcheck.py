@@ -7,13 +7,17 @@ and of an MCAP file (``<u8 op><u64 length><body>``) is walked with seeks, every 
 must fit in what is left of the file, and every offset an index gives (ROS 1 ``index_pos`` and
 ``chunk_pos``; MCAP's summary start and chunk and message-index offsets) must be the start of a
 record. A ROS 1 bag header's connection and chunk counts must match the records at ``index_pos``,
-and each chunk-info's count the index records after its chunk, since rosbags reads that many.
+each chunk-info's count the index records after its chunk (each chunk named by one chunk info), and
+every index record must be laid out as the first, since rosbags reads that many, at those offsets.
+An MCAP chunk index must repeat its chunk's compression and sizes: rosbags reads the chunk by it.
 
-A compressed chunk (ROS 1 bz2 or lz4, MCAP lz4 or zstd) and a ROS 2 SQLite bag's zstd messages or
-files are decompressed here in pieces and thrown away, counting bytes: the output may not exceed the
-size the chunk declares nor :data:`CHUNK_MAX` (a file, :data:`FILE_MAX`), so that a decompression
-bomb is refused before rosbags inflates it whole. What is left to rosbags after that reads bounded
-bytes. Formats: ROS bag 2.0 (wiki.ros.org/Bags/Format/2.0), MCAP (mcap.dev/spec) and rosbag2's
+A compressed chunk (ROS 1 bz2 or lz4, MCAP lz4 or zstd), a ROS 2 bag's zstd messages (SQLite or
+MCAP storage) and its zstd storage files are decompressed here in pieces, counting bytes: the
+output may not exceed what the chunk declares nor :data:`CHUNK_MAX` (a file: :data:`FILE_RATIO`
+times its size and :data:`FILE_MAX`), so that a decompression bomb is refused before rosbags
+inflates it whole; an inflated storage file is walked as above. ``metadata.yaml`` is read with
+ruamel's YAML 1.2, as rosbags reads it. What is left to rosbags after that reads bounded bytes.
+Formats: ROS bag 2.0 (wiki.ros.org/Bags/Format/2.0), MCAP (mcap.dev/spec) and rosbag2's
 ``metadata.yaml`` (``compression_format`` zstd, ``compression_mode`` file or message).
 """
 
@@ -21,16 +25,18 @@ from __future__ import annotations
 
 import sqlite3
 import struct
+import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from ..errors import FormatError
 
-__all__ = ["CHUNK_MAX", "FILE_MAX", "check_bag"]
+__all__ = ["CHUNK_MAX", "FILE_MAX", "FILE_RATIO", "check_bag"]
 
 CHUNK_MAX = 256 << 20  # the most one decompressed chunk or message may hold (recorders write 768 KiB to a few MiB)
 FILE_MAX = 8 << 30  # the most a zstd-compressed ROS 2 storage file may inflate to (rosbags writes it to disk)
+FILE_RATIO = 20_000  # and at most this many times its size (blank frames reach about 5,000; zstd's most 32,768)
 _PIECE = 1 << 22  # decompressed bytes produced (and dropped) at a time
 
 _ROS1_MAGIC = b"#ROSBAG V"  # then the version and a newline
@@ -73,8 +79,11 @@ def _decompressor(kind: str) -> Callable[[], Any] | None:
     return None  # an unknown name is rosbags' to refuse; nothing is inflated
 
 
-def _inflate(pieces: Iterable[bytes], kind: str, limit: int, where: str) -> int:
-    """The bytes the compressed ``pieces`` decompress to (every concatenated stream), refused past ``limit``."""
+def _inflate(
+    pieces: Iterable[bytes], kind: str, limit: int, where: str, sink: Callable[[bytes], object] | None = None
+) -> int:
+    """The bytes the compressed ``pieces`` decompress to (every concatenated stream), refused past ``limit``;
+    ``sink`` gets the output piece by piece (else it is dropped)."""
     make = _decompressor(kind)
     total = 0
     d: Any = None
@@ -85,12 +94,16 @@ def _inflate(pieces: Iterable[bytes], kind: str, limit: int, where: str) -> int:
                     d = make() if make is not None else None
                 if d is None:
                     total += len(data)
+                    if sink is not None:
+                        sink(data)
                     break
                 out, data = d.decompress(data, _PIECE), b""
                 while True:
                     total += len(out)
                     if total > limit:
                         raise FormatError(f"{where} decompresses to more than {limit} bytes; refused")
+                    if sink is not None and out:
+                        sink(out)
                     if d.eof:
                         data = d.unused_data
                         break
@@ -148,6 +161,8 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
     order: list[int] = []  # record starts, in file order
     links: list[tuple[int, int, bytes]] = []  # (offset, where it was given, the op it must start)
     runs: list[tuple[int, int, tuple[tuple[bytes, int], ...]]] = []  # (offset, where given, (op, count) that follow)
+    chunk_at: set[int] = set()  # chunks a chunk info points to: each once (rosbags reads its index per info)
+    layout: list[bytes] | None = None  # the first index record's field order: rosbags reads every one by it
     while pos < size:
         if size - pos < 8:
             raise FormatError(f"bag {str(p)!r} is cut off in the record at byte {pos}")
@@ -168,8 +183,20 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             conns, chunks = _count(fields, b"conn_count", p, pos), _count(fields, b"chunk_count", p, pos)
             if chunks:  # rosbags reads the index only when there are chunks
                 runs.append((index, pos, ((b"\x07", conns), (b"\x06", chunks))))  # connections, chunk infos
+        elif op == b"\x04":
+            names = list(fields)
+            if layout is None:
+                layout = names
+            if hlen != 47 or names != layout or dlen != 12 * _count(fields, b"count", p, pos):
+                raise FormatError(
+                    f"bag {str(p)!r}: the index record at byte {pos} is not laid out as the first one (rosbags "
+                    "reads every index record at the first one's offsets)"
+                )
         elif op == b"\x06":
             chunk = _offset(fields, b"chunk_pos", p, pos)
+            if chunk in chunk_at:
+                raise FormatError(f"bag {str(p)!r}: two chunk infos point to the chunk at byte {chunk}")
+            chunk_at.add(chunk)
             links.append((chunk, pos, b"\x05"))
             runs.append((chunk, pos, ((b"\x05", 1), (b"\x04", _count(fields, b"count", p, pos)))))  # chunk, index
         if op == b"\x05" and _decompressor(kind := fields.get(b"compression", b"").decode("latin-1")) is not None:
@@ -195,18 +222,64 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             i += n
 
 
-def _check_mcap_chunk(body: bytes, where: str) -> None:
+def _mcap_records(data: bytes, where: str) -> Iterator[tuple[int, bytes]]:
+    """The (op, body) records in an MCAP chunk's (decompressed) records."""
+    i = 0
+    while i < len(data):
+        if len(data) - i < 9 or (n := _u64(data[i + 1 : i + 9])) > len(data) - i - 9:
+            raise FormatError(f"{where}: a record inside it is cut off")
+        yield data[i], data[i + 9 : i + 9 + n]
+        i += 9 + n
+
+
+def _check_message(body: bytes, where: str) -> None:
+    """An MCAP message (channel u16, sequence u32, log and publish times u64, then the data) whose data is zstd."""
+    _inflate([body[22:]], "zstd", CHUNK_MAX, where)
+
+
+def _mcap_chunk(body: bytes, where: str, messages_zstd: bool) -> tuple[str, int, int]:
+    """Check an MCAP chunk (start and end times, uncompressed size and crc, compression, records); returns its
+    (compression, records' size, uncompressed size), which the chunk index must repeat."""
     if len(body) < 32 or len(body) < 32 + (m := _u32(body[28:32])) + 8:
-        return  # too short to be read at all: rosbags refuses it without allocating
-    kind = body[32 : 32 + m].decode("latin-1")
+        raise FormatError(f"{where} is cut off")
+    kind, declared = body[32 : 32 + m].decode("latin-1"), _u64(body[16:24])
+    records = body[32 + m + 8 :]
+    if _u64(body[32 + m : 32 + m + 8]) != len(records):
+        raise FormatError(
+            f"{where}: its records declare {_u64(body[32 + m : 32 + m + 8])} bytes; it holds {len(records)}"
+        )
+    inner: bytes | None = records if kind == "" else None
     if _decompressor(kind) is not None:
-        limit = _declared(_u64(body[16:24]), CHUNK_MAX, where)
-        _inflate([body[32 + m + 8 :]], kind, limit, where)
+        limit = _declared(declared, CHUNK_MAX, where)
+        out: list[bytes] = []
+        _inflate([records], kind, limit, where, sink=out.append if messages_zstd else None)
+        inner = b"".join(out) if messages_zstd else None
+    if messages_zstd and inner is not None:
+        for k, (op, rec) in enumerate(_mcap_records(inner, where)):
+            if op == 0x05:
+                _check_message(rec, f"{where}, record {k}")
+    return kind, len(records), declared
 
 
-def _check_mcap(p: Path, f: BinaryIO, size: int) -> None:
+def _chunk_index(body: bytes, where: str) -> tuple[int, int, list[int], str, int, int]:
+    """An MCAP chunk index: (chunk start, chunk length, message-index offsets, compression, compressed size,
+    uncompressed size)."""
+    if len(body) < 36 or len(body) < (j := 36 + _u32(body[32:36])) + 12:
+        raise FormatError(f"{where} is cut off")
+    offsets = [_u64(body[i + 2 : i + 10]) for i in range(36, j - 9, 10)]
+    cl = _u32(body[j + 8 : j + 12])  # after the message index length
+    if len(body) < j + 12 + cl + 16:
+        raise FormatError(f"{where} is cut off")
+    k = j + 12 + cl
+    kind = body[j + 12 : k].decode("latin-1")
+    return _u64(body[16:24]), _u64(body[24:32]), offsets, kind, _u64(body[k : k + 8]), _u64(body[k + 8 : k + 16])
+
+
+def _check_mcap(p: Path, f: BinaryIO, size: int, messages_zstd: bool = False) -> None:
     starts: dict[int, int] = {}
+    chunks: dict[int, tuple[str, int, int, int]] = {}  # start -> (compression, records, uncompressed, record length)
     links: list[tuple[int, int]] = []  # (offset, where it was given)
+    indexes: list[tuple[int, tuple[int, int, list[int], str, int, int]]] = []
     pos = len(_MCAP_MAGIC)
     while pos < size - len(_MCAP_MAGIC):
         if size - pos < 9:
@@ -216,20 +289,29 @@ def _check_mcap(p: Path, f: BinaryIO, size: int) -> None:
         if n > size - pos - 9:
             raise FormatError(f"bag {str(p)!r}: the MCAP record at byte {pos} declares {n} bytes; too long")
         starts[pos] = op
-        if op == 0x06:  # chunk: start and end times, uncompressed size and crc, compression, records
-            _check_mcap_chunk(_exact(f, n, p, pos), f"bag {str(p)!r}: the MCAP chunk at byte {pos}")
-        elif op in (0x02, 0x08):  # footer: summary starts; chunk index: chunk and message-index offsets
-            body = _exact(f, min(n, 1 << 16), p, pos)
-            if op == 0x02 and len(body) >= 16:
+        what = {0x05: "message", 0x06: "chunk", 0x08: "chunk index"}.get(op, "record")
+        where = f"bag {str(p)!r}: the MCAP {what} at byte {pos}"
+        if op == 0x06:
+            chunks[pos] = (*_mcap_chunk(_exact(f, n, p, pos), where, messages_zstd), 9 + n)
+        elif op == 0x08:  # chunk index: rosbags reads the chunk by it
+            indexes.append((pos, _chunk_index(_exact(f, n, p, pos), where)))
+        elif op == 0x05 and messages_zstd:
+            _check_message(_exact(f, n, p, pos), where)
+        elif op == 0x02:  # footer: summary starts
+            body = _exact(f, min(n, 16), p, pos)
+            if len(body) >= 16:
                 links += [(o, pos) for o in (_u64(body[:8]), _u64(body[8:16])) if o]
-            elif op == 0x08 and len(body) >= 36 and 36 + (m := _u32(body[32:36])) <= len(body):
-                # start and end times, chunk_start_offset, chunk_length, then (u16 channel, u64 offset) pairs
-                links.append((_u64(body[16:24]), pos))
-                links += [(_u64(body[i + 2 : i + 10]), pos) for i in range(36, 36 + m - 9, 10)]
             f.seek(pos + 9 + n)
         else:
             f.seek(n, 1)
         pos += 9 + n
+    for at, (start, length, offsets, kind, csize, usize) in indexes:
+        links += [(o, at) for o in offsets]
+        if chunks.get(start) != (kind, csize, usize, length):
+            raise FormatError(
+                f"bag {str(p)!r}: the MCAP chunk index at byte {at} does not describe the chunk at byte {start} "
+                f"(compression {kind!r}, {csize} bytes, {usize} uncompressed, record of {length})"
+            )
     for offset, at in links:
         if offset not in starts:
             raise FormatError(f"bag {str(p)!r}: the MCAP record at byte {at} points to byte {offset}, not a record")
@@ -241,59 +323,89 @@ def _file_pieces(p: Path) -> Iterator[bytes]:
             yield piece
 
 
-def _check_rosbag2(folder: Path) -> None:
-    """A ROS 2 bag folder's zstd compression: each storage file (file mode, inflated by rosbags to a temporary
-    file) to at most 1000x its size and :data:`FILE_MAX`; each SQLite message (message mode) to :data:`CHUNK_MAX`."""
-    import yaml
+def _metadata(folder: Path) -> tuple[str, str, str, list[str]] | None:
+    """(compression mode, format, storage, file names) from a ROS 2 bag's metadata.yaml, read as rosbags reads
+    it (ruamel's YAML 1.2); None where it cannot be read (rosbags refuses the folder then)."""
+    from ruamel.yaml import YAML
 
     try:
-        info = yaml.safe_load((folder / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-        mode, kind = info.get("compression_mode"), info.get("compression_format")
-        names = [Path(x).name for x in info["relative_file_paths"] if isinstance(x, str)]
-    except Exception:  # no readable metadata: rosbags refuses the folder before it inflates anything
-        return
-    if kind != "zstd" or not isinstance(mode, str) or mode.lower() not in ("file", "message"):
-        return  # rosbags inflates nothing else (it refuses other formats)
-    for name in names:
-        p = folder / name
-        if not p.is_file():
-            continue  # rosbags refuses a missing file
-        where = f"bag {str(folder)!r}: the zstd file {name!r}"
-        if mode.lower() == "file":
-            _inflate(_file_pieces(p), kind, min(FILE_MAX, 1000 * max(p.stat().st_size, 1)), where)
-            continue
+        info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        mode, kind, storage = (info.get(k) for k in ("compression_mode", "compression_format", "storage_identifier"))
+        names = [Path(x).name for x in info["relative_file_paths"]]
+    except Exception:  # any failure here is one of rosbags' own read, which it reports
+        return None
+    text = [x if isinstance(x, str) else "" for x in (mode, kind, storage)]
+    return text[0].lower(), text[1], text[2], names
+
+
+def _check_sqlite_messages(p: Path, where: str) -> None:
+    try:
+        db = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True)
         try:
-            db = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True)
-            try:
-                for i, (data,) in enumerate(db.execute("SELECT data FROM messages")):
-                    if isinstance(data, bytes):
-                        _inflate([data], kind, CHUNK_MAX, f"{where}, message {i}")
-            finally:
-                db.close()
-        except sqlite3.Error as exc:
-            raise FormatError(f"{where} cannot be read as SQLite: {exc}") from None
+            kind = db.execute("SELECT type FROM sqlite_master WHERE name = 'messages'").fetchall()
+            if kind != [("table",)]:  # rosbags reads only a table of that name (a view could never end)
+                raise FormatError(f"{where} has no table 'messages'")
+            for i, (data,) in enumerate(db.execute("SELECT data FROM messages")):
+                if not isinstance(data, bytes):
+                    raise FormatError(f"{where}: message {i} holds no bytes ({type(data).__name__})")
+                _inflate([data], "zstd", CHUNK_MAX, f"{where}, message {i}")
+        finally:
+            db.close()
+    except sqlite3.Error as exc:
+        raise FormatError(f"{where} cannot be read as SQLite: {exc}") from None
+
+
+def _check_rosbag2(folder: Path) -> list[Path]:
+    """A ROS 2 bag folder's zstd compression (see the module docstring); returns the MCAP files to walk."""
+    meta = _metadata(folder)
+    mcaps = set(folder.glob("*.mcap"))
+    if meta is None:
+        return sorted(mcaps)
+    mode, kind, storage, names = meta
+    files = [folder / n for n in names if (folder / n).is_file()]  # rosbags refuses a missing file
+    zstd = kind == "zstd" and mode in ("file", "message")  # rosbags inflates nothing else (it refuses others)
+    if storage == "mcap" and not (zstd and mode == "file"):
+        mcaps |= set(files)
+    for p in files:
+        where = f"bag {str(folder)!r}: the zstd file {p.name!r}"
+        if zstd and mode == "file":  # rosbags inflates the file to a temporary one and reads that
+            with tempfile.TemporaryDirectory() as tmp:
+                out = Path(tmp) / "storage"
+                with out.open("wb") as w:
+                    limit = min(FILE_MAX, FILE_RATIO * max(p.stat().st_size, 1))
+                    _inflate(_file_pieces(p), kind, limit, where, sink=w.write)
+                if storage == "mcap":
+                    _check_file(out, name=f"{p} (decompressed)")
+        elif zstd and storage == "mcap":
+            _check_file(p, messages_zstd=True)
+            mcaps.discard(p)
+        elif zstd:
+            _check_sqlite_messages(p, where)
+    return sorted(mcaps)
+
+
+def _check_file(p: Path, *, name: str | None = None, messages_zstd: bool = False) -> None:
+    """Check one ROS 1 ``.bag`` or MCAP file (any other is rosbags' to refuse)."""
+    try:
+        size = p.stat().st_size
+        f = p.open("rb")
+    except OSError as exc:
+        raise FormatError(f"bag {name or str(p)!r} cannot be opened: {exc}") from None
+    with f:
+        magic = f.read(4096)
+        if magic.startswith(_ROS1_MAGIC):
+            # rosbags takes the first line as the version with the pattern '#ROSBAG V(\d+).(\d+)\n', which
+            # matches more than the one true magic (any character for the dot, Unicode digits)
+            if (end := magic.find(b"\n")) < 0:
+                raise FormatError(f"bag {name or str(p)!r}: its first line (the ROS bag version) does not end")
+            f.seek(end + 1)
+            _check_ros1(p, f, size, end + 1)
+        elif magic.startswith(_MCAP_MAGIC):
+            f.seek(len(_MCAP_MAGIC))
+            _check_mcap(p, f, size, messages_zstd)
 
 
 def check_bag(path: Path) -> None:
     """Check every ROS 1 ``.bag`` or MCAP file of a bag (a file, or a ROS 2 bag folder) as described above."""
-    if path.is_dir():
-        _check_rosbag2(path)
-    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
-    for p in files:
-        try:
-            size = p.stat().st_size
-            f = p.open("rb")
-        except OSError as exc:
-            raise FormatError(f"bag {str(p)!r} cannot be opened: {exc}") from None
-        with f:
-            magic = f.read(4096)
-            if magic.startswith(_ROS1_MAGIC):
-                # rosbags takes the first line as the version with the pattern '#ROSBAG V(\d+).(\d+)\n', which
-                # matches more than the one true magic (any character for the dot, Unicode digits)
-                if (end := magic.find(b"\n")) < 0:
-                    raise FormatError(f"bag {str(p)!r}: its first line (the ROS bag version) does not end")
-                f.seek(end + 1)
-                _check_ros1(p, f, size, end + 1)
-            elif magic.startswith(_MCAP_MAGIC):
-                f.seek(len(_MCAP_MAGIC))
-                _check_mcap(p, f, size)
+    for p in _check_rosbag2(path) if path.is_dir() else [path]:
+        _check_file(p)

@@ -344,8 +344,8 @@ def _check_file(path: Path, *, schema: str | None = SCHEMA) -> tuple[h5py.File, 
                 version = f.attrs.get("version")
             if isinstance(got, bytes):
                 got = got.decode(errors="replace")
-            if got != schema:
-                raise FormatError(f"file {str(path)!r} has schema {got!r}, expected {schema!r}")
+            if not isinstance(got, str) or got != schema:  # an array attribute too (a damaged file's)
+                raise FormatError(f"file {str(path)!r} has schema {str(got)[:80]!r}, expected {schema!r}")
             if isinstance(version, np.generic):
                 version = version.item()
             if not isinstance(version, int) or version > VERSION or version < 1:

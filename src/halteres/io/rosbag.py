@@ -54,7 +54,8 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
     """What rosbags lets out on a damaged or foreign bag: its reader, any-reader and serialisation
     errors; apsw's and sqlite3's (ROS 2 .db3); and the plain errors its ROS 1 reader and
     deserialisers raise on cut-off or corrupt records (AssertionError, KeyError, IndexError,
-    struct.error, UnicodeDecodeError and other ValueErrors, OSError, EOFError, OverflowError)."""
+    struct.error, UnicodeDecodeError and other ValueErrors, OSError, EOFError, OverflowError, and the
+    TypeError of a decompressor handed a damaged message)."""
     import apsw
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
@@ -76,6 +77,7 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
         OSError,
         EOFError,
         OverflowError,
+        TypeError,
     )
 
 

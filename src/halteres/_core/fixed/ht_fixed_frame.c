@@ -22,10 +22,10 @@
 #define HT_FX_DSP 0
 #endif
 /* Thumb-2 assembly for the four innermost loops (warp_row, warp_row_beside, acc_uv, contrast_row) where
- * GCC targets the M4: they compute what the C beside them computes, which the host builds; the
- * emulator tests check the two builds bit-exact on every vector. */
-#if HT_FX_DSP && defined(__GNUC__) && defined(__thumb2__)
-#define HT_FX_ASM 1
+ * GCC targets the M4 with optimisation on: they compute what the C beside them computes, which the host
+ * builds; the emulator (tests/test_fixed_m4.py) checks the M4 build against every vector. */
+#if HT_FX_DSP && defined(__GNUC__) && defined(__thumb2__) && defined(__OPTIMIZE__) && HT_FX_W + 1 <= 4095
+#define HT_FX_ASM 1 /* -O0 keeps the C: the loops need 14 registers; 4095: ldrb's immediate offset */
 #else
 #define HT_FX_ASM 0
 #endif
@@ -102,8 +102,8 @@ static void span(int32_t a0, int32_t ac, int32_t lim, int32_t *lo, int32_t *hi) 
         l = -fdiv32(a0 - lim, ac);
         h = fdiv32(-a0, ac);
     }
-    *lo = imax(l, 0);
-    *hi = imin(h, HT_FX_W - 1);
+    *lo = imin(imax(l, 0), HT_FX_W); /* an empty span stays near the row: lo * ac cannot overflow */
+    *hi = imax(imin(h, HT_FX_W - 1), -1);
 }
 
 /* Thesis method for row j: shift the frame by the row's yaw and pitch, rotate it by its roll
@@ -169,8 +169,8 @@ static uint32_t bilinear(const uint8_t *f, int32_t sc, int32_t sr) {
     "sub    %[t2], %[t2], %[t1]\n\t"                                                                                  \
     "lsl    %[t1], %[t1], #8\n\t"                                                                                     \
     "mla    %[t1], %[t2], %[t3], %[t1]\n\t" /* top */                                                                 \
-    "ldrb   %[t2], [%[t0], #152]\n\t"                                                                                 \
-    "ldrb   %[t0], [%[t0], #153]\n\t"                                                                                 \
+    "ldrb   %[t2], [%[t0], %[w]]\n\t"                                                                                 \
+    "ldrb   %[t0], [%[t0], %[w1]]\n\t"                                                                                \
     "sub    %[t0], %[t0], %[t2]\n\t"                                                                                  \
     "lsl    %[t2], %[t2], #8\n\t"                                                                                     \
     "mla    %[t2], %[t0], %[t3], %[t2]\n\t" /* bottom */                                                              \
@@ -198,7 +198,8 @@ static HT_FX_NOINLINE void warp_row(const uint8_t *f, const row_map *m, uint16_t
                                                   "bne    1b\n\t"
                          : [sc] "+r"(sc), [sr] "+r"(sr), [o] "+r"(o), [n] "+r"(n), [t0] "=&r"(t0), [t1] "=&r"(t1),
                            [t2] "=&r"(t2), [t3] "=&r"(t3)
-                         : [f] "r"(f), [ac] "r"(ac), [bc] "r"(bc), [stride] "r"(stride), [half] "r"(half)
+                         : [f] "r"(f), [ac] "r"(ac), [bc] "r"(bc), [stride] "r"(stride), [half] "r"(half),
+                           [w] "i"(HT_FX_W), [w1] "i"(HT_FX_W + 1)
                          : "cc", "memory");
 #else
     const uint16_t *const end = out + 2 * (m->hi + 1);
@@ -229,7 +230,7 @@ static HT_FX_NOINLINE void warp_row_beside(const uint8_t *f, const row_map *m, c
                          : [sc] "+r"(sc), [sr] "+r"(sr), [n] "+r"(n), [t0] "=&r"(t0), [t1] "=&r"(t1), [t2] "=&r"(t2),
                            [t3] "=&r"(t3)
                          : [f] "r"(f), [ac] "r"(ac), [bc] "r"(bc), [stride] "r"(stride), [half] "r"(half),
-                           [aend] "r"(aend), [oend] "r"(oend)
+                           [aend] "r"(aend), [oend] "r"(oend), [w] "i"(HT_FX_W), [w1] "i"(HT_FX_W + 1)
                          : "cc", "memory");
 #else
     const uint8_t *ap = a + m->lo, *const end = a + m->hi + 1;
