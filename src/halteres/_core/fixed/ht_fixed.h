@@ -1,7 +1,8 @@
 /* halteres fixed-point on-board core: gyro integration, per-row derotation (the thesis method,
- * pair reference), the Reichardt EMD and its integration, in integers only.
+ * the pair's own reference), the Reichardt EMD and its integration, in integers only.
  *
- * Portable C99: <stdint.h> (and memcpy), no float, no libm, no heap, no global state. All state lives in
+ * Portable C99: <stdint.h> (and memcpy), no float, no libm, no heap, no global state (with Thumb-2 loops
+ * where GCC optimises for a Cortex-M4, computing the same integers). All state lives in
  * a caller-owned ht_fx_state. A firmware loop calls ht_fx_gyro() with every gyro sample and
  * ht_fx_row() with every camera row as it arrives; a call that returns 1 has just produced the
  * result of one frame pair in state->result. Q formats, the budget and the memory map:
@@ -15,8 +16,9 @@
  *   warped pixel     Q4 intensity, 0..4080, uint16
  *   EMD entry        Q8 intensity^2, |u| <= 4080^2 < 2^24
  *   sums             int64 Q8; squares uint64 Q16; L2-normalised sums Q16 (sum / sqrt(squares))
- * A pair's reference is the orientation at the mean row time of its first frame, its angle
- * interpolated between the two row angles around that time. */
+ * A pair's reference (HT_FX_REF_ROW, the default): each row of the second frame in the orientation of
+ * the same row of the first; or (HT_FX_REF_MEAN) the orientation at the mean row time of the first
+ * frame, its angle interpolated between the two row angles around that time. */
 #ifndef HT_FIXED_H
 #define HT_FIXED_H
 #include <stdint.h>
@@ -65,8 +67,8 @@ typedef struct {
 #define HT_FX_REF_MEAN 0
 #define HT_FX_REF_ROW 1
 
-/* One frame pair's result: the EMD field of frames `frame` and `frame + 1`, both derotated to the
- * orientation at the mean capture time of frame `frame`, integrated. */
+/* One frame pair's result: the EMD field of frames `frame` and `frame + 1`, derotated to the pair's
+ * reference, integrated. */
 typedef struct {
     int64_t u_sum, v_sum;       /* Q8 intensity^2 */
     int64_t u_left, u_right;    /* u_sum over the field's left / right columns */
