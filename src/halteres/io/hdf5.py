@@ -345,7 +345,8 @@ def _check_file(path: Path, *, schema: str | None = SCHEMA) -> tuple[h5py.File, 
             if isinstance(got, bytes):
                 got = got.decode(errors="replace")
             if not isinstance(got, str) or got != schema:  # an array attribute too (a damaged file's)
-                raise FormatError(f"file {str(path)!r} has schema {str(got)[:80]!r}, expected {schema!r}")
+                shown = got if got is None or isinstance(got, str) else f"{type(got).__name__} {str(got)[:60]}"
+                raise FormatError(f"file {str(path)!r} has schema {shown!r}, expected {schema!r}")
             if isinstance(version, np.generic):
                 version = version.item()
             if not isinstance(version, int) or version > VERSION or version < 1:
