@@ -110,6 +110,9 @@ def _parabola(v: FloatArray, j: int) -> float:
     return float(np.clip(0.5 * (lo - hi) / curv, -0.5, 0.5))
 
 
+_BLAS_MIN = 65_536  # pixels from which the upsampled DFT's products go to BLAS
+
+
 def _upsampled_peak(R: NDArray[Any], y0: float, x0: float, upsample: int) -> tuple[float, float]:
     """Peak of the correlation surface within 1.5 px of (y0, x0): the inverse DFT of ``R``
     evaluated on a grid ``1 / upsample`` px fine (Guizar-Sicairos et al. 2008), then a parabola."""
@@ -119,8 +122,12 @@ def _upsampled_peak(R: NDArray[Any], y0: float, x0: float, upsample: int) -> tup
     ys, xs = y0 + offs, x0 + offs
     Ey = np.exp(2j * np.pi * np.outer(ys, np.fft.fftfreq(H)))
     Ex = np.exp(2j * np.pi * np.outer(np.fft.fftfreq(W), xs))
-    # einsum, not @: these products are small, and BLAS threads cost ten times more on a busy machine
-    c = np.real(np.einsum("nh,hm->nm", Ey, np.einsum("hw,wm->hm", R, Ex)))
+    # einsum for the thesis board's small frames (BLAS threads cost ten times more there on a busy machine);
+    # BLAS for video frames, where einsum's own loops take 50 ms a product at 854 x 480
+    if R.size <= _BLAS_MIN:
+        c = np.real(np.einsum("nh,hm->nm", Ey, np.einsum("hw,wm->hm", R, Ex)))
+    else:
+        c = np.real(Ey @ (R @ Ex))
     j, i = np.unravel_index(int(np.argmax(c)), c.shape)
     return (
         float(ys[j]) + _parabola(c[:, i], int(j)) / upsample,
