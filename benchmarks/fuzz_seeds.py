@@ -76,6 +76,9 @@ def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
     if want("ros1"):
         test_rosbag.write_bag(base / "b.bag", ros1=True, rgb=rgb, imu_t=imu_t)
         file("ros1", base / "b.bag", _rosbag_read)
+    if want("ros1-bz2"):  # compressed chunks: the inflating check (_bagcheck) sees mutated bz2 streams
+        test_rosbag.write_bag(base / "bz.bag", ros1=True, rgb=rgb, imu_t=imu_t, chunk_compression="bz2")
+        file("ros1-bz2", base / "bz.bag", _rosbag_read)
     if want("ros2-sqlite"):
         test_rosbag.write_bag(base / "ros2", ros1=False, rgb=rgb, imu_t=imu_t)
         folder("ros2-sqlite", base / "ros2", _rosbag_read)
@@ -89,6 +92,9 @@ def seeds(base: Path, only: set[str] | None = None) -> dict[str, Target]:
         finally:
             test_rosbag.Writer2 = real  # type: ignore[misc]
         folder("ros2-mcap", base / "mcap", _rosbag_read)
+    if want("ros2-mcap-zstd"):  # zstd chunks
+        test_rosbag.write_bag(base / "mcapz", ros1=False, mcap=True, rgb=rgb, imu_t=imu_t, chunk_compression="storage")
+        folder("ros2-mcap-zstd", base / "mcapz", _rosbag_read)
     if want("video"):
         vid = np.random.default_rng(0).integers(0, 256, size=(4, 16, 24), dtype=np.uint8)
         (base / "video").mkdir()

@@ -96,7 +96,7 @@ def test_crasher_ends_in_our_error(crasher: Path, request: pytest.FixtureRequest
 
 def test_crashers_name_known_readers():
     names = {"board", "table", "gcsv", "hdf5", "ulog", "realsense", "betaflight", "frames", "euroc", "tumvi"}
-    names |= {"ros1", "ros2-sqlite", "ros2-mcap", "video"}
+    names |= {"ros1", "ros1-bz2", "ros2-sqlite", "ros2-mcap", "ros2-mcap-zstd", "video"}
     for p in CRASHERS:
         m = NAME.match(p.name)
         assert m is not None and m["reader"] in names, p.name

@@ -109,6 +109,8 @@ def _stamp(msg: Any) -> float:
 
 def decode_image(msg: Any, where: str) -> NDArray[np.float32]:
     """Grey float32 (0..255) image from a ``sensor_msgs/Image`` or ``CompressedImage`` message."""
+    if not hasattr(msg, "data") or not (hasattr(msg, "format") or hasattr(msg, "encoding")):
+        raise FormatError(f"{where}: a {type(msg).__name__} message where an image was expected")
     if hasattr(msg, "format"):  # CompressedImage
         return decode_bytes(bytes(np.asarray(msg.data, dtype=np.uint8)), f"{where}: compressed image ({msg.format!r})")
     return grey_from_buffer(
@@ -336,7 +338,9 @@ def open_rosbag(
         k = 0
         rd = _open(p)
         try:
-            img_conns = [c for c in _call(p, lambda: rd.connections) if c.topic == img_topic]
+            img_conns = [
+                c for c in _call(p, lambda: rd.connections) if c.topic == img_topic and c.msgtype in IMAGE_TYPES
+            ]
             for _, msg in _messages(p, rd, img_conns):
                 where = f"{img_topic} message {k}"
                 block.append((decode_image(msg, where), where))
