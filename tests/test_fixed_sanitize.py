@@ -47,34 +47,57 @@ def test_sanitized_host_build_runs_vector(driver, name):
     assert lines[-1] == f"dropped {meta['frames_dropped']} refused {meta['gyro_refused']}"
 
 
-def _extreme_stream(seed: int):
-    """Frames of 0 and 255 only (the EMD's largest entries), the gyro at full scale in bursts,
-    jittered stamps across a clock wrap, a dropped row and a repeated gyro stamp."""
+def _events(g_t, gyro, T: int, row_pixels, drop: tuple[int, int] | None = None):
+    """The event stream of 152 x 30 frames (rows every 1.3 ms, frames every 40 ms) and gyro samples at
+    stamps ``g_t`` (which may wrap), in arrival order; ``row_pixels()`` gives each row, ``drop`` one row lost."""
     from halteres import fixed as fx
 
-    rng = np.random.default_rng(seed)
-    n_gyro, T, H, W = 420, 9, 30, 152
-    g_t = (2**32 - 150_000 + np.cumsum(rng.integers(900, 1100, n_gyro))) % 2**32
-    g_t[200] = g_t[199]  # refused: the stamp does not advance
-    gyro = rng.integers(-30, 30, (n_gyro, 3))
-    burst = slice(120, 160)
-    gyro[burst] = rng.choice([-32768, 32767], (40, 3))
     kinds, stamps, g_rows, rownum, pixels = [], [], [], [], []
     gi = 0
     for k in range(T):
-        for j in range(H):
+        for j in range(30):
             t_row = 5_000 + k * 40_000 + j * 1_300
-            while gi < n_gyro and (g_t[gi] - g_t[0]) % 2**32 <= t_row + 900:
+            while gi < len(g_t) and (g_t[gi] - g_t[0]) % 2**32 <= t_row + 900:
                 kinds.append(0), stamps.append(int(g_t[gi])), g_rows.append(gyro[gi])
                 gi += 1
-            if (k, j) == (5, 11):
-                continue  # a dropped row
+            if (k, j) == drop:
+                continue
             kinds.append(1), stamps.append(int((g_t[0] + t_row) % 2**32)), rownum.append(j)
-            pixels.append(rng.choice(np.array([0, 255], np.uint8), W))
+            pixels.append(row_pixels())
     return fx.EventStream(
         np.array(kinds, np.uint8), np.array(stamps, np.uint32), np.array(g_rows, np.int16),
         np.array(rownum, np.int32), np.array(pixels, np.uint8),
     )  # fmt: skip
+
+
+def _extreme_stream(seed: int):
+    """Frames of 0 and 255 only (the EMD's largest entries), the gyro at full scale in bursts,
+    jittered stamps across a clock wrap, a dropped row and a repeated gyro stamp."""
+    rng = np.random.default_rng(seed)
+    g_t = (2**32 - 150_000 + np.cumsum(rng.integers(900, 1100, 420))) % 2**32
+    g_t[200] = g_t[199]  # refused: the stamp does not advance
+    gyro = rng.integers(-30, 30, (420, 3))
+    gyro[120:160] = rng.choice([-32768, 32767], (40, 3))
+    return _events(g_t, gyro, 9, lambda: rng.choice(np.array([0, 255], np.uint8), 152), drop=(5, 11))
+
+
+def _turning_stream(seed: int, mean_lsb: tuple[int, int, int], noise_lsb: float):
+    """Random 8-bit frames and a gyro turning at ``mean_lsb`` with noise (7 frames)."""
+    rng = np.random.default_rng(seed)
+    g_t = np.cumsum(rng.integers(900, 1100, 420)) + 1000
+    gyro = np.clip(rng.normal(0, noise_lsb, (420, 3)) + np.asarray(mean_lsb), -32768, 32767).astype(np.int16)
+    return _events(g_t, gyro, 7, lambda: rng.integers(0, 256, 152).astype(np.uint8))
+
+
+def _sanitized_results(driver, path, stream, cfg) -> list[list[int]]:
+    """The sanitized host build's results on ``stream``, after checking it reported no error."""
+    from halteres import fixed as fx
+
+    path.write_bytes(fx.to_bytes(stream, cfg.words()))
+    proc = subprocess.run([str(driver), str(path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
+    return [[int(x) for x in ln.split()] for ln in proc.stdout.strip().splitlines()[:-1]]
 
 
 @pytest.mark.parametrize("reference", ["mean", "row"])
@@ -87,39 +110,9 @@ def test_extreme_inputs_no_undefined_behaviour(driver, tmp_path, reference):
     stream = _extreme_stream(seed=4)
     model = fx.run_stream(cfg, stream, backend="python")
     assert model.results.shape[0] >= 3 and model.frames_dropped >= 1 and model.gyro_refused == 1
-    vec = tmp_path / "extreme.bin"
-    vec.write_bytes(fx.to_bytes(stream, cfg.words()))
-    proc = subprocess.run([str(driver), str(vec)], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
-    lines = proc.stdout.strip().splitlines()
-    assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()
+    assert _sanitized_results(driver, tmp_path / "extreme.bin", stream, cfg) == model.results.tolist()
     assert np.abs(model.field("u_sum")).max() > 0
     assert (model.field("u_px_q16") != -(2**31)).any()  # the contrast path ran
-
-
-def _turning_stream(seed: int, mean_lsb: tuple[int, int, int], noise_lsb: float):
-    """Random 8-bit frames and a gyro turning at ``mean_lsb`` with noise, in arrival order (7 frames)."""
-    from halteres import fixed as fx
-
-    rng = np.random.default_rng(seed)
-    n_gyro, T, H, W = 420, 7, 30, 152
-    g_t = np.cumsum(rng.integers(900, 1100, n_gyro)) + 1000
-    gyro = np.clip(rng.normal(0, noise_lsb, (n_gyro, 3)) + np.asarray(mean_lsb), -32768, 32767).astype(np.int16)
-    kinds, stamps, g_rows, rownum, pixels = [], [], [], [], []
-    gi = 0
-    for k in range(T):
-        for j in range(H):
-            t_row = 5_000 + k * 40_000 + j * 1_300
-            while gi < n_gyro and g_t[gi] - g_t[0] <= t_row + 900:
-                kinds.append(0), stamps.append(int(g_t[gi])), g_rows.append(gyro[gi])
-                gi += 1
-            kinds.append(1), stamps.append(int(g_t[0] + t_row)), rownum.append(j)
-            pixels.append(rng.integers(0, 256, W).astype(np.uint8))
-    return fx.EventStream(
-        np.array(kinds, np.uint8), np.array(stamps, np.uint32), np.array(g_rows, np.int16),
-        np.array(rownum, np.int32), np.array(pixels, np.uint8),
-    )  # fmt: skip
 
 
 @pytest.mark.parametrize("reference", ["mean", "row"])
@@ -133,10 +126,4 @@ def test_fast_turns_leave_empty_spans_without_undefined_behaviour(driver, tmp_pa
     stream = _turning_stream(203, (0, 4000, 0), 100.0)
     model = fx.run_stream(cfg, stream, backend="python")
     assert model.results.shape[0] >= 5
-    vec = tmp_path / "turn.bin"
-    vec.write_bytes(fx.to_bytes(stream, cfg.words()))
-    proc = subprocess.run([str(driver), str(vec)], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
-    lines = proc.stdout.strip().splitlines()
-    assert [[int(x) for x in ln.split()] for ln in lines[:-1]] == model.results.tolist()
+    assert _sanitized_results(driver, tmp_path / "turn.bin", stream, cfg) == model.results.tolist()

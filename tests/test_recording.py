@@ -95,29 +95,12 @@ def test_camera_validation():
         ht.Camera(width=4, height=2, ifov_x_rad=-1, ifov_y_rad=0.01, sensor_rows=[0, 1], cx=1, cy=0.5)
     with pytest.raises(TimestampError, match="sensor_rows"):
         ht.Camera(width=4, height=2, ifov_x_rad=0.01, ifov_y_rad=0.01, sensor_rows=[1, 0], cx=1, cy=0.5)
+    small = {"width": 4, "height": 2, "ifov_x_rad": 0.01, "ifov_y_rad": 0.01, "sensor_rows": [0, 1], "cx": 1, "cy": 0.5}
     with pytest.raises(ShapeError, match="R_cam_gyro"):
-        ht.Camera(
-            width=4,
-            height=2,
-            ifov_x_rad=0.01,
-            ifov_y_rad=0.01,
-            sensor_rows=[0, 1],
-            cx=1,
-            cy=0.5,
-            R_cam_gyro=np.diag([1.0, 1.0, -1.0]),
-        )
+        ht.Camera(**small, R_cam_gyro=np.diag([1.0, 1.0, -1.0]))
     # huge entries (a fuzzed ULog's) are refused, not left to overflow R R^T (a RuntimeWarning)
     with pytest.raises(ShapeError, match="R_cam_gyro"):
-        ht.Camera(
-            width=4,
-            height=2,
-            ifov_x_rad=0.01,
-            ifov_y_rad=0.01,
-            sensor_rows=[0, 1],
-            cx=1,
-            cy=0.5,
-            R_cam_gyro=np.full((3, 3), 1e200),
-        )
+        ht.Camera(**small, R_cam_gyro=np.full((3, 3), 1e200))
 
 
 def test_convention_camera_rays_and_projection():
