@@ -54,8 +54,10 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
     """What rosbags lets out on a damaged or foreign bag: its reader, any-reader and serialisation
     errors; apsw's and sqlite3's (ROS 2 .db3); and the plain errors its ROS 1 reader and
     deserialisers raise on cut-off or corrupt records (AssertionError, KeyError, IndexError,
-    struct.error, UnicodeDecodeError and other ValueErrors, OSError, EOFError, OverflowError, and the
-    TypeError of a decompressor handed a damaged message)."""
+    struct.error, UnicodeDecodeError and other ValueErrors, OSError, EOFError, OverflowError, the
+    TypeError of a decompressor handed a damaged message, and the SyntaxError of the Python that
+    rosbags generates for a message type whose name its grammar lets through but Python does not, such
+    as one starting with a digit; the grammar admits only name characters, so nothing else runs)."""
     import apsw
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
@@ -78,6 +80,7 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
         EOFError,
         OverflowError,
         TypeError,
+        SyntaxError,
     )
 
 
