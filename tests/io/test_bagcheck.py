@@ -277,3 +277,52 @@ def test_blank_frames_compressed_five_thousandfold_still_read(tmp_path):
     f = next(bag.glob("*.zstd"))
     assert len(zstd.decompress(f.read_bytes())) > 1000 * f.stat().st_size  # past the former 1000x cap
     assert read_rosbag(bag).frames.shape == (50, 480, 640)
+
+
+# A second review's cases: empty compressed data, hostile message definitions, and record bombs.
+
+
+def _mcap(tmp_path: Path, *records: bytes) -> Path:
+    magic = b"\x89MCAP0\r\n"
+    folder = tmp_path / "m"
+    folder.mkdir()
+    body = b"".join(records) + _mcap_rec(2, struct.pack("<QQI", 0, 0, 0))
+    (folder / "x.mcap").write_bytes(magic + _mcap_rec(1, _mcap_str(b"ros2") + _mcap_str(b"lib")) + body + magic)
+    return folder
+
+
+def _chunk(kind: bytes, raw: bytes, data: bytes) -> bytes:
+    return _mcap_rec(6, struct.pack("<QQQI", 0, 0, len(raw), 0) + _mcap_str(kind) + struct.pack("<Q", len(data)) + data)
+
+
+def test_empty_compressed_data_is_refused(tmp_path):
+    # rosbags' one-shot decompressors raise their own errors on no bytes at all
+    with pytest.raises(FormatError, match="its zstd data is cut off"):
+        read_rosbag(_mcap(tmp_path, _chunk(b"zstd", b"x" * 10, b"")), fov_deg=(60.0, 40.0))
+    bag = write_bag(tmp_path / "b", ros1=False, chunk_compression="message")
+    _set_first_message(next(bag.glob("*.db3")), b"")
+    with pytest.raises(FormatError, match="message 0: its zstd data is cut off"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))
+
+
+@pytest.mark.parametrize(
+    ("definition", "match"),
+    [
+        ("foo/E[] x\n" + "=" * 80 + "\nMSG: foo/E\n", "an array of foo/msg/E, a message of no size"),
+        ("float64[400000000] x\n", "a fixed array of 400000000"),
+    ],
+    ids=["sequence-of-empty", "huge-fixed-array"],
+)
+def test_hostile_message_definitions_are_refused(tmp_path, definition, match):
+    # rosbags compiles every definition a bag carries at open: a sequence of empty messages loops 2^32
+    # times on a count, and a fixed array gets one line of generated code per element
+    schema = struct.pack("<H", 1) + _mcap_str(b"sensor_msgs/msg/Imu") + _mcap_str(b"ros2msg")
+    schema += _mcap_str(definition.encode())
+    with pytest.raises(FormatError, match=match):
+        read_rosbag(_mcap(tmp_path, _mcap_rec(3, schema)), fov_deg=(60.0, 40.0))
+
+
+def test_chunks_that_inflate_to_millions_of_records_are_refused(tmp_path):
+    raw = _mcap_rec(0x0F, b"") * 1_000_000  # 9 MB of empty records from a few KB: rosbags walks each one
+    with pytest.raises(FormatError, match="inflates to more than 10000 records"):
+        read_rosbag(_mcap(tmp_path, _chunk(b"zstd", raw, zstd.compress(raw))), fov_deg=(60.0, 40.0))

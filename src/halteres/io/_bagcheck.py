@@ -15,8 +15,13 @@ A compressed chunk (ROS 1 bz2 or lz4, MCAP lz4 or zstd), a ROS 2 bag's zstd mess
 MCAP storage) and its zstd storage files are decompressed here in pieces, counting bytes: the
 output may not exceed what the chunk declares nor :data:`CHUNK_MAX` (a file: :data:`FILE_RATIO`
 times its size and :data:`FILE_MAX`), so that a decompression bomb is refused before rosbags
-inflates it whole; an inflated storage file is walked as above. ``metadata.yaml`` is read with
-ruamel's YAML 1.2, as rosbags reads it. What is left to rosbags after that reads bounded bytes.
+inflates it whole; an inflated storage file is walked as above. All chunks of a file together may
+declare at most :data:`FILE_RATIO` times its size, and a chunk or an inflated file may hold at most
+about four MCAP records per compressed byte (rosbags walks each). Empty compressed data is refused.
+The message definitions a bag carries (ROS 1 connections, MCAP schemas), which rosbags compiles into
+Python at open, may declare no fixed array longer than :data:`MAX_ARRAY` and no array of messages of
+no size. ``metadata.yaml`` is read with ruamel's YAML 1.2, as rosbags reads it. What is left to
+rosbags after that reads bounded bytes.
 Formats: ROS bag 2.0 (wiki.ros.org/Bags/Format/2.0), MCAP (mcap.dev/spec) and rosbag2's
 ``metadata.yaml`` (``compression_format`` zstd, ``compression_mode`` file or message).
 """
@@ -32,7 +37,7 @@ from typing import Any, BinaryIO
 
 from ..errors import FormatError
 
-__all__ = ["CHUNK_MAX", "FILE_MAX", "FILE_RATIO", "check_bag"]
+__all__ = ["CHUNK_MAX", "FILE_MAX", "FILE_RATIO", "MAX_ARRAY", "check_bag"]
 
 CHUNK_MAX = 256 << 20  # the most one decompressed chunk or message may hold (recorders write 768 KiB to a few MiB)
 FILE_MAX = 8 << 30  # the most a zstd-compressed ROS 2 storage file may inflate to (rosbags writes it to disk)
@@ -116,7 +121,7 @@ def _inflate(
         raise
     except Exception as exc:  # each library's own error for a corrupt stream (OSError, RuntimeError, ZstdError)
         raise FormatError(f"{where}: its {kind} data is corrupt ({type(exc).__name__}: {exc})") from None
-    if d is not None and not d.eof:
+    if make is not None and (d is None or not d.eof):  # no bytes at all is no stream either (rosbags fails on it)
         raise FormatError(f"{where}: its {kind} data is cut off")
     return total
 
@@ -125,6 +130,42 @@ def _declared(n: int, limit: int, where: str) -> int:
     if n > limit:
         raise FormatError(f"{where} declares {n} decompressed bytes, over the {limit} accepted; refused")
     return n
+
+
+MAX_ARRAY = 1 << 16  # the longest fixed array a message definition may declare (rosbags writes code per element)
+
+
+def _check_definition(text: str, typename: str, encoding: str, where: str) -> None:
+    """A message definition the bag carries, which rosbags compiles into Python at open: no fixed array
+    longer than :data:`MAX_ARRAY` (rosbags' generated code has a line per element) and no array or
+    sequence of messages of no size (rosbags' size check counts them as 0 bytes, and a count of 2^32
+    loops for ever). One rosbags cannot parse is rosbags' to refuse."""
+    from rosbags.interfaces import Nodetype
+    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
+    try:
+        typs: Any = get_types_from_idl(text) if encoding == "ros2idl" else get_types_from_msg(text, typename)
+    except Exception:  # rosbags refuses it the same way at open
+        return
+    empty: dict[str, bool] = {}
+
+    def is_empty(name: str, depth: int = 0) -> bool:
+        if name not in typs or depth > 64:
+            return False
+        if name not in empty:
+            empty[name] = True  # a cycle counts as empty until a field says otherwise
+            fields = typs[name][1]
+            empty[name] = all(t == Nodetype.NAME and is_empty(d, depth + 1) for _, (t, d) in fields)
+        return empty[name]
+
+    for name, (_consts, fields) in typs.items():
+        for field_name, (t, desc) in fields:
+            if t in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+                (sub_t, sub), n = desc
+                if t == Nodetype.ARRAY and n > MAX_ARRAY:
+                    raise FormatError(f"{where}: {name}.{field_name} is a fixed array of {n}; at most {MAX_ARRAY}")
+                if sub_t == Nodetype.NAME and is_empty(sub):
+                    raise FormatError(f"{where}: {name}.{field_name} is an array of {sub}, a message of no size")
 
 
 def _fields(header: bytes, p: Path, at: int) -> dict[bytes, bytes]:
@@ -163,6 +204,8 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
     runs: list[tuple[int, int, tuple[tuple[bytes, int], ...]]] = []  # (offset, where given, (op, count) that follow)
     chunk_at: set[int] = set()  # chunks a chunk info points to: each once (rosbags reads its index per info)
     layout: list[bytes] | None = None  # the first index record's field order: rosbags reads every one by it
+    first = pos  # rosbags takes the first record as the bag header and no other
+    budget = max(CHUNK_MAX, FILE_RATIO * size)  # the decompressed bytes all chunks together may declare
     while pos < size:
         if size - pos < 8:
             raise FormatError(f"bag {str(p)!r} is cut off in the record at byte {pos}")
@@ -178,11 +221,20 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             raise FormatError(f"bag {str(p)!r}: the record at byte {pos} has no one-byte 'op' field")
         starts[pos] = op
         order.append(pos)
-        if op == b"\x03" and (index := _offset(fields, b"index_pos", p, pos)):
-            links.append((index, pos, b""))
+        if op == b"\x03" and pos == first and (index := _offset(fields, b"index_pos", p, pos)):
             conns, chunks = _count(fields, b"conn_count", p, pos), _count(fields, b"chunk_count", p, pos)
             if chunks:  # rosbags reads the index only when there are chunks
+                links.append((index, pos, b""))
                 runs.append((index, pos, ((b"\x07", conns), (b"\x06", chunks))))  # connections, chunk infos
+        elif op == b"\x07":  # connection: its data is a header of topic, type, md5sum, message_definition
+            data = _fields(_exact(f, dlen, p, pos), p, pos)
+            f.seek(-dlen, 1)
+            _check_definition(
+                data.get(b"message_definition", b"").decode("utf-8", "replace"),
+                data.get(b"type", b"").decode("utf-8", "replace"),
+                "ros1msg",
+                f"bag {str(p)!r}: the connection at byte {pos}",
+            )
         elif op == b"\x04":
             names = list(fields)
             if layout is None:
@@ -201,7 +253,8 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             runs.append((chunk, pos, ((b"\x05", 1), (b"\x04", _count(fields, b"count", p, pos)))))  # chunk, index
         if op == b"\x05" and _decompressor(kind := fields.get(b"compression", b"").decode("latin-1")) is not None:
             where = f"bag {str(p)!r}: the {kind} chunk at byte {pos}"
-            limit = _declared(_count(fields, b"size", p, pos), CHUNK_MAX, where)
+            limit = _declared(_count(fields, b"size", p, pos), min(CHUNK_MAX, budget), where)
+            budget -= limit
             if _inflate([_exact(f, dlen, p, pos)], kind, limit, where) != limit:
                 raise FormatError(f"{where} does not decompress to the {limit} bytes it declares")
         else:
@@ -222,6 +275,37 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             i += n
 
 
+def _record_limit(compressed: int) -> int:
+    """The most MCAP records a compressed chunk or file of this many bytes may inflate to: rosbags walks
+    every one, and real data holds far fewer than one record per compressed byte."""
+    return max(10_000, 4 * compressed)
+
+
+class _RecordCounter:
+    """Counts the MCAP records (``<u8 op><u64 length><body>``) of a stream fed in pieces, and refuses
+    more than ``limit``."""
+
+    def __init__(self, limit: int, where: str) -> None:
+        self.limit, self.where, self.n, self.skip, self.head = limit, where, 0, 0, b""
+
+    def feed(self, data: bytes) -> None:
+        i = 0
+        while i < len(data):
+            if self.skip:
+                k = min(self.skip, len(data) - i)
+                self.skip -= k
+                i += k
+                continue
+            need = 9 - len(self.head)
+            self.head += data[i : i + need]
+            i += need
+            if len(self.head) == 9:
+                self.skip, self.head = _u64(self.head[1:]), b""
+                self.n += 1
+                if self.n > self.limit:
+                    raise FormatError(f"{self.where} inflates to more than {self.limit} records; refused")
+
+
 def _mcap_records(data: bytes, where: str) -> Iterator[tuple[int, bytes]]:
     """The (op, body) records in an MCAP chunk's (decompressed) records."""
     i = 0
@@ -237,7 +321,21 @@ def _check_message(body: bytes, where: str) -> None:
     _inflate([body[22:]], "zstd", CHUNK_MAX, where)
 
 
-def _mcap_chunk(body: bytes, where: str, messages_zstd: bool) -> tuple[str, int, int]:
+def _mcap_string(body: bytes, at: int, where: str) -> tuple[str, int]:
+    if len(body) < at + 4 or len(body) < at + 4 + (n := _u32(body[at : at + 4])):
+        raise FormatError(f"{where} is cut off")
+    return body[at + 4 : at + 4 + n].decode("utf-8", "replace"), at + 4 + n
+
+
+def _check_schema(body: bytes, where: str) -> None:
+    name, at = _mcap_string(body, 2, where)
+    encoding, at = _mcap_string(body, at, where)
+    data, _ = _mcap_string(body, at, where)
+    if encoding in ("ros1msg", "ros2msg", "ros2idl"):
+        _check_definition(data, name, encoding, where)
+
+
+def _mcap_chunk(body: bytes, where: str, messages_zstd: bool, budget: int) -> tuple[str, int, int]:
     """Check an MCAP chunk (start and end times, uncompressed size and crc, compression, records); returns its
     (compression, records' size, uncompressed size), which the chunk index must repeat."""
     if len(body) < 32 or len(body) < 32 + (m := _u32(body[28:32])) + 8:
@@ -250,9 +348,16 @@ def _mcap_chunk(body: bytes, where: str, messages_zstd: bool) -> tuple[str, int,
         )
     inner: bytes | None = records if kind == "" else None
     if _decompressor(kind) is not None:
-        limit = _declared(declared, CHUNK_MAX, where)
+        limit = _declared(declared, min(CHUNK_MAX, budget), where)
         out: list[bytes] = []
-        _inflate([records], kind, limit, where, sink=out.append if messages_zstd else None)
+        counter = _RecordCounter(_record_limit(len(records)), where)
+
+        def sink(piece: bytes) -> None:
+            counter.feed(piece)
+            if messages_zstd:
+                out.append(piece)
+
+        _inflate([records], kind, limit, where, sink=sink)
         inner = b"".join(out) if messages_zstd else None
     if messages_zstd and inner is not None:
         for k, (op, rec) in enumerate(_mcap_records(inner, where)):
@@ -275,11 +380,12 @@ def _chunk_index(body: bytes, where: str) -> tuple[int, int, list[int], str, int
     return _u64(body[16:24]), _u64(body[24:32]), offsets, kind, _u64(body[k : k + 8]), _u64(body[k + 8 : k + 16])
 
 
-def _check_mcap(p: Path, f: BinaryIO, size: int, messages_zstd: bool = False) -> None:
+def _check_mcap(p: Path, f: BinaryIO, size: int, messages_zstd: bool = False, max_records: int | None = None) -> None:
     starts: dict[int, int] = {}
     chunks: dict[int, tuple[str, int, int, int]] = {}  # start -> (compression, records, uncompressed, record length)
     links: list[tuple[int, int]] = []  # (offset, where it was given)
     indexes: list[tuple[int, tuple[int, int, list[int], str, int, int]]] = []
+    budget = max(CHUNK_MAX, FILE_RATIO * size)  # the decompressed bytes all chunks together may declare
     pos = len(_MCAP_MAGIC)
     while pos < size - len(_MCAP_MAGIC):
         if size - pos < 9:
@@ -289,10 +395,15 @@ def _check_mcap(p: Path, f: BinaryIO, size: int, messages_zstd: bool = False) ->
         if n > size - pos - 9:
             raise FormatError(f"bag {str(p)!r}: the MCAP record at byte {pos} declares {n} bytes; too long")
         starts[pos] = op
+        if max_records is not None and len(starts) > max_records:
+            raise FormatError(f"bag {str(p)!r} holds more than {max_records} records for its compressed size; refused")
         what = {0x05: "message", 0x06: "chunk", 0x08: "chunk index"}.get(op, "record")
         where = f"bag {str(p)!r}: the MCAP {what} at byte {pos}"
         if op == 0x06:
-            chunks[pos] = (*_mcap_chunk(_exact(f, n, p, pos), where, messages_zstd), 9 + n)
+            chunks[pos] = (*_mcap_chunk(_exact(f, n, p, pos), where, messages_zstd, budget), 9 + n)
+            budget -= chunks[pos][2]
+        elif op == 0x03:  # schema: id u16, name, encoding, data (the message definition rosbags compiles)
+            _check_schema(_exact(f, n, p, pos), where)
         elif op == 0x08:  # chunk index: rosbags reads the chunk by it
             indexes.append((pos, _chunk_index(_exact(f, n, p, pos), where)))
         elif op == 0x05 and messages_zstd:
@@ -375,7 +486,10 @@ def _check_rosbag2(folder: Path) -> list[Path]:
                     limit = min(FILE_MAX, FILE_RATIO * max(p.stat().st_size, 1))
                     _inflate(_file_pieces(p), kind, limit, where, sink=w.write)
                 if storage == "mcap":
-                    _check_file(out, name=f"{p} (decompressed)")
+                    try:
+                        _check_file(out, name=f"{p} (decompressed)", max_records=_record_limit(p.stat().st_size))
+                    except FormatError as exc:
+                        raise FormatError(f"{where}, decompressed: {str(exc).replace(str(out), p.name)}") from None
         elif zstd and storage == "mcap":
             _check_file(p, messages_zstd=True)
             mcaps.discard(p)
@@ -384,7 +498,9 @@ def _check_rosbag2(folder: Path) -> list[Path]:
     return sorted(mcaps)
 
 
-def _check_file(p: Path, *, name: str | None = None, messages_zstd: bool = False) -> None:
+def _check_file(
+    p: Path, *, name: str | None = None, messages_zstd: bool = False, max_records: int | None = None
+) -> None:
     """Check one ROS 1 ``.bag`` or MCAP file (any other is rosbags' to refuse)."""
     try:
         size = p.stat().st_size
@@ -402,7 +518,7 @@ def _check_file(p: Path, *, name: str | None = None, messages_zstd: bool = False
             _check_ros1(p, f, size, end + 1)
         elif magic.startswith(_MCAP_MAGIC):
             f.seek(len(_MCAP_MAGIC))
-            _check_mcap(p, f, size, messages_zstd)
+            _check_mcap(p, f, size, messages_zstd, max_records)
 
 
 def check_bag(path: Path) -> None:

@@ -81,7 +81,20 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
         OverflowError,
         TypeError,
         SyntaxError,
+        RuntimeError,  # lz4's on a damaged frame
+        *_zstd_error(),
     )
+
+
+def _zstd_error() -> tuple[type[BaseException], ...]:
+    try:
+        from compression import zstd  # type: ignore[import-not-found,unused-ignore]
+    except ImportError:
+        try:
+            from backports import zstd  # type: ignore[import-not-found,no-redef,unused-ignore]
+        except ImportError:
+            return ()
+    return (zstd.ZstdError,)
 
 
 def _call(p: Path, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
