@@ -326,3 +326,18 @@ def test_chunks_that_inflate_to_millions_of_records_are_refused(tmp_path):
     raw = _mcap_rec(0x0F, b"") * 1_000_000  # 9 MB of empty records from a few KB: rosbags walks each one
     with pytest.raises(FormatError, match="inflates to more than 10000 records"):
         read_rosbag(_mcap(tmp_path, _chunk(b"zstd", raw, zstd.compress(raw))), fov_deg=(60.0, 40.0))
+
+
+def test_a_fifo_is_refused_before_anything_opens_it(tmp_path):
+    import os
+
+    fifo = tmp_path / "x.bag"
+    os.mkfifo(fifo)  # open() would block until a writer came
+    with pytest.raises(FormatError, match="not a regular file"):
+        read_rosbag(fifo, fov_deg=(60.0, 40.0))
+    bag = write_bag(tmp_path / "b", ros1=False)
+    db = next(bag.glob("*.db3"))
+    db.unlink()
+    os.mkfifo(db)
+    with pytest.raises(FormatError, match="is not a regular file"):
+        read_rosbag(bag, fov_deg=(60.0, 40.0))

@@ -451,7 +451,7 @@ def _metadata(folder: Path) -> tuple[str, str, str, list[str]] | None:
 
 def _check_sqlite_messages(p: Path, where: str) -> None:
     try:
-        db = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True)
+        db = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro&immutable=1", uri=True)  # as rosbags opens it
         try:
             kind = db.execute("SELECT type FROM sqlite_master WHERE name = 'messages'").fetchall()
             if kind != [("table",)]:  # rosbags reads only a table of that name (a view could never end)
@@ -473,7 +473,10 @@ def _check_rosbag2(folder: Path) -> list[Path]:
     if meta is None:
         return sorted(mcaps)
     mode, kind, storage, names = meta
-    files = [folder / n for n in names if (folder / n).is_file()]  # rosbags refuses a missing file
+    for n in names:  # a FIFO or a device would block rosbags' open (a missing file it refuses)
+        if (folder / n).exists() and not (folder / n).is_file():
+            raise FormatError(f"bag {str(folder)!r}: {n!r} is not a regular file")
+    files = [folder / n for n in names if (folder / n).is_file()]
     zstd = kind == "zstd" and mode in ("file", "message")  # rosbags inflates nothing else (it refuses others)
     if storage == "mcap" and not (zstd and mode == "file"):
         mcaps |= set(files)
@@ -523,5 +526,7 @@ def _check_file(
 
 def check_bag(path: Path) -> None:
     """Check every ROS 1 ``.bag`` or MCAP file of a bag (a file, or a ROS 2 bag folder) as described above."""
+    if path.exists() and not (path.is_dir() or path.is_file()):
+        raise FormatError(f"bag {str(path)!r} is not a regular file or a folder")
     for p in _check_rosbag2(path) if path.is_dir() else [path]:
         _check_file(p)
