@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from ._phasecorr import cross_power, integer_peak, upsampled_peak
 from ._validate import as_array, check_finite, check_finite_scalar, check_int, check_positive, check_shape
 from .errors import EmptyRecordingError, ShapeError, check_choice
 from .recording import Recording
@@ -22,7 +23,6 @@ FloatArray = NDArray[np.float64]
 MotionWindow = Literal["hann", "none"]
 MOTION_WINDOWS: tuple[MotionWindow, ...] = ("hann", "none")
 _MIN_FRAME_PX = 8  # fewer rows or columns leave too few frequencies for a peak and its sidelobes
-_PSR_EXCLUDE_PX = 4  # radius about the peak left out of the sidelobe statistics
 _FILL_SIGMA_PX = 2.0  # normalised-convolution fill of invalid pixels (only feeds the sub-pixel warp)
 _CONVERGED_PX = 1e-3  # refinement stops once a step moves the estimate less than this
 
@@ -74,82 +74,6 @@ def _weight(valid: NDArray[np.bool_], window: FloatArray, taper_px: float) -> Fl
     return np.asarray(window * (0.5 - 0.5 * np.cos(np.pi * np.clip(d / taper_px, 0.0, 1.0))))
 
 
-def _cross_power(a: FloatArray, b: FloatArray, weight: FloatArray, regularization: float) -> NDArray[Any] | None:
-    """Normalised cross-power spectrum of the weighted, mean-removed frames, shape (H, W);
-    None where either frame has no contrast under the weight."""
-    sw = float(weight.sum())
-    if not sw > 0:
-        return None
-    spectra = []
-    for img in (a, b):
-        mean = float((weight * img).sum()) / sw
-        dev = img - mean
-        if not float(np.sqrt((weight * dev * dev).sum() / sw)) > 1e-9 * max(1.0, abs(mean)):
-            return None
-        spectra.append(np.fft.fft2(dev * weight))
-    X = spectra[1] * np.conj(spectra[0])
-    mag = np.abs(X)
-    den = mag + regularization * float(mag.mean())
-    R = np.divide(X, den, out=np.zeros_like(X), where=den > 0)
-    H, W = R.shape
-    if H % 2 == 0:  # the Nyquist terms have no sign: they would skew the sub-pixel fit
-        R[H // 2, :] = 0.0
-    if W % 2 == 0:
-        R[:, W // 2] = 0.0
-    return R
-
-
-def _parabola(v: FloatArray, j: int) -> float:
-    """Offset of the vertex of the parabola through ``v[j-1 : j+2]`` from ``j`` (0 at an edge)."""
-    if not 0 < j < v.size - 1:
-        return 0.0
-    lo, mid, hi = float(v[j - 1]), float(v[j]), float(v[j + 1])
-    curv = lo - 2.0 * mid + hi
-    if not curv < 0 or abs(lo - hi) <= 1e-12 * abs(mid):  # flat, or symmetric to rounding
-        return 0.0
-    return float(np.clip(0.5 * (lo - hi) / curv, -0.5, 0.5))
-
-
-_BLAS_MIN = 65_536  # pixels from which the upsampled DFT's products go to BLAS
-
-
-def _upsampled_peak(R: NDArray[Any], y0: float, x0: float, upsample: int) -> tuple[float, float]:
-    """Peak of the correlation surface within 1.5 px of (y0, x0): the inverse DFT of ``R``
-    evaluated on a grid ``1 / upsample`` px fine (Guizar-Sicairos et al. 2008), then a parabola."""
-    H, W = R.shape
-    n = 2 * int(np.ceil(1.5 * upsample)) + 1
-    offs = (np.arange(n) - n // 2) / upsample
-    ys, xs = y0 + offs, x0 + offs
-    Ey = np.exp(2j * np.pi * np.outer(ys, np.fft.fftfreq(H)))
-    Ex = np.exp(2j * np.pi * np.outer(np.fft.fftfreq(W), xs))
-    # einsum for the thesis board's small frames (BLAS threads cost ten times more there on a busy machine);
-    # BLAS for video frames, where einsum's own loops take 50 ms a product at 854 x 480
-    if R.size <= _BLAS_MIN:
-        c = np.real(np.einsum("nh,hm->nm", Ey, np.einsum("hw,wm->hm", R, Ex)))
-    else:
-        c = np.real(Ey @ (R @ Ex))
-    j, i = np.unravel_index(int(np.argmax(c)), c.shape)
-    return (
-        float(ys[j]) + _parabola(c[:, i], int(j)) / upsample,
-        float(xs[i]) + _parabola(c[j, :], int(i)) / upsample,
-    )
-
-
-def _integer_peak(R: NDArray[Any]) -> tuple[int, int, float]:
-    """Signed integer shift (dy, dx) of the correlation peak and its peak-to-sidelobe ratio."""
-    c = np.real(np.fft.ifft2(R))
-    H, W = c.shape
-    iy, ix = np.unravel_index(int(np.argmax(c)), c.shape)
-    side = np.ones(c.shape, dtype=bool)
-    ry = np.arange(-min(_PSR_EXCLUDE_PX, H // 4), min(_PSR_EXCLUDE_PX, H // 4) + 1)
-    rx = np.arange(-min(_PSR_EXCLUDE_PX, W // 4), min(_PSR_EXCLUDE_PX, W // 4) + 1)
-    side[np.ix_((iy + ry) % H, (ix + rx) % W)] = False
-    rest = c[side]
-    sd = float(rest.std())
-    psr = (float(c[iy, ix]) - float(rest.mean())) / sd if sd > 0 else 0.0
-    return (int(iy) if iy <= H // 2 else int(iy) - H), (int(ix) if ix <= W // 2 else int(ix) - W), psr
-
-
 def _pair_shift(
     a: FloatArray,
     b: FloatArray,
@@ -169,13 +93,13 @@ def _pair_shift(
     joint = valid_a & valid_b
     if joint.mean() < min_valid:
         return nan
-    R = _cross_power(a, b, _weight(joint, window, taper_px), regularization)
+    R = cross_power(a, b, _weight(joint, window, taper_px), regularization)
     if R is None:
         return nan
-    iy, ix, psr = _integer_peak(R)
+    iy, ix, psr = integer_peak(R)
     if not psr >= min_psr:
         return nan
-    dy, dx = _upsampled_peak(R, iy, ix, upsample)
+    dy, dx = upsampled_peak(R, iy, ix, upsample)
     # The window stays put while the image moves under it, which pulls the peak toward zero shift.
     # Warping b back by the estimate and measuring the residual removes that bias.
     for _ in range(refine):
@@ -186,11 +110,11 @@ def _pair_shift(
         joint = valid_a & vw
         if joint.mean() < min_valid:
             return nan
-        Rw = _cross_power(a, bw, _weight(joint, window, taper_px), regularization)
+        Rw = cross_power(a, bw, _weight(joint, window, taper_px), regularization)
         if Rw is None:
             break
-        ry, rx, _ = _integer_peak(Rw)
-        ddy, ddx = _upsampled_peak(Rw, ry, rx, upsample)
+        ry, rx, _ = integer_peak(Rw)
+        ddy, ddx = upsampled_peak(Rw, ry, rx, upsample)
         dy, dx = dy + ddy, dx + ddx
         if max(abs(ddy), abs(ddx)) < _CONVERGED_PX:
             break

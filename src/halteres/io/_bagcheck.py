@@ -29,143 +29,30 @@ Formats: ROS bag 2.0 (wiki.ros.org/Bags/Format/2.0), MCAP (mcap.dev/spec) and ro
 from __future__ import annotations
 
 import sqlite3
-import struct
 import tempfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 from ..errors import FormatError
+from ._baglimits import (
+    CHUNK_MAX,
+    FILE_MAX,
+    FILE_RATIO,
+    MAX_ARRAY,
+    _check_definition,
+    _declared,
+    _decompressor,
+    _exact,
+    _inflate,
+    _u32,
+    _u64,
+)
+from ._mcapcheck import MCAP_MAGIC, _check_mcap, _record_limit
 
 __all__ = ["CHUNK_MAX", "FILE_MAX", "FILE_RATIO", "MAX_ARRAY", "check_bag"]
 
-CHUNK_MAX = 256 << 20  # the most one decompressed chunk or message may hold (recorders write 768 KiB to a few MiB)
-FILE_MAX = 8 << 30  # the most a zstd-compressed ROS 2 storage file may inflate to (rosbags writes it to disk)
-FILE_RATIO = 20_000  # and at most this many times its size (blank frames reach about 5,000; zstd's most 32,768)
-_PIECE = 1 << 22  # decompressed bytes produced (and dropped) at a time
-
 _ROS1_MAGIC = b"#ROSBAG V"  # then the version and a newline
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def _u32(b: bytes) -> int:
-    return int(struct.unpack("<I", b)[0])
-
-
-def _u64(b: bytes) -> int:
-    return int(struct.unpack("<Q", b)[0])
-
-
-def _exact(f: BinaryIO, n: int, p: Path, at: int) -> bytes:
-    data = f.read(n)
-    if len(data) != n:
-        raise FormatError(f"bag {str(p)!r} is cut off in the record at byte {at}")
-    return data
-
-
-def _decompressor(kind: str) -> Callable[[], Any] | None:
-    """A streaming decompressor's constructor for a bag's compression name; None for none."""
-    if kind in ("", "none"):
-        return None
-    if kind == "bz2":
-        import bz2
-
-        return bz2.BZ2Decompressor
-    if kind == "lz4":
-        import lz4.frame  # type: ignore[import-untyped]
-
-        return lz4.frame.LZ4FrameDecompressor  # type: ignore[no-any-return]
-    if kind == "zstd":
-        try:
-            from compression import zstd  # type: ignore[import-not-found,unused-ignore]
-        except ImportError:
-            from backports import zstd  # type: ignore[import-not-found,no-redef,unused-ignore]
-        return zstd.ZstdDecompressor  # type: ignore[no-any-return,unused-ignore]
-    return None  # an unknown name is rosbags' to refuse; nothing is inflated
-
-
-def _inflate(
-    pieces: Iterable[bytes], kind: str, limit: int, where: str, sink: Callable[[bytes], object] | None = None
-) -> int:
-    """The bytes the compressed ``pieces`` decompress to (every concatenated stream), refused past ``limit``;
-    ``sink`` gets the output piece by piece (else it is dropped)."""
-    make = _decompressor(kind)
-    total = 0
-    d: Any = None
-    try:
-        for data in pieces:
-            while data:
-                if d is None or d.eof:
-                    d = make() if make is not None else None
-                if d is None:
-                    total += len(data)
-                    if sink is not None:
-                        sink(data)
-                    break
-                out, data = d.decompress(data, _PIECE), b""
-                while True:
-                    total += len(out)
-                    if total > limit:
-                        raise FormatError(f"{where} decompresses to more than {limit} bytes; refused")
-                    if sink is not None and out:
-                        sink(out)
-                    if d.eof:
-                        data = d.unused_data
-                        break
-                    if d.needs_input:
-                        break
-                    out = d.decompress(b"", _PIECE)
-            if total > limit:
-                raise FormatError(f"{where} holds more than {limit} bytes; refused")
-    except FormatError:
-        raise
-    except Exception as exc:  # each library's own error for a corrupt stream (OSError, RuntimeError, ZstdError)
-        raise FormatError(f"{where}: its {kind} data is corrupt ({type(exc).__name__}: {exc})") from None
-    if make is not None and (d is None or not d.eof):  # no bytes at all is no stream either (rosbags fails on it)
-        raise FormatError(f"{where}: its {kind} data is cut off")
-    return total
-
-
-def _declared(n: int, limit: int, where: str) -> int:
-    if n > limit:
-        raise FormatError(f"{where} declares {n} decompressed bytes, over the {limit} accepted; refused")
-    return n
-
-
-MAX_ARRAY = 1 << 16  # the longest fixed array a message definition may declare (rosbags writes code per element)
-
-
-def _check_definition(text: str, typename: str, encoding: str, where: str) -> None:
-    """A message definition the bag carries, which rosbags compiles into Python at open: no fixed array
-    longer than :data:`MAX_ARRAY` (rosbags' generated code has a line per element) and no array or
-    sequence of messages of no size (rosbags' size check counts them as 0 bytes, and a count of 2^32
-    loops for ever). One rosbags cannot parse is rosbags' to refuse."""
-    from rosbags.interfaces import Nodetype
-    from rosbags.typesys import get_types_from_idl, get_types_from_msg
-
-    try:
-        typs: Any = get_types_from_idl(text) if encoding == "ros2idl" else get_types_from_msg(text, typename)
-    except Exception:  # rosbags refuses it the same way at open
-        return
-    empty: dict[str, bool] = {}
-
-    def is_empty(name: str, depth: int = 0) -> bool:
-        if name not in typs or depth > 64:
-            return False
-        if name not in empty:
-            empty[name] = True  # a cycle counts as empty until a field says otherwise
-            fields = typs[name][1]
-            empty[name] = all(t == Nodetype.NAME and is_empty(d, depth + 1) for _, (t, d) in fields)
-        return empty[name]
-
-    for name, (_consts, fields) in typs.items():
-        for field_name, (t, desc) in fields:
-            if t in (Nodetype.ARRAY, Nodetype.SEQUENCE):
-                (sub_t, sub), n = desc
-                if t == Nodetype.ARRAY and n > MAX_ARRAY:
-                    raise FormatError(f"{where}: {name}.{field_name} is a fixed array of {n}; at most {MAX_ARRAY}")
-                if sub_t == Nodetype.NAME and is_empty(sub):
-                    raise FormatError(f"{where}: {name}.{field_name} is an array of {sub}, a message of no size")
 
 
 def _fields(header: bytes, p: Path, at: int) -> dict[bytes, bytes]:
@@ -275,159 +162,6 @@ def _check_ros1(p: Path, f: BinaryIO, size: int, pos: int) -> None:
             i += n
 
 
-def _record_limit(compressed: int) -> int:
-    """The most MCAP records a compressed chunk or file of this many bytes may inflate to: rosbags walks
-    every one, and real data holds far fewer than one record per compressed byte."""
-    return max(10_000, 4 * compressed)
-
-
-class _RecordCounter:
-    """Counts the MCAP records (``<u8 op><u64 length><body>``) of a stream fed in pieces, and refuses
-    more than ``limit``."""
-
-    def __init__(self, limit: int, where: str) -> None:
-        self.limit, self.where, self.n, self.skip, self.head = limit, where, 0, 0, b""
-
-    def feed(self, data: bytes) -> None:
-        i = 0
-        while i < len(data):
-            if self.skip:
-                k = min(self.skip, len(data) - i)
-                self.skip -= k
-                i += k
-                continue
-            need = 9 - len(self.head)
-            self.head += data[i : i + need]
-            i += need
-            if len(self.head) == 9:
-                self.skip, self.head = _u64(self.head[1:]), b""
-                self.n += 1
-                if self.n > self.limit:
-                    raise FormatError(f"{self.where} inflates to more than {self.limit} records; refused")
-
-
-def _mcap_records(data: bytes, where: str) -> Iterator[tuple[int, bytes]]:
-    """The (op, body) records in an MCAP chunk's (decompressed) records."""
-    i = 0
-    while i < len(data):
-        if len(data) - i < 9 or (n := _u64(data[i + 1 : i + 9])) > len(data) - i - 9:
-            raise FormatError(f"{where}: a record inside it is cut off")
-        yield data[i], data[i + 9 : i + 9 + n]
-        i += 9 + n
-
-
-def _check_message(body: bytes, where: str) -> None:
-    """An MCAP message (channel u16, sequence u32, log and publish times u64, then the data) whose data is zstd."""
-    _inflate([body[22:]], "zstd", CHUNK_MAX, where)
-
-
-def _mcap_string(body: bytes, at: int, where: str) -> tuple[str, int]:
-    if len(body) < at + 4 or len(body) < at + 4 + (n := _u32(body[at : at + 4])):
-        raise FormatError(f"{where} is cut off")
-    return body[at + 4 : at + 4 + n].decode("utf-8", "replace"), at + 4 + n
-
-
-def _check_schema(body: bytes, where: str) -> None:
-    name, at = _mcap_string(body, 2, where)
-    encoding, at = _mcap_string(body, at, where)
-    data, _ = _mcap_string(body, at, where)
-    if encoding in ("ros1msg", "ros2msg", "ros2idl"):
-        _check_definition(data, name, encoding, where)
-
-
-def _mcap_chunk(body: bytes, where: str, messages_zstd: bool, budget: int) -> tuple[str, int, int]:
-    """Check an MCAP chunk (start and end times, uncompressed size and crc, compression, records); returns its
-    (compression, records' size, uncompressed size), which the chunk index must repeat."""
-    if len(body) < 32 or len(body) < 32 + (m := _u32(body[28:32])) + 8:
-        raise FormatError(f"{where} is cut off")
-    kind, declared = body[32 : 32 + m].decode("latin-1"), _u64(body[16:24])
-    records = body[32 + m + 8 :]
-    if _u64(body[32 + m : 32 + m + 8]) != len(records):
-        raise FormatError(
-            f"{where}: its records declare {_u64(body[32 + m : 32 + m + 8])} bytes; it holds {len(records)}"
-        )
-    inner: bytes | None = records if kind == "" else None
-    if _decompressor(kind) is not None:
-        limit = _declared(declared, min(CHUNK_MAX, budget), where)
-        out: list[bytes] = []
-        counter = _RecordCounter(_record_limit(len(records)), where)
-
-        def sink(piece: bytes) -> None:
-            counter.feed(piece)
-            if messages_zstd:
-                out.append(piece)
-
-        _inflate([records], kind, limit, where, sink=sink)
-        inner = b"".join(out) if messages_zstd else None
-    if messages_zstd and inner is not None:
-        for k, (op, rec) in enumerate(_mcap_records(inner, where)):
-            if op == 0x05:
-                _check_message(rec, f"{where}, record {k}")
-    return kind, len(records), declared
-
-
-def _chunk_index(body: bytes, where: str) -> tuple[int, int, list[int], str, int, int]:
-    """An MCAP chunk index: (chunk start, chunk length, message-index offsets, compression, compressed size,
-    uncompressed size)."""
-    if len(body) < 36 or len(body) < (j := 36 + _u32(body[32:36])) + 12:
-        raise FormatError(f"{where} is cut off")
-    offsets = [_u64(body[i + 2 : i + 10]) for i in range(36, j - 9, 10)]
-    cl = _u32(body[j + 8 : j + 12])  # after the message index length
-    if len(body) < j + 12 + cl + 16:
-        raise FormatError(f"{where} is cut off")
-    k = j + 12 + cl
-    kind = body[j + 12 : k].decode("latin-1")
-    return _u64(body[16:24]), _u64(body[24:32]), offsets, kind, _u64(body[k : k + 8]), _u64(body[k + 8 : k + 16])
-
-
-def _check_mcap(p: Path, f: BinaryIO, size: int, messages_zstd: bool = False, max_records: int | None = None) -> None:
-    starts: dict[int, int] = {}
-    chunks: dict[int, tuple[str, int, int, int]] = {}  # start -> (compression, records, uncompressed, record length)
-    links: list[tuple[int, int]] = []  # (offset, where it was given)
-    indexes: list[tuple[int, tuple[int, int, list[int], str, int, int]]] = []
-    budget = max(CHUNK_MAX, FILE_RATIO * size)  # the decompressed bytes all chunks together may declare
-    pos = len(_MCAP_MAGIC)
-    while pos < size - len(_MCAP_MAGIC):
-        if size - pos < 9:
-            raise FormatError(f"bag {str(p)!r} is cut off in the MCAP record at byte {pos}")
-        head = _exact(f, 9, p, pos)
-        op, n = head[0], _u64(head[1:])
-        if n > size - pos - 9:
-            raise FormatError(f"bag {str(p)!r}: the MCAP record at byte {pos} declares {n} bytes; too long")
-        starts[pos] = op
-        if max_records is not None and len(starts) > max_records:
-            raise FormatError(f"bag {str(p)!r} holds more than {max_records} records for its compressed size; refused")
-        what = {0x05: "message", 0x06: "chunk", 0x08: "chunk index"}.get(op, "record")
-        where = f"bag {str(p)!r}: the MCAP {what} at byte {pos}"
-        if op == 0x06:
-            chunks[pos] = (*_mcap_chunk(_exact(f, n, p, pos), where, messages_zstd, budget), 9 + n)
-            budget -= chunks[pos][2]
-        elif op == 0x03:  # schema: id u16, name, encoding, data (the message definition rosbags compiles)
-            _check_schema(_exact(f, n, p, pos), where)
-        elif op == 0x08:  # chunk index: rosbags reads the chunk by it
-            indexes.append((pos, _chunk_index(_exact(f, n, p, pos), where)))
-        elif op == 0x05 and messages_zstd:
-            _check_message(_exact(f, n, p, pos), where)
-        elif op == 0x02:  # footer: summary starts
-            body = _exact(f, min(n, 16), p, pos)
-            if len(body) >= 16:
-                links += [(o, pos) for o in (_u64(body[:8]), _u64(body[8:16])) if o]
-            f.seek(pos + 9 + n)
-        else:
-            f.seek(n, 1)
-        pos += 9 + n
-    for at, (start, length, offsets, kind, csize, usize) in indexes:
-        links += [(o, at) for o in offsets]
-        if chunks.get(start) != (kind, csize, usize, length):
-            raise FormatError(
-                f"bag {str(p)!r}: the MCAP chunk index at byte {at} does not describe the chunk at byte {start} "
-                f"(compression {kind!r}, {csize} bytes, {usize} uncompressed, record of {length})"
-            )
-    for offset, at in links:
-        if offset not in starts:
-            raise FormatError(f"bag {str(p)!r}: the MCAP record at byte {at} points to byte {offset}, not a record")
-
-
 def _file_pieces(p: Path) -> Iterator[bytes]:
     with p.open("rb") as f:
         while piece := f.read(1 << 20):
@@ -519,8 +253,8 @@ def _check_file(
                 raise FormatError(f"bag {name or str(p)!r}: its first line (the ROS bag version) does not end")
             f.seek(end + 1)
             _check_ros1(p, f, size, end + 1)
-        elif magic.startswith(_MCAP_MAGIC):
-            f.seek(len(_MCAP_MAGIC))
+        elif magic.startswith(MCAP_MAGIC):
+            f.seek(len(MCAP_MAGIC))
             _check_mcap(p, f, size, messages_zstd, max_records)
 
 
