@@ -3,9 +3,18 @@ of a stored image (:class:`Intrinsics`) and the map that undistorts it (:class:`
 
 Convention: the camera frame has x forward along the optical axis (roll), y to the left (pitch)
 and z up (yaw), right-handed. In the image the column index grows to the right and the row index
-grows downward. A pixel at column ``c`` of a kept row recorded from sensor row ``s`` looks along
-``(1, -(c - cx) * ifov_x_rad, -(s - cy) * ifov_y_rad)`` (pinhole), so a positive yaw (turning left)
-moves the scene to the right in the image and a positive pitch (nose down) moves it up.
+grows downward. A pixel at column ``c`` of a kept row recorded from sensor row ``s`` has the
+angular position ``a = (c - cx) * ifov_x_rad``, ``b = (s - cy) * ifov_y_rad`` and looks along
+
+- ``(1, -a, -b)`` under the ``"pinhole"`` projection (a rectilinear lens: straight lines stay
+  straight, a pixel's footprint shrinks as ``cos^2`` off axis);
+- ``(cos r, -a sin(r) / r, -b sin(r) / r)`` with ``r = hypot(a, b)`` under ``"equidistant"`` (an
+  f-theta lens: the distance from the principal point grows with the angle off axis, as in many
+  wide-angle and action cameras, whose lenses lie between the two),
+
+so a positive yaw (turning left) moves the scene to the right in the image and a positive pitch
+(nose down) moves it up. Both models agree to first order at the principal point, where the
+``ifov`` are the pixel's angular size.
 
 Convention (distortion): :class:`Intrinsics` works in the vision frame of the calibration tools
 (x right, y down, z forward; normalised coordinates ``x = (u - cu) / fu``, ``y = (v - cv) / fv``).
@@ -28,11 +37,22 @@ from scipy import ndimage
 from ._validate import as_array, check_finite, check_increasing, check_shape
 from .errors import ShapeError
 
-__all__ = ["DISTORTION_MODELS", "VISION_TO_CAM", "Camera", "DistortionModel", "Intrinsics", "UndistortMap"]
+__all__ = [
+    "DISTORTION_MODELS",
+    "PROJECTIONS",
+    "VISION_TO_CAM",
+    "Camera",
+    "DistortionModel",
+    "Intrinsics",
+    "Projection",
+    "UndistortMap",
+]
 
 FloatArray = NDArray[np.float64]
 DistortionModel = Literal["none", "radtan", "rational", "equidistant"]
 DISTORTION_MODELS: tuple[str, ...] = ("none", "radtan", "rational", "equidistant")
+Projection = Literal["pinhole", "equidistant"]
+PROJECTIONS: tuple[Projection, ...] = ("pinhole", "equidistant")
 # how many coefficients each model takes (fewer are padded with zeros: radtan's k3 is optional)
 _N_COEFFS = {"none": (0, 0), "radtan": (4, 5), "rational": (8, 8), "equidistant": (4, 4)}
 # A vision frame (x right, y down, z forward: OpenCV, Kalibr, ROS optical frames) to halteres's camera
@@ -63,6 +83,8 @@ class Camera:
         Principal point in sensor rows.
     R_cam_gyro : ndarray, shape (3, 3)
         Rotation taking gyro axes to camera axes.
+    projection : {"pinhole", "equidistant"}
+        How a pixel's angular position maps to its viewing direction (module docstring).
     """
 
     width: int
@@ -73,6 +95,7 @@ class Camera:
     cx: float
     cy: float
     R_cam_gyro: FloatArray = field(default_factory=lambda: np.eye(3))
+    projection: Projection = "pinhole"
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -102,6 +125,10 @@ class Camera:
             raise ShapeError(f"Camera.R_cam_gyro must be a rotation matrix; got {R.tolist()}")
         R.setflags(write=False)
         _set(self, "R_cam_gyro", R)
+        if self.projection not in PROJECTIONS:
+            raise ShapeError(
+                f"Camera.projection must be one of {', '.join(map(repr, PROJECTIONS))}; got {self.projection!r}"
+            )
 
     @classmethod
     def thesis_board(cls) -> Camera:
@@ -123,9 +150,18 @@ class Camera:
         """
         cols, srows = np.broadcast_arrays(np.asarray(cols, float), np.asarray(srows, float))
         out = np.empty((*cols.shape, 3))
-        out[..., 0] = 1.0
-        out[..., 1] = -(cols - self.cx) * self.ifov_x_rad
-        out[..., 2] = -(srows - self.cy) * self.ifov_y_rad
+        a = (cols - self.cx) * self.ifov_x_rad
+        b = (srows - self.cy) * self.ifov_y_rad
+        if self.projection == "pinhole":
+            out[..., 0] = 1.0
+            out[..., 1] = -a
+            out[..., 2] = -b
+            return out
+        r = np.hypot(a, b)
+        sinc = np.sinc(r / np.pi)  # sin(r) / r, 1 on the axis
+        out[..., 0] = np.cos(r)
+        out[..., 1] = -a * sinc
+        out[..., 2] = -b * sinc
         return out
 
     def project(self, d: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
@@ -138,12 +174,30 @@ class Camera:
     def project_xyz(
         self, x: FloatArray, y: FloatArray, z: FloatArray
     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """:meth:`project` with the direction given as its three components (broadcast)."""
-        front = x > 1e-12
-        xs = np.where(front, x, 1.0)
-        cols = self.cx - y / xs / self.ifov_x_rad
-        srows = self.cy - z / xs / self.ifov_y_rad
-        return cols, srows, front
+        """:meth:`project` with the direction given as its three components (broadcast).
+
+        In front means ``x > 0`` for the pinhole, and anything but straight behind for the
+        equidistant projection (whose angle off axis may pass 90 degrees). The pinhole works in
+        the inputs' precision, the equidistant projection in float64.
+        """
+        if self.projection == "pinhole":
+            front = x > 1e-12
+            xs = np.where(front, x, 1.0)
+            cols = self.cx - y / xs / self.ifov_x_rad
+            srows = self.cy - z / xs / self.ifov_y_rad
+            return cols, srows, front
+        # in float64 whatever the input (float32 rays lose 4e-5 px in arctan2)
+        x, y, z = (np.asarray(v, dtype=np.float64) for v in (x, y, z))
+        rho = np.sqrt(y * y + z * z)  # |d| is about 1: no overflow, and the fused kernel does the same
+        theta = np.arctan2(rho, x)
+        front = theta < np.pi - 1e-9
+        # theta / rho, which tends to 1 / x on the axis (its series there: no 0 / 0)
+        small = rho < 1e-6 * np.abs(x)
+        xp = np.where(x > 0, x, 1.0)
+        k = np.where(small, (1.0 - (rho / xp) ** 2 / 3.0) / xp, theta / np.where(small, 1.0, rho))
+        cols = self.cx - y * k / self.ifov_x_rad
+        srows = self.cy - z * k / self.ifov_y_rad
+        return cols, srows, np.asarray(front)
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

@@ -37,6 +37,7 @@ the flow and left out of :func:`halteres.integrate`, never filled with a value t
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -86,6 +87,29 @@ def _sample(
     return out.astype(np.float32, copy=False), valid
 
 
+def _ray_map(camera: Camera, M: NDArray[np.float32], D: NDArray[np.float32]) -> Callable[[NDArray[np.float32]], Any]:
+    """The direction each reference ray is seen along, ``(M + D t) ray`` per row, as a function of
+    the row offset ``t`` (P, H, W); float32 in the fused kernel's order (derot.c)."""
+    H, W = M.shape[1], camera.width
+    if camera.projection == "pinhole":  # rays (1, y(column), z(row)): apply M component by component
+        ry = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
+        rz = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
+        col = [(M[:, :, i, 0, None], M[:, :, i, 1, None], M[:, :, i, 2, None] * rz) for i in range(3)]
+        dcol = [(D[:, :, i, 0, None], D[:, :, i, 1, None], D[:, :, i, 2, None] * rz) for i in range(3)]
+        return lambda t: tuple(
+            ((col[i][0] + dcol[i][0] * t) + (col[i][1] + dcol[i][1] * t) * ry) + (col[i][2] + dcol[i][2] * t)
+            for i in range(3)
+        )
+    r = camera.rays(np.arange(W, dtype=float)[None, :], camera.sensor_rows[:, None]).astype(np.float32)[None]
+    m = [[M[:, :, i, j, None] for j in range(3)] for i in range(3)]
+    dm = [[D[:, :, i, j, None] for j in range(3)] for i in range(3)]
+    return lambda t: tuple(
+        ((m[i][0] + dm[i][0] * t) * r[..., 0] + (m[i][1] + dm[i][1] * t) * r[..., 1])
+        + (m[i][2] + dm[i][2] * t) * r[..., 2]
+        for i in range(3)
+    )
+
+
 def warp_rows(
     frames: NDArray[np.float32],
     row_time_s: FloatArray,
@@ -127,9 +151,6 @@ def warp_rows(
         R_row = traj.at(row_time_s).as_matrix().reshape(P, H, 3, 3)
         # float32 is ample here: 1e-5 px at 150 px.
         M = np.einsum("phji,pjk->phik", R_row, R_ref.as_matrix().reshape(P, 3, 3)).astype(np.float32)
-        # Reference rays are (1, y(column), z(row)): apply M component by component.
-        ray_y = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
-        ray_z = camera.rays(np.full(H, camera.cx), camera.sensor_rows)[:, 2][None, :, None].astype(np.float32)
         # Rolling shutter: the source pixel lies in another row, captured at another time, so its
         # orientation is that row's. Solve for it by fixed-point iteration from the output row
         # (t = 0, the same-row warp), the matrix linear in the row about the output row (the next
@@ -141,17 +162,13 @@ def warp_rows(
         D[:, :-1] = M[:, 1:] - M[:, :-1]
         D[:, -1] = D[:, -2]
         kept = np.arange(H, dtype=float)
-        col = [(M[:, :, i, 0, None], M[:, :, i, 1, None], M[:, :, i, 2, None] * ray_z) for i in range(3)]
-        dcol = [(D[:, :, i, 0, None], D[:, :, i, 1, None], D[:, :, i, 2, None] * ray_z) for i in range(3)]
+        seen = _ray_map(camera, M, D)
         src_s = np.broadcast_to(srows, (P, H, W))  # the first guess, the output row: t = 0 exactly
         for _ in range(_RS_STEPS + 1):
             k = np.interp(np.clip(src_s, camera.sensor_rows[0], camera.sensor_rows[-1]), camera.sensor_rows, kept)
-            t = (k - kept[None, :, None]).astype(np.float32)
-            d_x, d_y, d_z = (
-                ((col[i][0] + dcol[i][0] * t) + (col[i][1] + dcol[i][1] * t) * ray_y) + (col[i][2] + dcol[i][2] * t)
-                for i in range(3)
-            )
+            d_x, d_y, d_z = seen((k - kept[None, :, None]).astype(np.float32))
             src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
+            src_c, src_s = src_c.astype(np.float32), src_s.astype(np.float32)  # as the fused kernel keeps them
         out, valid = _sample(frames, camera, src_c, src_s)
         valid &= front
         out[~front] = 0.0

@@ -34,7 +34,7 @@ from .errors import MethodError, ShapeError, check_choice
 from .flow.emd import emd_pairs
 from .flow.integrate import _NORMALIZE, Normalize, integrate
 from .motion import Trajectory, remove_bias, trajectory
-from .recording import Recording
+from .recording import Camera, Recording
 from .smoothpath import smoothed_reference
 
 __all__ = ["core_info", "derotated_integrated", "has_fused_core"]
@@ -232,8 +232,18 @@ def derotated_integrated(
         out_flow,
         None if out_halves is None else out_halves.reshape(T - 1, 4),
         None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9)),
+        _ray_table(cam) if method == "exact" else None,
     )
     return u, v
+
+
+def _ray_table(cam: Camera) -> NDArray[np.float32] | None:
+    """The kernel's per-pixel rays (H, W, 3) for a camera that is not a pinhole; None for a pinhole,
+    whose rays the kernel builds from the columns and rows."""
+    if cam.projection == "pinhole":
+        return None
+    rays = cam.rays(np.arange(cam.width, dtype=float)[None, :], cam.sensor_rows[:, None])
+    return np.ascontiguousarray(rays, dtype=np.float32)
 
 
 def _numpy_path(

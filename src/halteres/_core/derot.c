@@ -146,6 +146,33 @@ static void gather_row(const geometry *g, const float *img, float *o, float *vo)
     gather_row_c(g, img, o, vo, 0);
 }
 
+/* Pass 1 of warp_exact for an equidistant camera: each pixel's own ray (cam->rays), seen along
+ * (M + D t) r in float32, projected by its angle off the axis in double and rounded to float32
+ * (Camera.project_xyz, then warp_rows). */
+HT_CLONES static void project_equidistant(const geometry *g, const float *M, const float *d9, size_t j, int it,
+                                          float row_ok) {
+    const size_t W = g->W;
+    const float wm1 = (float)(W - 1);
+    const double cx = g->cam->cx, cy = g->cam->cy, ifx = g->cam->ifov_x, ify = g->cam->ifov_y;
+    const float *r = g->cam->rays + 3 * W * j;
+    for (size_t i = 0; i < W; ++i, r += 3) {
+        const float t = it > 0 ? (float)(g->sb[i] - (double)j) : 0.0f;
+        const float dx = ((M[0] + d9[0] * t) * r[0] + (M[1] + d9[1] * t) * r[1]) + (M[2] + d9[2] * t) * r[2];
+        const float dy = ((M[3] + d9[3] * t) * r[0] + (M[4] + d9[4] * t) * r[1]) + (M[5] + d9[5] * t) * r[2];
+        const float dz = ((M[6] + d9[6] * t) * r[0] + (M[7] + d9[7] * t) * r[1]) + (M[8] + d9[8] * t) * r[2];
+        const double rho = sqrt((double)dy * dy + (double)dz * dz), theta = atan2(rho, (double)dx);
+        const int front = theta < 3.14159265358979323846 - 1e-9;
+        const double xp = dx > 0 ? (double)dx : 1.0, q = rho / xp;
+        const double k = rho < 1e-6 * fabs((double)dx) ? (1.0 - q * q / 3.0) / xp : theta / rho;
+        const float c = (float)(cx - (double)dy * k / ifx), sr = (float)(cy - (double)dz * k / ify);
+        const int ok = front & (c >= g->clo) & (c <= g->chi) & (sr >= g->slo) & (sr <= g->shi);
+        g->okb[i] = ok ? row_ok : 0.0f;
+        const float cc0 = c < 0 ? 0.0f : c;
+        g->fcb[i] = cc0 > wm1 ? wm1 : cc0;
+        g->frb[i] = sr;
+    }
+}
+
 /* Frame img (mask msk or NULL) into the reference, exact method: row matrices Rrow (H, 9) and
  * the reference Rref (9). The ray and projection in float32 in numpy's order (warp_rows). */
 HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsigned char *msk, int covered,
@@ -187,6 +214,10 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
                     const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
                     sb[i] = g->uniform ? (x >= sN ? (double)(H - 1) : (x - s0) * g->inv_pitch) : row_index(g, x);
                 }
+            if (g->cam->projection == HT_EQUIDISTANT) {
+                project_equidistant(g, M, d9, j, it, row_ok);
+                continue;
+            }
             for (size_t i = 0; i < W; ++i) { /* vectorised */
                 const float ry = ray_y[i], t = it > 0 ? (float)(sb[i] - (double)j) : 0.0f;
                 const float dx = ((M[0] + d9[0] * t) + (M[1] + d9[1] * t) * ry) + (m2r + d2r * t);
@@ -288,6 +319,8 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        size_t p0, size_t p1, int method, int normalize,
                        double *u_int, double *v_int, float *field, double *halves, const double *refs) {
     const size_t W = cam->width, H = cam->height, n = W * H;
+    if (cam->projection != HT_PINHOLE && (cam->projection != HT_EQUIDISTANT || !cam->rays || method != HT_EXACT))
+        return -2;
     if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) || (refs && method != HT_EXACT) ||
         normalize < HT_NORM_L2 || normalize > HT_NORM_CONTRAST || (halves && normalize == HT_NORM_CONTRAST))
         return -2;

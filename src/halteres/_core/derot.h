@@ -5,7 +5,7 @@
  * mean row time (halteres.derotated_flow's reference="pair"), or each frame in its own given
  * orientation (refs: reference="smoothed"), row by row from the gyro trajectory:
  *
- *   HT_EXACT   the pinhole warp K R^T K^-1 of every kept row, with R = R(t_row)^T R(t_ref) the exact
+ *   HT_EXACT   the warp K R^T K^-1 of every kept row (K the camera's projection: pinhole or equidistant), with R = R(t_row)^T R(t_ref) the exact
  *              relative rotation (orientation at the row's time by one 4th-order Magnus step from the
  *              nearest knot's quaternion, as halteres.motion.Trajectory.at); under a rolling shutter
  *              each source pixel then takes the orientation of the row it lies in, by HT_RS_STEPS
@@ -38,12 +38,16 @@ enum { HT_EXACT = 0, HT_THESIS = 1 };
 #define HT_RS_STEPS 2
 enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };
 
+enum { HT_PINHOLE = 0, HT_EQUIDISTANT = 1 };
+
 /* Geometry of the kept pixels (halteres.Camera). */
 typedef struct {
     size_t width, height;       /* W, H */
     double cx, cy;              /* principal point: column of a kept row, sensor row */
     double ifov_x, ifov_y;      /* rad per pixel along a row, rad per sensor row */
     const double *sensor_rows;  /* (H,), strictly increasing */
+    int projection;             /* HT_PINHOLE, or HT_EQUIDISTANT (HT_EXACT only) */
+    const float *rays;          /* (H, W, 3) float32 viewing directions (Camera.rays) for HT_EQUIDISTANT */
 } ht_camera;
 
 /* Pairs p0 <= p < p1 of a recording of T frames (frames p and p + 1).

@@ -110,15 +110,16 @@ static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObj
 
 /* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
  *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None,
- *             halves|None, refs|None) */
+ *             halves|None, refs|None, rays|None): rays (H, W, 3) float32 for an equidistant camera */
 static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
     PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl, *oh = Py_None, *oref = Py_None;
+    PyObject *orays = Py_None;
     double cx, cy, ifx, ify;
     int method, normalize;
     Py_ssize_t p0, p1;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|OO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
-                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh, &oref))
+    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|OOO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
+                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh, &oref, &orays))
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
@@ -167,7 +168,13 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         if (!bref || !shape_is(bref, "refs", T, 9, 0, 0)) goto done;
         refs = bref->buf;
     }
-    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf};
+    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, HT_PINHOLE, NULL};
+    if (orays != Py_None) {
+        Py_buffer *brays = take(&s, orays, "rays", "f", 3, 0);
+        if (!brays || !shape_is(brays, "rays", H, W, 3, 0)) goto done;
+        cam.projection = HT_EQUIDISTANT;
+        cam.rays = brays->buf;
+    }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
@@ -176,7 +183,7 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
     if (rc == -1) { PyErr_NoMemory(); goto done; }
     if (rc != 0) {
         PyErr_Format(PyExc_ValueError,
-                     "derot_pairs: bad method %d or normalize %d (halves: L2 or plain only; refs: exact only)", method,
+                     "derot_pairs: bad method %d or normalize %d (halves: L2 or plain only; refs and rays: exact only)", method,
                      normalize);
         goto done;
     }

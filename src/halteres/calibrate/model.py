@@ -18,6 +18,8 @@ Conventions:
 - ``readout_s``: time from the first kept row to the last one (rolling shutter): the fitted one, or
   the recording's own (0 for a global shutter) when it was not estimated; NaN in
   :meth:`Calibration.nominal`.
+- ``projection``: the lens model (:attr:`halteres.Camera.projection`, ``"pinhole"`` or
+  ``"equidistant"``) the field of view holds for; ``None`` keeps the recording's.
 
 A field that was not estimated carries the value assumed (from the recording) and a reason in
 ``reasons``; its standard error is NaN.
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..camera import PROJECTIONS, Projection
 from ..errors import FormatError, ShapeError
 from ..recording import Camera, Recording
 from .scale import ScaleFit
@@ -52,6 +55,7 @@ FIELDS: tuple[str, ...] = (
     "axis_map",
     "readout_s",
     "lever_arm_m",
+    "projection",
 )
 SCHEMA = "halteres.calibration"
 VERSION = 1
@@ -104,6 +108,8 @@ class Calibration:
     lever_arm_m : ndarray, shape (3,)
         Offset between the camera and the gyro in m (NaN where not estimated: it needs the
         scene's depth).
+    projection : {"pinhole", "equidistant"} or None
+        The lens model the field of view holds for (None: the recording's own).
     stderr : CalibrationStderr
         Standard error of each estimated field, in the field's units (NaN where assumed).
     method : str
@@ -129,6 +135,7 @@ class Calibration:
     axis_map: str = "x,y,z"
     readout_s: float = float("nan")
     lever_arm_m: FloatArray = field(default_factory=_nan3)
+    projection: Projection | None = None
     stderr: CalibrationStderr = field(default_factory=CalibrationStderr)
     method: str = "least_squares"
     evaluations: dict[str, int] = field(default_factory=dict)
@@ -162,9 +169,9 @@ class Calibration:
 
         The gyro is moved onto the camera clock (``gyro_time_s - time_offset_s``), mapped to
         camera axes by ``axis_map`` and its bias removed; the camera gets the calibrated field of
-        view; with an estimated ``readout_s`` the row times are spread about each frame's mean
-        time to that readout. ``bias_rad_s`` and ``time_offset_s`` override the calibration's.
-        ``meta["calibrated"]`` records what was applied.
+        view (and the calibration's projection, when it has one); with an estimated ``readout_s``
+        the row times are spread about each frame's mean time to that readout. ``bias_rad_s`` and
+        ``time_offset_s`` override the calibration's. ``meta["calibrated"]`` records what was applied.
         """
         if not isinstance(rec, Recording):
             raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
@@ -181,6 +188,7 @@ class Calibration:
             ifov_x_rad=float(self.ifov_x_rad),
             ifov_y_rad=float(self.ifov_y_rad),
             R_cam_gyro=M @ rec.camera.R_cam_gyro,
+            projection=rec.camera.projection if self.projection is None else self.projection,
         )
         rt = rec.row_time_s
         if "readout_s" in self.estimated and np.isfinite(self.readout_s):
@@ -276,6 +284,12 @@ class Calibration:
             if not isinstance(axis_map, str):
                 raise FormatError(f"calibration field axis_map must be a string; got {axis_map!r}")
             axis_map_matrix(axis_map)
+            projection = d.get("projection")
+            if projection is not None and projection not in PROJECTIONS:
+                raise FormatError(
+                    f"calibration field projection must be one of {', '.join(map(repr, PROJECTIONS))} or null; "
+                    f"got {projection!r}"
+                )
             return cls(
                 time_offset_s=num(d["time_offset_s"], "time_offset_s"),
                 bias_rad_s=vec(d["bias_rad_s"], "bias_rad_s"),
@@ -286,6 +300,7 @@ class Calibration:
                 axis_map=axis_map,
                 readout_s=num(d.get("readout_s"), "readout_s"),
                 lever_arm_m=vec(d.get("lever_arm_m", [None] * 3), "lever_arm_m"),
+                projection=projection,
                 stderr=stderr,
                 method=str(d.get("method", "least_squares")),
                 evaluations={str(k): int(num(v, "evaluations")) for k, v in table("evaluations").items()},
@@ -326,6 +341,7 @@ class Calibration:
             scale_v=float("nan"),
             ifov_x_rad=rec.camera.ifov_x_rad,
             ifov_y_rad=rec.camera.ifov_y_rad,
+            projection=rec.camera.projection,
             method="none",
             reasons=dict.fromkeys(FIELDS, "not calibrated"),
         )

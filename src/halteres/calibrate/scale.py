@@ -26,8 +26,11 @@ from numpy.typing import NDArray
 
 from ..analysis import rmse
 from ..errors import EmptyRecordingError, ShapeError, check_choice
+from ..flow.emd import emd_flow
+from ..flow.integrate import valid_fraction
 from ..flowsensor import FlowSensorCalibration, calibrate_flow_sensor
 from ..optim import policy_gradient
+from ..recording import Recording
 
 __all__ = ["SCALE_METHODS", "FlowSensorCalibration", "ScaleFit", "ScaleMethod", "calibrate_flow_sensor", "fit_scale"]
 
@@ -108,4 +111,18 @@ def fit_scale(
     stderr = float(np.sqrt((resid @ resid) / max(n - 1, 1) / uu) * np.sqrt(n / n_eff))
     return ScaleFit(
         scale=s, stderr=stderr, evaluations=evaluations, rmse_unscaled=rmse(u, w), rmse_scaled=rmse(s * u, w)
+    )
+
+
+def _require_valid_flow(rec: Recording, u_int: FloatArray, v_int: FloatArray, *, given: bool) -> None:
+    """Refuse integrated EMD flow with no finite pair: its field had no valid pixel to fit a scale on."""
+    u, v = np.asarray(u_int, float), np.asarray(v_int, float)
+    if np.isfinite(u).any() or np.isfinite(v).any():
+        return
+    if given:
+        raise EmptyRecordingError(f"flow: all {u.size} pairs of (u_int, v_int) are NaN; nothing to fit the scales on")
+    fraction = valid_fraction(emd_flow(rec))
+    raise EmptyRecordingError(
+        f"the EMD field has no valid pixel (valid fraction {float(fraction.max(initial=0.0)):g} at best over "
+        f"{fraction.size} frame pairs; masked or too small frames?): nothing to fit the scales on"
     )

@@ -34,7 +34,6 @@ gyro's mean rate is real.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 
@@ -42,15 +41,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis import gyro_targets
+from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
-from ..flow.emd import emd_flow, emd_integrated
-from ..flow.integrate import valid_fraction
+from ..flow.emd import emd_integrated
 from ..recording import Recording
-from ._fit import _coarse, _fine, _jackknife, _prior
+from ._fit import _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
+from ._refine import _choose_projection, _refine_model
 from ._still import detect_still
 from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
-from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, fit_scale
+from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, _require_valid_flow, fit_scale
 
 __all__ = ["AXIS_MAPS", "calibrate"]
 
@@ -65,6 +65,7 @@ def calibrate(
     find_still: bool = True,
     flow: tuple[FloatArray, FloatArray] | None = None,
     axis_map: str | None = None,
+    projection: str | None = None,
     estimate_readout: bool | None = None,
     bands: int | None = None,
     max_offset_s: float = 0.2,
@@ -100,6 +101,13 @@ def calibrate(
     axis_map : str, optional, keyword-only
         ``"search"`` to search the 24 proper signed permutations; default: search when
         ``rec.meta["axis_map"] == "unknown"``, else keep the recording's map.
+    projection : str, optional, keyword-only
+        ``"search"`` to refine the calibration under each lens model of
+        :data:`halteres.camera.PROJECTIONS` (pinhole, equidistant) and keep the one whose image
+        rotation the gyro explains best (the smallest mean squared residual over the excited axes;
+        ``diagnostics`` holds each one's and the margin); default: search when
+        ``rec.meta["projection"] == "unknown"`` (a video imported with a nominal or placeholder
+        lens), else keep the recording's projection.
     estimate_readout : bool, optional, keyword-only
         Fit the rolling-shutter readout (the rotation measured in two bands down the image). Off by
         default: on the phone and GoPro recordings in ``../shared/data`` (whose row times are
@@ -150,6 +158,9 @@ def calibrate(
     search = (axis_map == "search") or (axis_map is None and rec.meta.get("axis_map") == "unknown")
     if axis_map not in (None, "search"):
         raise MethodError(f"axis_map must be None or 'search'; got {axis_map!r}")
+    if projection not in (None, "search"):
+        raise MethodError(f"projection must be None or 'search'; got {projection!r}")
+    search_projection = (projection == "search") or (projection is None and rec.meta.get("projection") == "unknown")
     fit_readout = bool(estimate_readout)  # opt-in: see the parameter's note
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
     if fit_readout and nb < 2:
@@ -220,22 +231,23 @@ def calibrate(
     # Refine: warp each row by the fit's gyro rotation and measure what is left, until nothing is:
     # the fixed point does not depend on how the rows are weighed (rolling shutter). The camera
     # model moves to the fitted field of view each round, since a wide lens's rotational flow
-    # changes shape (not only scale) with it.
-    cam = rec.camera
-    for it in range(outer):
-        gain_z, gain_y = (fit.gain[2] if excited[2] else 1.0), (fit.gain[1] if excited[1] else 1.0)
-        cam = dataclasses.replace(cam, ifov_x_rad=cam.ifov_x_rad / gain_z, ifov_y_rad=cam.ifov_y_rad / gain_y)
-        fit.gain = np.array([fit.gain[0], 1.0, 1.0])  # relative to the new camera
-        rec_k = rec.replace(camera=cam)
-        dk = _measure(rec_k, nb, 2 if it == 0 else 1, prior=_prior(d, fit, M))  # the prior is close: few levels
-        good_k = np.asarray(good & np.isfinite(dk.rot).all(axis=(1, 2)) & np.isfinite(dk.cov).all(axis=(1, 2)))
-        if good_k.sum() < 8:
-            break
-        new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
-        done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain[1:], 1.0, rtol=0, atol=2e-4)
-        d, fit, good = dk, new, good_k
-        if done:
-            break
+    # changes shape (not only scale) with it. With the lens unknown, each projection is measured
+    # and refined on its own and the one whose rotation the gyro explains best is kept.
+    no_projection = None
+    if search_projection and not (excited[1] or excited[2]):
+        no_projection = "no field of view is fitted, so the lens model cannot be told either (the recording's kept)"
+        search_projection = False
+    candidates = PROJECTIONS if search_projection else (rec.camera.projection,)
+    refined = {
+        proj: _refine_model(
+            rec, proj, d, fit, good, (nb, levels, outer), M, off0, readout_start, excited, measured, still, max_offset_s
+        )
+        for proj in candidates
+    }
+    chosen, projection_diag = _choose_projection(refined, excited)
+    cam, d, fit, good = refined[chosen].camera, refined[chosen].data, refined[chosen].fit, refined[chosen].good
+    if refined[chosen].stopped:
+        warnings.warn(str(refined[chosen].stopped), RuntimeWarning, stacklevel=2)
     fit = _jackknife(d, M, fit, excited, measured, good, still, max_offset_s)
     if abs(fit.offset - off0) > 0.04:
         warnings.warn(
@@ -297,6 +309,15 @@ def calibrate(
     if excited[0]:
         diagnostics["roll_gain"] = float(fit.gain[0])
         diagnostics["roll_gain_stderr"] = float(fit.se["gain_x"])
+    diagnostics.update(projection_diag)
+    if no_projection:
+        reasons["projection"] = no_projection
+    elif search_projection:
+        estimated.append("projection")
+    else:
+        reasons["projection"] = (
+            f"kept the recording's ({rec.camera.projection}); pass projection='search' to choose the lens model"
+        )
     if search:
         estimated.append("axis_map")
         diagnostics["axis_map_score"] = best_score
@@ -327,6 +348,7 @@ def calibrate(
         ifov_y_rad=float(ifov[1]),
         axis_map=best_map,
         readout_s=readout,
+        projection=chosen,
         estimated=tuple(estimated),
     )
     onclock = partial.apply(rec)
@@ -369,18 +391,4 @@ def calibrate(
         reasons={k: reasons[k] for k in FIELDS if k in reasons},
         fits=fits,
         diagnostics=diagnostics,
-    )
-
-
-def _require_valid_flow(rec: Recording, u_int: FloatArray, v_int: FloatArray, *, given: bool) -> None:
-    """Refuse integrated EMD flow with no finite pair: its field had no valid pixel to fit a scale on."""
-    u, v = np.asarray(u_int, float), np.asarray(v_int, float)
-    if np.isfinite(u).any() or np.isfinite(v).any():
-        return
-    if given:
-        raise EmptyRecordingError(f"flow: all {u.size} pairs of (u_int, v_int) are NaN; nothing to fit the scales on")
-    fraction = valid_fraction(emd_flow(rec))
-    raise EmptyRecordingError(
-        f"the EMD field has no valid pixel (valid fraction {float(fraction.max(initial=0.0)):g} at best over "
-        f"{fraction.size} frame pairs; masked or too small frames?): nothing to fit the scales on"
     )

@@ -25,7 +25,7 @@ from ._options import (
     grouped_options,
     non_negative,
 )
-from ._tables import fov_deg, ifov_from_fov
+from ._tables import fov_deg, ifov_from_fov, lens
 
 if TYPE_CHECKING:
     from ..calibrate import Calibration
@@ -219,7 +219,7 @@ def override(
     if gyro_bias is not None:
         changes["bias_rad_s"] = np.asarray(gyro_bias, dtype=float)
     if fov is not None:
-        changes["ifov_x_rad"], changes["ifov_y_rad"] = ifov_from_fov(camera, *fov)
+        changes["ifov_x_rad"], changes["ifov_y_rad"] = ifov_from_fov(camera, *fov, lens(cal, camera))
     if not changes:
         return cal
     se: dict[str, Any] = {k: (np.full(3, np.nan) if k == "bias_rad_s" else float("nan")) for k in changes}
@@ -249,12 +249,14 @@ def summary_line(head: str, cal: Calibration, camera: Camera) -> str:
 
     se_ms = f"{cal.stderr.time_offset_s * 1e3:.2f}"
     b = ", ".join(f"{x:+.3f}" for x in np.degrees(cal.bias_rad_s))
-    h, v = fov_deg(camera, cal.ifov_x_rad, cal.ifov_y_rad)
+    h, v = fov_deg(camera, cal.ifov_x_rad, cal.ifov_y_rad, lens(cal, camera))
     parts = [
         "offset " + value(f"{cal.time_offset_s * 1e3:+.2f}", "ms", "time_offset_s", se=se_ms),
         "bias " + value(f"({b})", "deg/s", "bias_rad_s"),
         "FOV " + value(f"{h:.1f} x {v:.1f}", "deg", "ifov_x_rad", "ifov_y_rad"),
     ]
+    if "projection" in est:
+        parts.append(f"lens {cal.projection} (chosen, margin {cal.diagnostics.get('projection_margin', math.nan):.2g})")
     if "readout_s" in est:
         parts.append(f"readout {cal.readout_s * 1e3:.2f} +- {cal.stderr.readout_s * 1e3:.2f} ms")
     if "axis_map" in est:

@@ -25,33 +25,45 @@ def rows_spanned(camera: Camera) -> float:
     return float((s[-1] - s[0]) * camera.height / (camera.height - 1)) if camera.height > 1 else 1.0
 
 
-def fov_deg(camera: Camera, ifov_x_rad: float, ifov_y_rad: float) -> tuple[float, float]:
-    """Full field of view (horizontal, vertical) in degrees of a pinhole with these pixel angles:
-    '2 atan(ifov * n / 2)' over the frame's width and the sensor rows it spans."""
-    return (
-        math.degrees(2 * math.atan(ifov_x_rad * camera.width / 2)),
-        math.degrees(2 * math.atan(ifov_y_rad * rows_spanned(camera) / 2)),
+def fov_deg(camera: Camera, ifov_x_rad: float, ifov_y_rad: float, projection: str = "pinhole") -> tuple[float, float]:
+    """Full field of view (horizontal, vertical) in degrees with these pixel angles, over the
+    frame's width and the sensor rows it spans: '2 atan(ifov * n / 2)' for a pinhole, 'ifov * n'
+    for an equidistant lens (its angle grows linearly across the image)."""
+    spans = ((ifov_x_rad, camera.width), (ifov_y_rad, rows_spanned(camera)))
+    if projection == "equidistant":
+        return math.degrees(spans[0][0] * spans[0][1]), math.degrees(spans[1][0] * spans[1][1])
+    return math.degrees(2 * math.atan(spans[0][0] * spans[0][1] / 2)), math.degrees(
+        2 * math.atan(spans[1][0] * spans[1][1] / 2)
     )
 
 
-def fov_stderr_deg(camera: Camera, cal: Calibration) -> tuple[float, float]:
+def fov_stderr_deg(camera: Camera, cal: Calibration, projection: str = "pinhole") -> tuple[float, float]:
     out = []
     for ifov, se, n in (
         (cal.ifov_x_rad, cal.stderr.ifov_x_rad, camera.width),
         (cal.ifov_y_rad, cal.stderr.ifov_y_rad, rows_spanned(camera)),
     ):
         a = ifov * n / 2
-        out.append(math.degrees(n / (1 + a * a) * se))  # d/difov of 2 atan(ifov n / 2)
+        slope = n if projection == "equidistant" else n / (1 + a * a)  # d/difov of the full FOV
+        out.append(math.degrees(slope * se))
     return out[0], out[1]
 
 
-def ifov_from_fov(camera: Camera, h_deg: float, v_deg: float) -> tuple[float, float]:
-    """The pixel angles of a pinhole with this full field of view: 'ifov = 1 / f' with
-    'f = n / 2 / tan(fov / 2)', as :func:`halteres.io._common.pinhole` turns a FOV into 'fx, fy'."""
+def ifov_from_fov(camera: Camera, h_deg: float, v_deg: float, projection: str = "pinhole") -> tuple[float, float]:
+    """The pixel angles with this full field of view: for a pinhole 'ifov = 1 / f' with
+    'f = n / 2 / tan(fov / 2)', as :func:`halteres.io._common.pinhole` turns a FOV into 'fx, fy';
+    for an equidistant lens 'fov / n'."""
+    if projection == "equidistant":
+        return math.radians(h_deg) / camera.width, math.radians(v_deg) / rows_spanned(camera)
     return (
         2 * math.tan(math.radians(h_deg) / 2) / camera.width,
         2 * math.tan(math.radians(v_deg) / 2) / rows_spanned(camera),
     )
+
+
+def lens(cal: Calibration, camera: Camera) -> str:
+    """The projection a calibration's field of view holds for: its own, else the camera's."""
+    return cal.projection or camera.projection
 
 
 def fmt_vec(v: np.ndarray, fmt: str) -> str:
@@ -67,8 +79,8 @@ def calibration_table(cal: Calibration, camera: Camera, title: str) -> tuple[Tab
     estimated; the reasons for what was not (or only partly) are notes below the table, numbered."""
     se = cal.stderr
     deg = np.degrees
-    fov = fov_deg(camera, cal.ifov_x_rad, cal.ifov_y_rad)
-    fov_se = fov_stderr_deg(camera, cal)
+    fov = fov_deg(camera, cal.ifov_x_rad, cal.ifov_y_rad, lens(cal, camera))
+    fov_se = fov_stderr_deg(camera, cal, lens(cal, camera))
     rows: dict[str, list[tuple[str, str, str]]] = {  # (value, stderr, unit)
         "time_offset_s": [(fmt_num(cal.time_offset_s * 1e3, "+.3f"), fmt_num(se.time_offset_s * 1e3, ".3f"), "ms")],
         "bias_rad_s": [
@@ -96,6 +108,8 @@ def calibration_table(cal: Calibration, camera: Camera, title: str) -> tuple[Tab
     rows["axis_map"] = [(cal.axis_map, margin, "camera <- gyro")]
     rows["readout_s"] = [(fmt_num(cal.readout_s * 1e3, ".3f"), fmt_num(se.readout_s * 1e3, ".2g"), "ms")]
     rows["lever_arm_m"] = [(fmt_vec(cal.lever_arm_m, "+.4f"), fmt_vec(se.lever_arm_m, ".2g"), "m")]
+    margin = f"margin {cal.diagnostics.get('projection_margin', np.nan):.3g}" if "projection" in cal.estimated else ""
+    rows["projection"] = [(lens(cal, camera), margin, "lens model")]
     table = Table(title=title, box=box.SIMPLE_HEAD)
     for c in ("field", "value", "stderr", "unit", "estimated"):
         table.add_column(c)

@@ -73,6 +73,8 @@ def info(
         else f"no: starts {lead:+.3f} s before, ends {tail:+.3f} s after the frames",
     )
     table.add_row("ifov (x, y)", f"{h.camera.ifov_x_rad:.6f}, {h.camera.ifov_y_rad:.6f} rad")
+    lens = h.camera.projection + (" (a stand-in: the lens is unknown)" if h.meta.get("projection") == "unknown" else "")
+    table.add_row("projection", lens)
     if h.pose is not None:
         pt = h.pose.time_s
         table.add_row("pose", f"{pt.size} samples, {(pt.size - 1) / (pt[-1] - pt[0]):.1f} Hz")

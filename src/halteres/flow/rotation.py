@@ -65,11 +65,14 @@ def rotation_basis(camera: Camera) -> FloatArray:
     """Image motion of a unit rotation of the camera, shape (3, H, W, 2), in (columns, kept rows).
 
     Entry ``j`` is the displacement of each pixel when the camera turns by a small angle about its
-    axis ``j`` (x roll, y pitch, z yaw), per radian, from the pinhole model: a direction
-    ``d = (1, Y, Z)`` is seen after the turn along ``d + d x e_j``.
+    axis ``j`` (x roll, y pitch, z yaw), per radian, from the camera's projection: a direction
+    ``d`` is seen after the turn along ``d + d x e_j`` (analytic for the pinhole, a central
+    difference through :meth:`Camera.project` otherwise).
     """
     cols = np.arange(camera.width, dtype=float)[None, :]
     srows = camera.sensor_rows[:, None]
+    if camera.projection != "pinhole":
+        return _projected_basis(camera, cols, srows)
     a, b = camera.ifov_x_rad, camera.ifov_y_rad
     Y = -(cols - camera.cx) * a + 0 * srows
     Z = -(srows - camera.cy) * b + 0 * cols
@@ -80,6 +83,22 @@ def rotation_basis(camera: Camera) -> FloatArray:
     for j, (ddx, ddy, ddz) in enumerate(dd):
         out[j, ..., 0] = -(ddy - Y * ddx) / a
         out[j, ..., 1] = -(ddz - Z * ddx) / b / row_pitch
+    return out
+
+
+def _projected_basis(camera: Camera, cols: FloatArray, srows: FloatArray) -> FloatArray:
+    """:func:`rotation_basis` of any projection, by central differences of a turn of 1e-6 rad."""
+    d = camera.rays(cols, srows)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    row_pitch = np.gradient(camera.sensor_rows)[:, None]
+    out = np.empty((3, camera.height, camera.width, 2))
+    h = 1e-6
+    for j in range(3):
+        cross = np.cross(d, np.eye(3)[j])
+        c1, s1, _ = camera.project(d + h * cross)
+        c0, s0, _ = camera.project(d - h * cross)
+        out[j, ..., 0] = (c1 - c0) / (2 * h)
+        out[j, ..., 1] = (s1 - s0) / (2 * h) / row_pitch
     return out
 
 

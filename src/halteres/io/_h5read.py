@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
+from ..camera import PROJECTIONS, Projection
 from ..errors import FormatError, HalteresError
 from ..recording import Camera, Pose, Recording, Truth
 from . import _h5guard
@@ -92,6 +93,20 @@ def attr_number(obj: h5py.Group, name: str, path: Path) -> float:
     return float(value.reshape(()).item())
 
 
+def _projection(cam: h5py.Group, path: Path) -> Projection:
+    """The camera's ``projection`` attribute; ``"pinhole"`` when absent (files before it existed)."""
+    with h5_errors(path):
+        raw = cam.attrs.get("projection", "pinhole")
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", errors="replace")
+    if not isinstance(raw, str) or raw not in PROJECTIONS:
+        raise FormatError(
+            f"file {str(path)!r}: attribute camera.projection must be one of "
+            f"{', '.join(map(repr, PROJECTIONS))}; got {raw!r}"
+        )
+    return raw
+
+
 def read_meta(g: h5py.Group, path: Path) -> dict[str, Any]:
     """The ``meta`` attribute: a JSON object (``{}`` when absent)."""
     with h5_errors(path):
@@ -140,6 +155,7 @@ def _read(g: h5py.Group, path: Path, frames: slice | None, with_truth: bool) -> 
         cx=num["cx"],
         cy=num["cy"],
         R_cam_gyro=read(cam, "R_cam_gyro", path),
+        projection=_projection(cam, path),
     )
     with h5_errors(path):
         names = set(g)

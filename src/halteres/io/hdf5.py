@@ -97,6 +97,7 @@ def _write_header(g: h5py.Group, rec: Recording | Source) -> None:
     c = rec.camera
     for name in ("width", "height", "ifov_x_rad", "ifov_y_rad", "cx", "cy"):
         cam.attrs[name] = getattr(c, name)
+    cam.attrs["projection"] = c.projection
     cam.create_dataset("sensor_rows", data=c.sensor_rows)
     cam.create_dataset("R_cam_gyro", data=c.R_cam_gyro)
     g.attrs["meta"] = json.dumps(rec.meta, sort_keys=True)

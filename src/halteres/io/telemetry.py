@@ -296,6 +296,10 @@ def open_telemetry(
     resize : float, optional
         Scale factor for the frames (area averaging).
 
+    Without ``K`` the lens's projection is unknown (action cameras' wide lenses lie between a
+    pinhole and an equidistant fisheye): the frames import with a pinhole and
+    ``meta["projection"] = "unknown"``, and :func:`halteres.calibrate` chooses the model.
+
     The row times are nominal (the frame stamps and ``readout_s``): ``meta["row_times"]`` says so,
     and :func:`halteres.calibrate` fits the readout. Frames whose rows the gyro does not cover (a
     GPMF gyro that ends before the video) are left out, with a warning and ``meta["frames_trimmed"]``.
@@ -320,6 +324,8 @@ def open_telemetry(
     pipe = FramePipeline((W0, H0), resize=resize, size_source="the video stream")
     meta: dict[str, Any] = {}
     note = ""
+    if K is None:  # a field of view, nominal or given, says nothing of the lens's projection
+        meta["projection"] = "unknown"
     if K is None and fov_deg is None:
         if model in NOMINAL_FOV_DEG:
             fov_deg = NOMINAL_FOV_DEG[model]

@@ -81,14 +81,19 @@ def render(
     H, W = camera.height, camera.width
     cols = (np.arange(W)[:, None] + offs[None, :]).reshape(-1)  # (W n,)
     srows = camera.sensor_rows[:, None] + offs[None, :]  # (H, n)
-    ray_y = (-(cols - camera.cx) * camera.ifov_x_rad).astype(np.float32)[None, None, :]  # (1, 1, W n)
-    ray_z = (-(srows - camera.cy) * camera.ifov_y_rad).astype(np.float32)[:, :, None]  # (H, n, 1)
+    if camera.projection == "pinhole":
+        ray_x: F32 | np.float32 = np.float32(1.0)
+        ray_y = (-(cols - camera.cx) * camera.ifov_x_rad).astype(np.float32)[None, None, :]  # (1, 1, W n)
+        ray_z = (-(srows - camera.cy) * camera.ifov_y_rad).astype(np.float32)[:, :, None]  # (H, n, 1)
+    else:  # a ray per sub-pixel, (H, n, W n) each
+        rays = camera.rays(cols[None, None, :], srows[:, :, None]).astype(np.float32)
+        ray_x, ray_y, ray_z = rays[..., 0], rays[..., 1], rays[..., 2]
     caster = _Caster(scene)
     out = np.empty((T, H, W), dtype=np.float32)
     for k in range(T):
         Rk = R[k].astype(np.float32)[:, :, :, None, None]  # (H, 3, 3, 1, 1)
-        # camera ray (1, ray_y, ray_z) -> world, per row
-        d = [Rk[:, i, 0] + Rk[:, i, 1] * ray_y + Rk[:, i, 2] * ray_z for i in range(3)]
+        # camera ray (ray_x, ray_y, ray_z) -> world, per row
+        d = [Rk[:, i, 0] * ray_x + Rk[:, i, 1] * ray_y + Rk[:, i, 2] * ray_z for i in range(3)]
         o = [pos[k, :, i].astype(np.float32)[:, None, None] for i in range(3)]
         value = caster.shade(o, d)
         out[k] = value.reshape(H, n, W, n).mean(axis=(1, 3))
