@@ -160,11 +160,15 @@ def test_calibration_chooses_the_lens_model(projection):
         assert "kept" in kept.reasons["projection"]
 
 
-def test_projection_in_files(tmp_path, wobble):
+def test_projection_in_files(tmp_path, wobble, capsys):
     rec = wobble.replace(frames=wobble.frames[:3], row_time_s=wobble.row_time_s[:3], truth=None)
     path = tmp_path / "eq.h5"
     ht.save(rec, path)
     assert ht.load(path).camera.projection == "equidistant"
+    from halteres.cli import main
+
+    assert main(["info", str(path)]) == 0
+    assert "equidistant" in capsys.readouterr().out
     with h5py.File(path, "a") as f:
         del f["camera"].attrs["projection"]  # a file written before the attribute existed
     assert ht.load(path).camera.projection == "pinhole"
