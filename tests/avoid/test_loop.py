@@ -2,8 +2,9 @@
 whatever the number of workers, a head-on approach is detected in time, and the metrics' classes.
 
 The approach test is a regression pin of the hand-set defaults (``DEFAULT_GAINS``): with them the
-steady dolly, derotating, fires between 20 and 100 cm from a bare wall 0.95 m ahead and does
-not touch it. The geometric oracles (culling, seeding) are exact.
+steady dolly, derotating, fires between 20 and 100 cm from a bare wall 0.95 m ahead, turns in
+place (the saccade's commands reach the robot through the loop) and does not touch it. The
+geometric oracles (culling, seeding) are exact.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def test_trials_do_not_depend_on_the_number_of_workers():
     assert specs[0].trial_seed != specs[1].trial_seed
 
 
-def test_the_steady_dolly_detects_a_bare_wall_ahead_in_time():
+def test_the_steady_dolly_detects_a_bare_wall_ahead_in_time_and_turns_in_place():
     bare = make_arena(0, n_boxes=0)
     arena = Arena(bare.scene, bare.size_m, bare.boxes_xy, (2.0, 1.5), 0.0, 0)  # the wall x = 3 m ahead
     r = run_trial(TrialSpec(arena_seed=0, platform="dolly", derotation="exact", duration_s=5.0), arena=arena)
@@ -53,6 +54,11 @@ def test_the_steady_dolly_detects_a_bare_wall_ahead_in_time():
     assert len(r.detections) >= 1
     assert 0.2 <= r.detections[0].ahead_m <= 1.0
     assert np.abs(r.bias_error_rad_s).max() < 3e-3  # 0.5 s still at 1 kHz: noise 5e-4 / sqrt(0.5) per axis
+    # the saccade (at least 60 deg at 2.5 rad/s: 0.42 s) starts one frame after the detection, in place
+    k = int(np.ceil(r.detections[0].t_s * 25.0)) + 1
+    still = r.path_xy_m[k : k + 10]
+    assert np.ptp(still, axis=0).max() < 1e-9
+    assert r.distance_m < 0.215 * r.t_end_s - 0.05  # the turn in place does not count as distance
 
 
 def test_detection_classes_and_misses():

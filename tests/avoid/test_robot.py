@@ -85,3 +85,28 @@ def test_streaming_gyro_in_chunks_equals_one_measurement():
 def test_streaming_gyro_refuses_a_clock_offset():
     with pytest.raises(ShapeError, match="time_offset_s"):
         StreamingGyro(ht.sim.GyroModel(time_offset_s=0.01), np.random.default_rng(0), start_s=0.0)
+
+
+def test_turning_in_place_keeps_the_body_where_it_is_and_the_distance_counts_the_speed():
+    robot = SteeredRobot(
+        Oscillation(),
+        speed_m_s=0.2,
+        start_xy_m=(1.0, 1.0),
+        start_heading_rad=0.0,
+        height_m=0.03,
+        camera_offset_m=(0.0, 0.0, 0.0),
+    )
+    robot.command(0.0, 0.0)  # 1 s straight
+    robot.command(1.0, 2.0, speed_frac=0.0)  # 0.5 s in place: 1 rad
+    robot.command(1.5, 0.0, speed_frac=0.5)  # 1 s at half speed
+    robot.advance(2.5)
+    xy, h = robot.body_xy_heading(np.array([1.0, 1.25, 1.5, 2.5]))
+    np.testing.assert_allclose(xy[:3], [[1.2, 1.0]] * 3, atol=1e-12)
+    np.testing.assert_allclose(h, [0.0, 0.5, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(xy[3], [1.2 + 0.1 * np.cos(1.0), 0.1 * np.sin(1.0) + 1.0], atol=1e-12)
+    np.testing.assert_allclose(robot.rates(np.array([1.25]))[0, 2], 2.0, atol=1e-12)
+    assert robot.distance(2.5) == pytest.approx(0.2 + 0.0 + 0.1)
+    assert robot.distance(1.2) == pytest.approx(0.2)
+    assert robot.command(2.5, 0.0, speed_frac=7.0) == 0.0  # clipped to full speed
+    robot.advance(3.0)
+    assert robot.distance(3.0) == pytest.approx(0.4)

@@ -9,14 +9,26 @@ positive rightward, :mod:`halteres.avoid.cues`), over half the field of view ``F
 - balance ``beta = (w_r + w_l) / (F / 2)``, 1/s: positive when the right half moves faster than
   the left, i.e. the right side is nearer.
 
-Both pass a first-order low-pass (``filter_tau_s``). While cruising the robot turns at
-``balance_gain * beta`` (away from the nearer side: a positive rate turns left). When the filtered
-expansion exceeds ``loom_threshold_inv_s`` a looming detection fires and the robot makes a
-saccade: ``saccade_deg`` at full turn rate away from the nearer side (left when ``beta >= 0``),
-flow ignored, then for ``refractory_s`` more while the turn's flow leaves the pipeline; the
-filters restart from the first pair after it. Ignoring flow during saccades keeps the robot's own turn out of both arms
-alike; outside saccades, the balance loop's own turn is in the raw flow (``+2 w / (F / 2)`` in
-``beta``), which is what derotation removes.
+Each half's own inverse time to contact (its bearing rate over its mean bearing ``F / 4``) is
+``w_r / (F / 4) = eta + beta`` on the right and ``-w_l / (F / 4) = eta - beta`` on the left.
+
+Both cues pass a first-order low-pass (``filter_tau_s``). While cruising the robot turns at
+``balance_gain * beta`` (away from the nearer side: a positive rate turns left). A looming
+detection fires when the filtered looming score ``eta + side_weight * |beta|`` (an inverse time to
+contact: the whole field's at ``side_weight = 0``, the nearer half's at 1, so that an obstacle in
+one half or a wall approached obliquely also counts) exceeds ``loom_threshold_inv_s``. The robot
+then makes a saccade away from the nearer side (left when ``beta >= 0``): at full turn rate and
+``saccade_speed_frac`` of its forward speed (0 turns in place), by ``saccade_deg`` when one half
+looms alone plus up to ``saccade_extra_deg`` more as both halves loom alike (the share is
+``1 - min(|beta| / eta, 1)``: a wall dead ahead gets the whole extra turn). A detection within
+``memory_s`` of the end of the last saccade's refractory time turns the same way again, so that a corner or a row
+of boxes is left by going on round rather than by turning back and forth. During the saccade
+and for ``refractory_s`` after it the flow is ignored (the turn's flow leaves the pipeline);
+the filters then restart as the running mean of the pairs seen since (until the low-pass's own
+weight is larger), and no detection fires before ``MIN_PAIRS`` pairs have been seen, so that one
+noisy pair cannot chain saccades. Ignoring flow during saccades keeps the robot's own turn out of
+both arms alike; outside saccades, the balance loop's own turn is in the raw flow
+(``+2 w / (F / 2)`` in ``beta``), which is what derotation removes.
 
 The flow's gain (the thesis's ``s_u``, here the contrast normalisation's pixels per frame times
 the pixel's angle and the frame rate) enters only through ``loom_threshold_inv_s / s_u`` and
@@ -28,15 +40,17 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FormatError, ShapeError
 
-__all__ = ["DEFAULT_GAINS", "GAIN_BOUNDS", "Controller", "Gains"]
+__all__ = ["DEFAULT_GAINS", "GAIN_BOUNDS", "MIN_PAIRS", "Command", "Controller", "Gains"]
 
 FloatArray = NDArray[np.float64]
+MIN_PAIRS = 3  # pairs the filters must see after a restart before a detection may fire
 
 
 @dataclass(frozen=True)
@@ -46,22 +60,34 @@ class Gains:
     Attributes
     ----------
     loom_threshold_inv_s : float
-        Filtered expansion (1/s, an inverse time to contact) that fires a detection.
+        Filtered looming score (1/s, an inverse time to contact) that fires a detection.
+    side_weight : float
+        Weight of ``|beta|`` in the looming score (0: the whole field's expansion; 1: the nearer half's).
     balance_gain : float
         Turn rate (rad/s) per unit of filtered balance (1/s): dimensionless.
     filter_tau_s : float
         Time constant of the cues' low-pass, s.
     saccade_deg : float
-        Turn of a saccade, deg.
+        Turn of a saccade when one half looms alone, deg.
+    saccade_extra_deg : float
+        Added to the turn as both halves loom alike, deg.
+    saccade_speed_frac : float
+        Forward speed during a saccade, as a fraction of the cruise speed (0: turn in place).
     refractory_s : float
         Time after a saccade during which flow is still ignored, s.
+    memory_s : float
+        A detection this soon after the last saccade's refractory time turns the same way as it, s.
     """
 
     loom_threshold_inv_s: float = 0.2
+    side_weight: float = 0.5
     balance_gain: float = 0.15
     filter_tau_s: float = 0.2
-    saccade_deg: float = 120.0
+    saccade_deg: float = 60.0
+    saccade_extra_deg: float = 60.0
+    saccade_speed_frac: float = 0.0
     refractory_s: float = 0.12
+    memory_s: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -113,12 +139,25 @@ class Gains:
 
 GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "loom_threshold_inv_s": (0.05, 5.0),
+    "side_weight": (0.0, 1.0),
     "balance_gain": (0.0, 1.0),
     "filter_tau_s": (0.02, 2.0),
     "saccade_deg": (10.0, 180.0),
+    "saccade_extra_deg": (0.0, 180.0),
+    "saccade_speed_frac": (0.0, 1.0),
     "refractory_s": (0.0, 2.0),
+    "memory_s": (0.0, 10.0),
 }
 DEFAULT_GAINS = Gains()
+
+
+class Command(NamedTuple):
+    """What the controller decides from one pair: turn rate (rad/s, positive left), forward speed
+    as a fraction of the cruise speed, and whether a looming detection fired."""
+
+    turn_rad_s: float
+    speed_frac: float
+    fired: bool
 
 
 class Controller:
@@ -142,25 +181,37 @@ class Controller:
         self._busy_until = -np.inf  # saccade and refractory
         self._turn_until = -np.inf
         self._turn = 0.0
-        self._fresh = True  # the filters start from the first pair they see
+        self._seen = 0  # pairs the filters have seen since they (re)started
 
-    def step(self, t_s: float, w_left: float, w_right: float, dt_s: float) -> tuple[float, bool]:
-        """One frame pair seen at ``t_s``: the turn command (rad/s) and whether looming fired."""
+    def looming(self) -> float:
+        """The filtered looming score ``eta + side_weight * |beta|``, 1/s."""
+        return self.eta + self.gains.side_weight * abs(self.beta)
+
+    def saccade_deg(self) -> float:
+        """The turn a detection would make now: more as both halves loom alike."""
+        g = self.gains
+        both = 1.0 - min(abs(self.beta) / self.eta, 1.0) if self.eta > 0 else 0.0
+        return g.saccade_deg + g.saccade_extra_deg * both
+
+    def step(self, t_s: float, w_left: float, w_right: float, dt_s: float) -> Command:
+        """One frame pair seen at ``t_s``: the command (see :class:`Command`)."""
         g = self.gains
         if t_s < self._turn_until:
-            return self._turn, False
+            return Command(self._turn, g.saccade_speed_frac, False)
         if t_s < self._busy_until:
-            return 0.0, False
+            return Command(0.0, 1.0, False)
         if np.isfinite(w_left) and np.isfinite(w_right):
-            a = 1.0 if self._fresh else 1.0 - float(np.exp(-dt_s / g.filter_tau_s))
+            self._seen += 1
+            a = max(1.0 / self._seen, 1.0 - float(np.exp(-dt_s / g.filter_tau_s)))
             self.eta += a * ((w_right - w_left) / self.half_fov_rad - self.eta)
             self.beta += a * ((w_right + w_left) / self.half_fov_rad - self.beta)
-            self._fresh = False
-        if self.eta > g.loom_threshold_inv_s:
+        if self._seen >= MIN_PAIRS and self.looming() > g.loom_threshold_inv_s:
             direction = 1.0 if self.beta >= 0 else -1.0
+            if t_s < self._busy_until + g.memory_s and self._turn != 0.0:
+                direction = float(np.sign(self._turn))
             self._turn = direction * self.max_turn_rad_s
-            self._turn_until = t_s + np.deg2rad(g.saccade_deg) / self.max_turn_rad_s
+            self._turn_until = t_s + np.deg2rad(self.saccade_deg()) / self.max_turn_rad_s
             self._busy_until = self._turn_until + g.refractory_s
-            self._fresh = True
-            return self._turn, True
-        return g.balance_gain * self.beta, False
+            self._seen = 0
+            return Command(self._turn, g.saccade_speed_frac, True)
+        return Command(g.balance_gain * self.beta, 1.0, False)

@@ -192,6 +192,7 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
     rows: FloatArray = np.arange(cam.height, dtype=np.float64) * float(sensor.row_period_s)
     prev: tuple[NDArray[np.float32], FloatArray] | None = None
     turn = 0.0
+    speed = 1.0
     detections: list[Detection] = []
     path: list[FloatArray] = []
     min_clear = np.inf
@@ -199,7 +200,7 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
     t_end = n_frames * dt
     for k in range(n_frames):
         t0 = k * dt
-        robot.command(t0, turn)
+        robot.command(t0, turn, speed)
         robot.advance(t0 + dt)
         ts = t0 + np.arange(0.0, dt - 1e-12, _CHECK_DT_S)
         xy, _h = robot.body_xy_heading(ts)
@@ -237,13 +238,13 @@ def run_trial(spec: TrialSpec, *, arena: Arena | None = None) -> TrialResult:
                 bias_rad_s=bias,
             )
             t_seen = float(row_t[-1])
-            turn, fired = ctrl.step(t_seen, w_l, w_r, dt)
+            turn, speed, fired = ctrl.step(t_seen, w_l, w_r, dt)
             if fired:
                 bxy, bh = robot.body_xy_heading(np.array([t_seen]))
                 ahead = float(arena.distance_ahead(bxy, bh, half_width_m=BODY_RADIUS_M)[0]) - BODY_RADIUS_M
                 detections.append(Detection(t_s=t_seen, ahead_m=ahead))
         prev = (frame, row_t)
-    distance = robot.speed_m_s * t_end
+    distance = robot.distance(t_end)
     return TrialResult(
         spec=spec,
         collided=collided,

@@ -15,6 +15,8 @@ forward, y left, z up; ``R = Rz(heading + yaw) Ry(pitch) Rx(roll)``; a positive 
 left (counter-clockwise seen from above). Before t = 0 the robot stands still at its start (the
 gyro's bias is estimated there); from t = 0 it walks. Each turn command holds (zero-order hold)
 until the next, limited to ``max_turn_rad_s``; within a hold the path is an exact circular arc.
+A command may also scale the forward speed (``speed_frac`` in [0, 1]: 0 turns in place); the
+oscillation is a function of time alone, so a robot turning in place still strides and wobbles.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class _Segment:
     y0: float
     h0: float
     w: float
+    v: float
 
 
 class SteeredRobot:
@@ -89,7 +92,7 @@ class SteeredRobot:
         self.camera_offset_m = np.asarray(camera_offset_m, dtype=float)
         self.max_turn_rad_s = float(max_turn_rad_s)
         x0, y0 = (float(v) for v in start_xy_m)
-        self._segs: list[_Segment] = [_Segment(0.0, x0, y0, float(start_heading_rad), 0.0)]
+        self._segs: list[_Segment] = [_Segment(0.0, x0, y0, float(start_heading_rad), 0.0, self.speed_m_s)]
         self._starts = np.zeros(1)
         self._rates = np.zeros(1)
         self._t_end = 0.0
@@ -99,13 +102,15 @@ class SteeredRobot:
         """The time up to which the path is known."""
         return self._t_end
 
-    def command(self, t_s: float, turn_rad_s: float) -> float:
-        """Hold ``turn_rad_s`` (clipped to the limit) from ``t_s`` on; returns the rate applied."""
+    def command(self, t_s: float, turn_rad_s: float, speed_frac: float = 1.0) -> float:
+        """Hold ``turn_rad_s`` (clipped to the limit) and ``speed_frac`` of the forward speed
+        (clipped into [0, 1]) from ``t_s`` on; returns the rate applied."""
         if t_s < self._t_end - 1e-9:
             raise ShapeError(f"a command must not start before the last one ends ({self._t_end!r} s); got {t_s!r}")
         w = float(np.clip(turn_rad_s, -self.max_turn_rad_s, self.max_turn_rad_s)) if np.isfinite(turn_rad_s) else 0.0
+        f = float(np.clip(speed_frac, 0.0, 1.0)) if np.isfinite(speed_frac) else 1.0
         x, y, h = (float(v[0]) for v in self._path(np.array([t_s])))
-        self._segs.append(_Segment(float(t_s), x, y, h, w))
+        self._segs.append(_Segment(float(t_s), x, y, h, w, f * self.speed_m_s))
         self._starts = np.append(self._starts, float(t_s))
         self._rates = np.append(self._rates, w)
         self._t_end = max(self._t_end, float(t_s))
@@ -122,9 +127,9 @@ class SteeredRobot:
         x = np.empty(t.shape)
         y = np.empty(t.shape)
         h = np.empty(t.shape)
-        v = self.speed_m_s
         for k in np.unique(i):
             s = self._segs[int(k)]
+            v = s.v
             sel = i == k
             dt = tt[sel] - s.t0
             hk = s.h0 + s.w * dt
@@ -136,6 +141,15 @@ class SteeredRobot:
                 y[sel] = s.y0 + v * dt * np.sin(s.h0)
             h[sel] = hk
         return x, y, h
+
+    def distance(self, t_s: float) -> float:
+        """Path length travelled from t = 0 to ``t_s``, in m."""
+        t = float(t_s)
+        total = 0.0
+        for s, nxt in zip(self._segs, [*self._segs[1:], None], strict=True):
+            t1 = t if nxt is None else min(nxt.t0, t)
+            total += s.v * max(0.0, t1 - max(s.t0, 0.0))
+        return total
 
     def _turn(self, t: FloatArray) -> FloatArray:
         i = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, None)

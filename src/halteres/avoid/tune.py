@@ -1,7 +1,9 @@
 """Tuning the controller's gains with the thesis's optimiser (:func:`halteres.policy_gradient`).
 
 The vector tuned is the gains divided by the hand-set defaults (so every entry starts at 1 and the
-optimiser's relative perturbation means the same for each gain); entries are clipped into
+optimiser's relative perturbation means the same for each gain; a gain whose default is 0, such as
+``saccade_speed_frac``, is ``(x - 1)`` times the width of its bounds instead, so it can move
+too); entries are clipped into
 :data:`~halteres.avoid.controller.GAIN_BOUNDS` before a run. The return of a vector is the mean
 over the training trials of ``t_survived / duration + CLEARANCE_WEIGHT * min(clearance / 10 cm, 1)``
 (a collision costs the time left; staying clear of obstacles earns a little), with the same trial
@@ -13,19 +15,19 @@ are not drowned by the noise of new draws. Each arm is tuned with the same setti
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..optim import policy_gradient
-from .controller import DEFAULT_GAINS, Gains
+from .controller import DEFAULT_GAINS, GAIN_BOUNDS, Gains
 from .cues import Derotation
 from .loop import TrialResult
 from .robot import Platform
 from .runner import run_trials, trial_specs
 
-__all__ = ["CLEARANCE_WEIGHT", "TuneResult", "reward", "tune"]
+__all__ = ["CLEARANCE_WEIGHT", "TuneResult", "from_normalised", "reward", "tune"]
 
 FloatArray = NDArray[np.float64]
 CLEARANCE_WEIGHT = 0.2
@@ -36,6 +38,16 @@ def reward(r: TrialResult) -> float:
     survived = r.t_end_s / r.spec.duration_s
     clear = float(np.clip(r.min_clearance_m / 0.1, 0.0, 1.0))
     return float(survived + CLEARANCE_WEIGHT * clear)
+
+
+def from_normalised(x: FloatArray, start: Gains) -> Gains:
+    """The gains of a normalised vector ``x`` (all ones is ``start``; see the module docstring)."""
+    scale = start.vector()
+    span = np.array([GAIN_BOUNDS[f.name][1] - GAIN_BOUNDS[f.name][0] for f in fields(Gains)])
+    v = np.asarray(x, dtype=float) * scale
+    zero = scale == 0
+    v[zero] = (np.asarray(x, dtype=float)[zero] - 1.0) * span[zero]
+    return Gains.from_vector(v, clip=True)
 
 
 @dataclass(frozen=True)
@@ -97,7 +109,7 @@ def tune(
 
     def J(x: FloatArray) -> float:
         nonlocal count
-        gains = Gains.from_vector(np.asarray(x) * scale, clip=True)
+        gains = from_normalised(np.asarray(x), start)
         specs = trial_specs(
             platform=platform,
             derotation=derotation,
@@ -123,7 +135,7 @@ def tune(
         seed=seed,
     )
     return TuneResult(
-        gains=Gains.from_vector(res.theta * scale, clip=True),
+        gains=from_normalised(res.theta, start),
         start_return=float(res.history[0, -1]),
         final_return=float(res.history[-1, -1]),
         evaluations=res.evaluations,
