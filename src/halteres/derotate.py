@@ -4,7 +4,8 @@ Two methods, both mapping each output pixel to a source position in the captured
 sampling it bilinearly (subsampled sensor rows at their true vertical positions):
 
 ``"exact"``
-    The pinhole warp ``K R^T K^-1`` of each row, with ``R`` the rotation of the camera relative to
+    The warp ``K R^T K^-1`` of each row (``K`` the camera's projection, pinhole or equidistant:
+    :attr:`halteres.Camera.projection`), with ``R`` the rotation of the camera relative to
     the reference orientation at the capture time of the row the source pixel lies in (under a
     rolling shutter that row is found by fixed-point iteration; see :func:`warp_rows`).
 ``"thesis"``
