@@ -66,6 +66,9 @@ def test_equidistant_rays_round_trip_past_ninety_degrees():
     np.testing.assert_allclose(theta, np.hypot((cols - cam.cx) * 0.04, (srows - cam.cy) * 0.044), atol=1e-9)
     _c, _s, behind = cam.project(np.array([[-1.0, 0.0, 0.0]]))
     assert not behind.any()
+    # within 1e-7 rad of straight behind: pi / ifov from the principal point, not at it
+    c, _s, front = cam.project(np.array([[-1.0, -1e-7, 0.0]]))
+    assert front.all() and c[0] == pytest.approx(cam.cx + (np.pi - 1e-7) / 0.04, abs=1e-3)
 
 
 def test_rotation_basis_under_each_projection():
@@ -153,7 +156,8 @@ def test_calibration_chooses_the_lens_model(projection):
     cal = ht.calibrate(rec)
     assert cal.projection == projection and "projection" in cal.estimated
     assert cal.ifov_x_rad == pytest.approx(0.016, rel=0.03)
-    assert cal.apply(rec).camera.projection == projection
+    applied = cal.apply(rec)
+    assert applied.camera.projection == projection and applied.meta["projection"] == projection
     if projection == "pinhole":  # a known lens is kept (with the wrong one the refinement warns of divergence)
         kept = ht.calibrate(rec.replace(meta={**rec.meta, "projection": "pinhole"}), outer=1)
         assert kept.projection == "pinhole" and "projection" not in kept.estimated
@@ -187,3 +191,25 @@ def test_projection_in_files(tmp_path, wobble, capsys):
     del data["projection"]  # a file from before: the recording's own projection stays
     (tmp_path / "old.json").write_text(json.dumps(data))
     assert ht.Calibration.load(tmp_path / "old.json").projection is None
+
+
+def test_a_lens_model_without_a_usable_fit_is_not_chosen():
+    from halteres.calibrate._refine import _choose_projection
+
+    def state(resid, used):
+        fit = type("Fit", (), {"resid": np.asarray(resid, float), "used": np.asarray(used, bool)})()
+        return type("Refined", (), {"fit": fit, "stopped": None})()
+
+    excited = np.array([True, True, True])
+    resid = np.full((4, 1, 3), 0.2)
+    # no pair in common; the pinhole's fit used none (a NaN mean): the equidistant one is chosen
+    chosen, diag = _choose_projection(
+        {"pinhole": state(resid, [False] * 4), "equidistant": state(resid, [True, True, False, False])}, excited
+    )
+    assert chosen == "equidistant" and diag["projection_residual_pinhole_rad"] == np.inf
+    nan = resid.copy()
+    nan[0, 0, 2] = np.nan  # a non-finite residual loses too
+    chosen, _ = _choose_projection(
+        {"pinhole": state(nan, [True] * 4), "equidistant": state(resid, [True] * 4)}, excited
+    )
+    assert chosen == "equidistant"

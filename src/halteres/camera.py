@@ -192,9 +192,9 @@ class Camera:
         theta = np.arctan2(rho, x)
         front = theta < np.pi - 1e-9
         # theta / rho, which tends to 1 / x on the axis (its series there: no 0 / 0)
-        small = rho < 1e-6 * np.abs(x)
+        small = (rho < 1e-6 * np.abs(x)) & (x > 0)  # near straight behind, theta / rho is large
         xp = np.where(x > 0, x, 1.0)
-        k = np.where(small, (1.0 - (rho / xp) ** 2 / 3.0) / xp, theta / np.where(small, 1.0, rho))
+        k = np.where(small, (1.0 - (rho / xp) ** 2 / 3.0) / xp, theta / np.where(small | (rho == 0), 1.0, rho))
         cols = self.cx - y * k / self.ifov_x_rad
         srows = self.cy - z * k / self.ifov_y_rad
         return cols, srows, np.asarray(front)

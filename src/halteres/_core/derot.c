@@ -163,7 +163,7 @@ HT_CLONES static void project_equidistant(const geometry *g, const float *M, con
         const double rho = sqrt((double)dy * dy + (double)dz * dz), theta = atan2(rho, (double)dx);
         const int front = theta < 3.14159265358979323846 - 1e-9;
         const double xp = dx > 0 ? (double)dx : 1.0, q = rho / xp;
-        const double k = rho < 1e-6 * fabs((double)dx) ? (1.0 - q * q / 3.0) / xp : theta / rho;
+        const double k = dx > 0 && rho < 1e-6 * (double)dx ? (1.0 - q * q / 3.0) / xp : theta / (rho > 0 ? rho : 1.0);
         const float c = (float)(cx - (double)dy * k / ifx), sr = (float)(cy - (double)dz * k / ify);
         const int ok = front & (c >= g->clo) & (c <= g->chi) & (sr >= g->slo) & (sr <= g->shi);
         g->okb[i] = ok ? row_ok : 0.0f;

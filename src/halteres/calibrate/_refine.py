@@ -118,6 +118,14 @@ def _refine_model(
     return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer)
 
 
+def _score(resid: FloatArray, axes: list[int]) -> float:
+    """Mean squared residual summed over ``axes``; infinite with no pair or a non-finite residual."""
+    if resid.shape[0] == 0:
+        return math.inf
+    value = float(sum(np.mean(resid[..., j] ** 2) for j in axes))
+    return value if math.isfinite(value) else math.inf
+
+
 def _choose_projection(
     refined: dict[Projection, _Refined], excited: NDArray[np.bool_]
 ) -> tuple[Projection, dict[str, float]]:
@@ -131,14 +139,14 @@ def _choose_projection(
         return names[0], {}
     axes = [j for j in (1, 2) if excited[j]]  # calibrate searches only when there is one
     both = np.logical_and.reduce([r.fit.used for r in refined.values()])
-    score = {
-        k: float(sum(np.mean(r.fit.resid[both if both.any() else r.fit.used][..., j] ** 2) for j in axes))
-        for k, r in refined.items()
-    }
+    score = {k: _score(r.fit.resid[both if both.any() else r.fit.used], axes) for k, r in refined.items()}
     order = sorted(names, key=lambda k: score[k])
     diag = {f"projection_residual_{k}_rad": math.sqrt(v) for k, v in score.items()}
     diag.update({f"projection_diverged_{k}": float(r.stopped is not None) for k, r in refined.items()})
     # how much larger the runner-up's residual is than the chosen one's (0: no difference)
     best, runner = score[order[0]], score[order[1]]
-    diag["projection_margin"] = math.sqrt(runner / best) - 1 if best > 0 else (math.inf if runner > 0 else 0.0)
+    if not math.isfinite(best):  # no model has a usable fit
+        diag["projection_margin"] = math.nan
+    else:
+        diag["projection_margin"] = math.sqrt(runner / best) - 1 if best > 0 else (math.inf if runner > 0 else 0.0)
     return order[0], diag

@@ -194,6 +194,8 @@ class Calibration:
         if "readout_s" in self.estimated and np.isfinite(self.readout_s):
             rt = retime_rows(rec, float(self.readout_s))
         meta = dict(rec.meta)
+        if self.projection is not None:
+            meta["projection"] = self.projection  # the lens is no longer unknown
         meta["calibrated"] = (
             f"offset {off * 1e3:.3f} ms, bias {np.array2string(bias, precision=5)} rad/s, axis map {self.axis_map}"
         )
