@@ -132,8 +132,9 @@ def _choose_projection(
     """The lens model whose measured rotation the gyro explains best: the smallest mean squared
     residual (rad^2 per pair) summed over the field-of-view axes (pitch, yaw) whose gain was
     fitted, on the pairs every model used. Roll moves the image the same way under every model,
-    so it does not count. (Whether a model's refinement diverged is reported, not weighed: on
-    simulated wide lenses the right model diverged about as often as the wrong one.)"""
+    so it does not count. Whether a model's refinement diverged is reported, not weighed: on
+    simulated 88-degree lenses the right model's refinement stopped in 5 of 14 runs (the wrong
+    one's in 11), and putting converged models first chose no better there."""
     names = list(refined)
     if len(names) == 1:
         return names[0], {}
