@@ -38,8 +38,9 @@ def test_no_turn_reproduces_the_simulators_legged_robot():
     np.testing.assert_allclose(w, want.rate_rad_s, atol=1e-12)
 
 
-def test_constant_turn_is_a_circle_and_the_yaw_rate_is_the_command():
-    robot = SteeredRobot(
+def _still_camera_robot() -> SteeredRobot:
+    """A robot at (1, 1) heading along x at 0.2 m/s, its camera at the body's centre."""
+    return SteeredRobot(
         Oscillation(),
         speed_m_s=0.2,
         start_xy_m=(1.0, 1.0),
@@ -47,6 +48,10 @@ def test_constant_turn_is_a_circle_and_the_yaw_rate_is_the_command():
         height_m=0.03,
         camera_offset_m=(0.0, 0.0, 0.0),
     )
+
+
+def test_constant_turn_is_a_circle_and_the_yaw_rate_is_the_command():
+    robot = _still_camera_robot()
     w = 1.0
     assert robot.command(0.0, w) == w
     robot.advance(np.pi)
@@ -88,14 +93,7 @@ def test_streaming_gyro_refuses_a_clock_offset():
 
 
 def test_turning_in_place_keeps_the_body_where_it_is_and_the_distance_counts_the_speed():
-    robot = SteeredRobot(
-        Oscillation(),
-        speed_m_s=0.2,
-        start_xy_m=(1.0, 1.0),
-        start_heading_rad=0.0,
-        height_m=0.03,
-        camera_offset_m=(0.0, 0.0, 0.0),
-    )
+    robot = _still_camera_robot()
     robot.command(0.0, 0.0)  # 1 s straight
     robot.command(1.0, 2.0, speed_frac=0.0)  # 0.5 s in place: 1 rad
     robot.command(1.5, 0.0, speed_frac=0.5)  # 1 s at half speed

@@ -25,14 +25,12 @@ DIVERGED = 1.25
 
 @dataclasses.dataclass
 class _Refined:
-    """One lens model's calibration as the refinement leaves it: ``rounds`` kept (0: the starting
-    measurement), ``stopped``: why it stopped early."""
+    """One lens model's calibration as the refinement leaves it (``stopped``: why it stopped early)."""
 
     camera: Camera
     data: _Data
     fit: _Fit
     good: NDArray[np.bool_]
-    rounds: int = 0
     stopped: str | None = None
 
 
@@ -55,7 +53,7 @@ def _refine(
 ) -> _Refined:
     """The outer rounds of :func:`calibrate` under ``st.camera``'s projection; the round with the
     smallest residual is kept when the residual runs away (``stopped`` says so)."""
-    cur = _Refined(st.camera, st.data, st.fit, st.good)
+    cur = st
     # rounds are judged against each other, not against the starting measurement (made without a
     # prior and with more pyramid levels, its residual is not comparable)
     best, best_res = cur, math.inf
@@ -81,7 +79,7 @@ def _refine(
             )
             return best
         done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain[1:], 1.0, rtol=0, atol=2e-4)
-        cur = _Refined(cam, dk, new, good_k, it + 1)
+        cur = _Refined(cam, dk, new, good_k)
         if res <= best_res:
             best, best_res = cur, res
         if done:
