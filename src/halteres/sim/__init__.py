@@ -10,12 +10,13 @@ camera-less gait sweep).
 
 from .bar2d import bar2d
 from .gait import GaitRun, gait_sweep
-from .motion_models import TERRAINS, Dolly, LeggedRobot, MotionState, SingleAxis, legged_speed_m_s
+from .motion_models import TERRAINS, Dolly, LeggedRobot, MotionState, legged_speed_m_s
 from .pipeline import PLATFORMS, simulate
 from .render import render
 from .scenarios import THESIS_APPROACH_ANGLES_DEG, ArenaRun, looming, translation
 from .scene import Scene, arena
 from .sensors import CameraModel, GyroModel, MocapModel
+from .single_axis import SingleAxis
 
 __all__ = [
     "PLATFORMS",

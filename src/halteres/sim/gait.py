@@ -76,6 +76,7 @@ def gait_sweep(
     gyro: GyroModel | None = None,
     mocap: MocapModel | None = None,
     seed: int = 0,
+    roll_damping_hz: float | None = None,
 ) -> list[GaitRun]:
     """The legged robot on a terrain over a sweep of stride frequencies (thesis chapter 2).
 
@@ -94,6 +95,8 @@ def gait_sweep(
     gyro, mocap : optional
         Sensor models; by default the ITG-3200 at 300 Hz and a 120 Hz motion capture.
     seed : int
+    roll_damping_hz : float, optional
+        The roll stabiliser of section 2.3 (:class:`~halteres.sim.LeggedRobot`'s); None: none.
 
     Returns
     -------
@@ -134,7 +137,11 @@ def gait_sweep(
         for i in range(repeats):
             run_seed = int(np.random.SeedSequence([seed, i, round(f * 1000)]).generate_state(1)[0])
             model = LeggedRobot(
-                stride_hz=f, terrain=terrain, seed=run_seed, start_m=(0.0, 0.0, BODY_HEIGHT_M["legged"])
+                stride_hz=f,
+                terrain=terrain,
+                seed=run_seed,
+                start_m=(0.0, 0.0, BODY_HEIGHT_M["legged"]),
+                roll_damping_hz=roll_damping_hz,
             )
             rng_g, rng_m = (np.random.default_rng(s) for s in np.random.SeedSequence(run_seed).spawn(2))
             stamps = gyro.timestamps(0.0, duration_s)

@@ -35,6 +35,9 @@ The thesis gives the shape of the legged robot's motion but few numbers; default
   (gravel, the slowest): *estimate* consistent with Fig. 2.4's ordering.
 - Terrain noise: band-limited random rates of 0.06..0.4 rad/s rms, rising from tile to gravel:
   *estimate*.
+- Roll stabiliser (Figs. 2.6, 2.7), off by default: ``roll_damping_hz``, extra roll damping. A light body's
+  roll set by leg stiffness k and damping c is a first-order low-pass (corner k / 2 pi c); damping lowers
+  the corner. Roll at frequency f is scaled by ``1 / sqrt(1 + (f / roll_damping_hz)^2)``: *estimate*.
 - Dolly: 0.1 m/s, rates of 0.009..0.010 rad/s rms from floor bumps: *estimate*, so that with the
   ITG-3200's noise the yaw-gyro std is Table 4.2's 0.01..0.02 rad/s.
 """
@@ -57,7 +60,6 @@ __all__ = [
     "MotionModel",
     "MotionState",
     "Oscillation",
-    "SingleAxis",
     "legged_speed_m_s",
 ]
 
@@ -247,6 +249,8 @@ class LeggedRobot:
         Roll at the fundamental before the terrain gain (see the module notes).
     seed : int
         Picks the phases and the terrain noise.
+    roll_damping_hz : float, optional
+        A roll stabiliser: the corner (Hz) of its roll low-pass (module notes); None: none.
     """
 
     start_m: tuple[float, float, float] = (0.0, 0.0, 0.025)
@@ -258,9 +262,12 @@ class LeggedRobot:
     roll_amplitude_deg: float = _ROLL_DEG
     oscillating: bool = True
     seed: int = 0
+    roll_damping_hz: float | None = None
 
     def __post_init__(self) -> None:
         check_choice("terrain", self.terrain, TERRAINS)
+        if self.roll_damping_hz is not None:
+            check_positive("roll_damping_hz", self.roll_damping_hz)
         legged_speed_m_s(self.stride_hz, self.terrain)  # validates stride_hz
         check_positive("roll_amplitude_deg", self.roll_amplitude_deg, allow_zero=True)
         if self.speed_m_s is not None:
@@ -285,7 +292,10 @@ class LeggedRobot:
         amp[:, 3] = _HEAVE_M * _HARMONICS
         phase = rng.uniform(0, 2 * np.pi, size=(k.size, 4))
         stride = Oscillation(np.asarray(k * f, dtype=float), amp, phase)
-        return stride + _band_noise(rng, _TERRAIN_RATE_RMS[self.terrain], band_hz=(1.0, 40.0))
+        osc = stride + _band_noise(rng, _TERRAIN_RATE_RMS[self.terrain], band_hz=(1.0, 40.0))
+        if self.roll_damping_hz is not None:  # the stabiliser: roll only, after every draw (same phases)
+            osc.amp[:, 0] /= np.sqrt(1.0 + (osc.freq_hz / float(self.roll_damping_hz)) ** 2)
+        return osc
 
     def kinematics(self) -> _Kinematics:
         return _Kinematics(
@@ -350,49 +360,4 @@ class Dolly:
         return self.kinematics().state(t_s)
 
     def smooth(self) -> Dolly:
-        return replace(self, oscillating=False)
-
-
-_AXES = ("roll", "pitch", "yaw")
-
-
-@dataclass(frozen=True)
-class SingleAxis:
-    """Rotation about one body axis in place: ``angle(t) = rate t + amplitude sin(2 pi f t)``.
-
-    The analytic test motion: a constant rate (``amplitude_deg = 0``) or a pure sinusoid.
-    """
-
-    axis: Literal["roll", "pitch", "yaw"] = "yaw"
-    amplitude_deg: float = 1.0
-    freq_hz: float = 3.0
-    rate_rad_s: float = 0.0
-    position_m: tuple[float, float, float] = (0.0, 0.0, 0.1)
-    heading_deg: float = 0.0
-    oscillating: bool = True
-
-    def __post_init__(self) -> None:
-        check_choice("axis", self.axis, _AXES)
-        check_positive("freq_hz", self.freq_hz)
-        check_finite_scalar("amplitude_deg", self.amplitude_deg)
-        check_finite_scalar("rate_rad_s", self.rate_rad_s)
-        check_vector("position_m", self.position_m, size=3)
-        check_finite_scalar("heading_deg", self.heading_deg)
-
-    def state(self, t_s: FloatArray) -> MotionState:
-        t = as_array("t_s", t_s, ndim=1)
-        check_finite("t_s", t)
-        j = _AXES.index(self.axis)
-        val = np.zeros((t.size, 4))
-        der = np.zeros((t.size, 4))
-        if self.oscillating:
-            a = np.deg2rad(self.amplitude_deg)
-            w = 2 * np.pi * self.freq_hz
-            val[:, j] = self.rate_rad_s * t + a * np.sin(w * t)
-            der[:, j] = self.rate_rad_s + a * w * np.cos(w * t)
-        R, rate = _euler_zyx(val[:, :3], der[:, :3], float(np.deg2rad(self.heading_deg)))
-        p = np.broadcast_to(check_vector("position_m", self.position_m, size=3), (t.size, 3)).copy()
-        return MotionState(position_m=p, R_world_cam=R, rate_rad_s=rate, body_position_m=p, path_position_m=p.copy())
-
-    def smooth(self) -> SingleAxis:
         return replace(self, oscillating=False)
