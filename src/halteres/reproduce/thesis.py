@@ -1,5 +1,6 @@
 """The thesis's own numbers, transcribed from its text (``../shared/seed/000_7f894c4ab04dcd45.txt``):
-Table 3.1 (section 3.4), Tables 4.1 and 4.2 (section 4.6) and the correlations of section 3.3.
+Table 3.1 (section 3.4), Tables 4.1 and 4.2 (section 4.6), the correlations of sections 3.3 and
+4.4, and the few numbers the text of sections 4.2 and 4.3 gives.
 
 Each value is ``(mean, std)`` as printed; the approach angles are the thesis's alpha column (the
 same tuples as :data:`halteres.sim.THESIS_APPROACH_ANGLES_DEG`).
@@ -7,7 +8,17 @@ same tuples as :data:`halteres.sim.THESIS_APPROACH_ANGLES_DEG`).
 
 from __future__ import annotations
 
-__all__ = ["CORRELATION_3_3", "TABLE_3_1", "TABLE_3_1_MEAN", "TABLE_4_1", "TABLE_4_2", "LoomingRow"]
+__all__ = [
+    "CORRELATION_3_3",
+    "CORRELATION_4_4",
+    "EDGE_SPEED_4_2",
+    "EMD_LIMIT_DEG_S",
+    "TABLE_3_1",
+    "TABLE_3_1_MEAN",
+    "TABLE_4_1",
+    "TABLE_4_2",
+    "LoomingRow",
+]
 
 MeanStd = tuple[float, float]
 # alpha (deg), omega_z (rad/s), u_int, u_int derotated, u_int of the smooth simulation
@@ -59,3 +70,13 @@ TABLE_3_1_MEAN: tuple[MeanStd, MeanStd] = ((13.51, 7.95), (97.33, 45.83))  # mu_
 
 # section 3.3: correlation of u_int with the yaw gyro and of v_int with the pitch gyro (Fig. 3.4)
 CORRELATION_3_3: tuple[float, float] = (0.655, 0.593)
+
+# section 4.4: correlation of u_int with the yaw gyro and of v_int with the pitch gyro (Fig. 4.9, rho_u, rho_v)
+CORRELATION_4_4: tuple[float, float] = (0.58, 0.26)
+
+# section 4.2: how fast row 10's edges move over frames 37-40 (Fig. 4.2), as the text puts it
+EDGE_SPEED_4_2: dict[str, str] = {"dolly": "about 1 px/frame", "legged": "upward of 1 px/frame"}
+
+# section 4.3: the largest rotational rate the EMD can estimate from neighbouring pixels,
+# one horizontal pixel (0.005192 rad) per frame at 25 Hz
+EMD_LIMIT_DEG_S = 7.437
