@@ -92,7 +92,11 @@ def reproduce(
     t0 = time.perf_counter()
     plans = {n: _plan(n, seeds) for n in names}
     # one run per key (experiments share runs), seed-major across experiments (an item's last argument is its seed)
-    unique = {it.key: it for n in names for it in plans[n][0]}
+    unique: dict[str, Item] = {}
+    for it in (it for n in names for it in plans[n][0]):
+        seen = unique.setdefault(it.key, it)
+        if (seen.func, seen.args, dict(seen.kwargs)) != (it.func, it.args, dict(it.kwargs)):
+            raise HalteresError(f"two experiments' runs share the key {it.key!r} but differ: {seen} and {it}")
     todo = sorted(unique.values(), key=lambda it: int(it.args[-1]))
     res = run_batch(todo, out / "_items", workers=workers, scheduler=scheduler, progress=progress)
     if res.failed:

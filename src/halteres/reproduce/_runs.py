@@ -72,7 +72,8 @@ def row_shifts(a: FloatArray, b: FloatArray, *, half: int = 8, reach: int = 5) -
         if 0 < k < ssd.size - 1:
             den = ssd[k - 1] - 2 * ssd[k] + ssd[k + 1]
             centres.append(c)
-            shifts.append(k - reach + (0.5 * (ssd[k - 1] - ssd[k + 1]) / den if den > 0 else 0.0))
+            exact = ssd[k] == 0.0  # a perfect match at a whole pixel: no parabola (its sides need not be even)
+            shifts.append(k - reach + (0.5 * (ssd[k - 1] - ssd[k + 1]) / den if den > 0 and not exact else 0.0))
     return np.asarray(centres, dtype=float), np.asarray(shifts, dtype=float)
 
 

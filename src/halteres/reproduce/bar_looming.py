@@ -59,6 +59,14 @@ def bar_run(seed: int = 0) -> dict[str, Any]:
     for tag, (a, b) in (("raw", (u, v)), ("derot", (ud, vd))):
         out[f"{tag}_u_std"], out[f"{tag}_v_std"] = float(np.nanstd(a)), float(np.nanstd(b))
         out[f"{tag}_u"], out[f"{tag}_v"] = jarr(a), jarr(b)
+    # the image motion left after derotation (block matching of the bar's row) against the raw motion
+    shown = np.nan_to_num(masked(der)[:, BAR_ROW], nan=0.0)
+    left = [d for k in range(rec.n_frames - 1) for d in row_shifts(shown[k], shown[k + 1])[1]]
+    out["residual_px_mean"] = float(np.mean(np.abs(left))) if left else 0.0
+    out["residual_px_max"] = float(np.max(np.abs(left))) if left else 0.0
+    if rec.truth is not None and "yaw_rad" in rec.truth.extra:
+        yaw_px = np.asarray(rec.truth.extra["yaw_rad"]).mean(axis=1) / rec.camera.ifov_x_rad
+        out["raw_px_max"] = float(np.abs(np.diff(yaw_px)).max())
     out.update(_figure_arrays(rec, BAR_ROW))
     out["der_rows"] = jarr(masked(der)[:, BAR_ROW], 1)
     return out
@@ -190,9 +198,12 @@ def _build_bar(r: dict[str, Any]) -> Experiment:
             "the thesis's); this project's exact pair derotation leaves "
             f"{100 * r['pair_u_std'] / r['raw_u_std']:.1f}%. "
             "Both leave about as much, so neither the thesis method's order of shifts nor its sequence reference is "
-            "the cause; the thesis reports a yaw flow of zero. A likely cause, not verified here: resampling the "
-            "rendered (anti-aliased) bar edges by sub-pixel shifts, which changes their profile from frame to frame "
-            "(the thesis names the same interpolated edges for its nonzero v_int)."
+            "the cause. Measured on the bar's row: the image motion left after derotation is "
+            f"{r['residual_px_mean']:.3f} px/frame on average (at most {r['residual_px_max']:.2f}), where the raw "
+            f"motion reaches {r.get('raw_px_max', float('nan')):.2f} px/frame. The EMD's output grows with a shift "
+            "only up to about 1 px/frame, so the raw u_int is far below its share of the motion and the ratio of "
+            "the stds overstates what is left; a residual of a tenth of a pixel on a 255-contrast edge still gives "
+            "the EMD a visible output, where the thesis's plot shows none."
         )
     exp.inputs.append(
         "The bar, the camera's geometry and the 3 Hz, unit (1 deg) yaw oscillation are the thesis's (section 4.4)."

@@ -105,8 +105,9 @@ def gait_point(
     }
 
 
-def _key(terrain: str, f: float, damped: bool) -> str:
-    return f"gait_{terrain}_{f:g}hz" + ("_stab" if damped else "")
+def _key(terrain: str, f: float, damped: bool, section: str) -> str:
+    """Per section (2.2: the sweep, 2.3: the stabiliser): their carpet runs differ in number."""
+    return f"gait{section}_{terrain}_{f:g}hz" + ("_stab" if damped else "")
 
 
 def items(
@@ -120,13 +121,13 @@ def items(
     if name == "fig2.4":
         fs, n = SWEEP_HZ if freqs is None else tuple(freqs), SWEEP_REPEATS if repeats is None else repeats
         return [
-            Item(_key(t, f, False), gait_point, (t, f, None, n, duration_s, 0), {"noiseless_check": f == fs[0]})
+            Item(_key(t, f, False, "2.2"), gait_point, (t, f, None, n, duration_s, 0), {"noiseless_check": f == fs[0]})
             for t in TERRAINS
             for f in fs
         ]
     fs, n = STABILISER_HZ if freqs is None else tuple(freqs), STABILISER_REPEATS if repeats is None else repeats
     return [
-        Item(_key("carpet", f, d), gait_point, ("carpet", f, ROLL_DAMPING_HZ if d else None, n, duration_s, 0))
+        Item(_key("carpet", f, d, "2.3"), gait_point, ("carpet", f, ROLL_DAMPING_HZ if d else None, n, duration_s, 0))
         for d in (False, True)
         for f in fs
     ]
@@ -199,7 +200,7 @@ def _cells(p: dict[str, Any]) -> tuple[str, str, str]:
 
 def _build_sweep(results: dict[str, Any], freqs: tuple[float, ...]) -> Experiment:
     exp = Experiment("fig2.4", "Figs. 2.4 and 2.5: speed and body oscillation over stride frequency, three terrains")
-    pts = {t: [results[_key(t, f, False)] for f in freqs] for t in TERRAINS}
+    pts = {t: [results[_key(t, f, False, "2.2")] for f in freqs] for t in TERRAINS}
     rows: list[tuple[str, ...]] = []
     recs: list[dict[str, Any]] = []
     for t in TERRAINS:
@@ -220,7 +221,7 @@ def _build_sweep(results: dict[str, Any], freqs: tuple[float, ...]) -> Experimen
                     "yaw_fundamental_rad_s": float(a[2]),
                 }
             )
-    n = len(results[_key(TERRAINS[0], freqs[0], False)]["max_speed_m_s"])
+    n = len(results[_key(TERRAINS[0], freqs[0], False, "2.2")]["max_speed_m_s"])
     exp.tables.append(
         ResultTable(
             "fig2_4",
@@ -261,6 +262,14 @@ def _build_sweep(results: dict[str, Any], freqs: tuple[float, ...]) -> Experimen
         + ". The capture's 0.3 mm noise adds to every step's length (what remains is the body's heave), so at "
         "slow speeds the thesis's measure is biased upward: a result of the measurement, not of the gait."
     )
+    sd_hi = [r["max_speed_sd_m_s"] for r in recs if r["stride_hz"] >= 6]
+    sd_lo = [r["max_speed_sd_m_s"] for r in recs if r["stride_hz"] < 6]
+    if sd_hi and sd_lo:
+        exp.differences.append(
+            "From about 6 Hz the thesis's speeds spread more, the robot not always reaching its maximum speed inside "
+            "the tracking volume (its speeds there are lower bounds). The simulated runs have no tracking volume: "
+            f"our run-to-run sd is {np.mean(sd_hi):.4f} m/s at 6 Hz and above against {np.mean(sd_lo):.4f} below."
+        )
     roll_first = all(
         r["roll_fundamental_rad_s"] > max(r["pitch_fundamental_rad_s"], r["yaw_fundamental_rad_s"]) for r in recs
     )
@@ -290,7 +299,7 @@ def _build_sweep(results: dict[str, Any], freqs: tuple[float, ...]) -> Experimen
 
 def _build_stabiliser(results: dict[str, Any], freqs: tuple[float, ...]) -> Experiment:
     exp = Experiment("fig2.6", "Figs. 2.6 and 2.7: with and without the roll stabiliser (carpet)")
-    pts = {d: [results[_key("carpet", f, d)] for f in freqs] for d in (False, True)}
+    pts = {d: [results[_key("carpet", f, d, "2.3")] for f in freqs] for d in (False, True)}
     rows: list[tuple[str, ...]] = []
     recs: list[dict[str, Any]] = []
     for p0, p1 in zip(pts[False], pts[True], strict=True):

@@ -238,7 +238,11 @@ def build(name: str, results: dict[str, Any], *, runs: int = chapter3.RUNS) -> E
                 text += (
                     "Even with a perfect gyro and no lever arm it does not: the thesis method's warp itself (its "
                     "sub-pixel interpolation on a whole-frame sequence reference) is the cause"
-                    + (", which the exact pair derotation avoids." if r0["pair_u_std"] < r0["raw_u_std"] else ".")
+                    + (
+                        ", which the exact pair derotation avoids in this run."
+                        if r0["pair_u_std"] < r0["raw_u_std"]
+                        else "."
+                    )
                 )
         exp.differences.append(text)
     exp.figures += [
