@@ -4,6 +4,7 @@ of the image motion a derotation removed without trusting the gyro that drove it
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -11,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from ._phasecorr import cross_power, integer_peak, upsampled_peak
+from ._phasecorr import integer_peak, normalised_cross_power, spectrum_shape, upsampled_peak, weighted_spectrum
 from ._validate import as_array, check_finite, check_finite_scalar, check_int, check_positive, check_shape
 from .errors import EmptyRecordingError, ShapeError, check_choice
 from .recording import Recording
@@ -65,21 +66,61 @@ def _fill_invalid(img: FloatArray, valid: NDArray[np.bool_]) -> FloatArray:
     return np.asarray(np.where(valid, img, fill))
 
 
-def _weight(valid: NDArray[np.bool_], window: FloatArray, taper_px: float) -> FloatArray:
-    """The window times a raised-cosine taper that rises from 0 at the invalid pixels to 1 at
-    ``taper_px`` from them: masked regions fade out instead of ending in an edge."""
-    if valid.all():
-        return window
-    d = ndimage.distance_transform_edt(valid)
-    return np.asarray(window * (0.5 - 0.5 * np.cos(np.pi * np.clip(d / taper_px, 0.0, 1.0))))
+def _taper(dist: FloatArray, taper_px: float) -> FloatArray:
+    """A raised cosine of the distance to the nearest invalid pixel: 0 there, 1 from ``taper_px`` on."""
+    out = np.ones_like(dist)
+    near = dist < taper_px
+    out[near] = 0.5 - 0.5 * np.cos(np.pi * np.clip(dist[near] / taper_px, 0.0, 1.0))
+    return out
+
+
+def _shift_linear(img: FloatArray, dy: float, dx: float) -> FloatArray:
+    """``img`` moved by (dy, dx) pixels, bilinear, zero where nothing moved in: out(y, x) = img(y - dy, x - dx)."""
+    H, W = img.shape
+    iy, ix = math.floor(dy), math.floor(dx)
+    fy, fx = dy - iy, dx - ix
+    out = np.zeros_like(img)
+    for sy, wy in ((iy, 1.0 - fy), (iy + 1, fy)):
+        for sx, wx in ((ix, 1.0 - fx), (ix + 1, fx)):
+            w = wy * wx
+            if w == 0.0 or abs(sy) >= H or abs(sx) >= W:
+                continue
+            out[max(sy, 0) : H + min(sy, 0), max(sx, 0) : W + min(sx, 0)] += (
+                w * img[max(-sy, 0) : H + min(-sy, 0), max(-sx, 0) : W + min(-sx, 0)]
+            )
+    return out
+
+
+class _Frames:
+    """The frames of a :func:`global_motion` call with what each pair reuses: the filled frames,
+    each frame's distance to its nearest invalid pixel (inf when it has none), and each fully
+    valid frame's spectrum under the fixed window."""
+
+    def __init__(self, arr: FloatArray, valid: NDArray[np.bool_], window: FloatArray) -> None:
+        self.filled = [_fill_invalid(arr[k], valid[k]) for k in range(arr.shape[0])]
+        self.valid = valid
+        self.window = window
+        self.shape = spectrum_shape(*arr.shape[1:])
+        self._dist: dict[int, FloatArray | None] = {}
+        self._spec: dict[int, NDArray[Any] | None] = {}
+
+    def dist(self, k: int) -> FloatArray | None:
+        """Distance (px) of every pixel of frame ``k`` to its nearest invalid one; None: all valid."""
+        if k not in self._dist:
+            v = self.valid[k]
+            self._dist[k] = None if v.all() else np.asarray(ndimage.distance_transform_edt(v), dtype=np.float64)
+        return self._dist[k]
+
+    def spectrum(self, k: int) -> NDArray[Any] | None:
+        """Frame ``k``'s spectrum under the window alone (a fully valid frame)."""
+        if k not in self._spec:
+            self._spec[k] = weighted_spectrum(self.filled[k], self.window, self.shape)
+        return self._spec[k]
 
 
 def _pair_shift(
-    a: FloatArray,
-    b: FloatArray,
-    valid_a: NDArray[np.bool_],
-    valid_b: NDArray[np.bool_],
-    window: FloatArray,
+    fr: _Frames,
+    k: int,
     *,
     upsample: int,
     regularization: float,
@@ -88,35 +129,42 @@ def _pair_shift(
     min_psr: float,
     taper_px: float,
 ) -> tuple[float, float]:
-    """(dx, dy) of frame ``b`` against frame ``a``; NaN where too little is valid or the peak is weak."""
+    """(dx, dy) of frame ``k + 1`` against frame ``k``; NaN where too little is valid or the peak is weak.
+
+    Frame ``k + 1`` is never resampled: each refinement moves its weight (window and taper) along
+    with the estimated shift, so that both frames weigh the same content. A frame has the fixed
+    window's spectrum reused from its other pair when neither frame has invalid pixels."""
     nan = (float("nan"), float("nan"))
-    joint = valid_a & valid_b
-    if joint.mean() < min_valid:
-        return nan
-    R = cross_power(a, b, _weight(joint, window, taper_px), regularization)
-    if R is None:
-        return nan
-    iy, ix, psr = integer_peak(R)
-    if not psr >= min_psr:
-        return nan
-    dy, dx = upsampled_peak(R, iy, ix, upsample)
-    # The window stays put while the image moves under it, which pulls the peak toward zero shift.
-    # Warping b back by the estimate and measuring the residual removes that bias.
-    for _ in range(refine):
-        if dy == 0.0 and dx == 0.0:
-            break
-        bw = ndimage.shift(b, (-dy, -dx), order=3, mode="nearest")
-        vw = ndimage.shift(valid_b.astype(np.float64), (-dy, -dx), order=1, mode="constant", cval=0.0) > 0.999
-        joint = valid_a & vw
-        if joint.mean() < min_valid:
+    a, b, shape = fr.filled[k], fr.filled[k + 1], fr.shape
+    da, db = fr.dist(k), fr.dist(k + 1)
+    plain = da is None and db is None
+    dy = dx = 0.0
+    for step in range(refine + 1):
+        if plain:
+            Sa = fr.spectrum(k)
+            Sb = fr.spectrum(k + 1) if step == 0 else weighted_spectrum(b, _shift_linear(fr.window, dy, dx), shape)
+        else:
+            # the distance to the nearest pixel invalid in either frame (frame k + 1's moved back;
+            # content moved in from beyond its edge counts as invalid): beyond taper_px all alike
+            flat = np.full(a.shape, taper_px)
+            far_a = flat if da is None else np.minimum(da, taper_px)
+            far_b = flat if db is None else np.minimum(db, taper_px)
+            dist = np.minimum(far_a, far_b if step == 0 else _shift_linear(far_b, -dy, -dx))
+            if float((dist > 0).mean()) < min_valid:
+                return nan
+            wa = fr.window * _taper(dist, taper_px)
+            Sa = weighted_spectrum(a, wa, shape)
+            Sb = weighted_spectrum(b, wa if step == 0 else _shift_linear(wa, dy, dx), shape)
+        if Sa is None or Sb is None:
+            return nan if step == 0 else (dx, dy)
+        R = normalised_cross_power(Sa, Sb, shape, regularization)
+        iy, ix, psr = integer_peak(R, shape)
+        if step == 0 and not psr >= min_psr:
             return nan
-        Rw = cross_power(a, bw, _weight(joint, window, taper_px), regularization)
-        if Rw is None:
-            break
-        ry, rx, _ = integer_peak(Rw)
-        ddy, ddx = upsampled_peak(Rw, ry, rx, upsample)
-        dy, dx = dy + ddy, dx + ddx
-        if max(abs(ddy), abs(ddx)) < _CONVERGED_PX:
+        ny, nx = upsampled_peak(R, shape, iy, ix, upsample)
+        change = max(abs(ny - dy), abs(nx - dx))
+        dy, dx = ny, nx
+        if (dy == 0.0 and dx == 0.0) or (step > 0 and change < _CONVERGED_PX):
             break
     return dx, dy
 
@@ -140,7 +188,7 @@ def global_motion(
     frames are mean-removed and weighted, and the peak of the inverse transform of their normalised
     cross-power spectrum gives the integer shift. A DFT upsampled ``upsample`` times about that peak
     and a parabola through its top give the sub-pixel shift; ``refine`` times, the second frame is
-    warped back by the estimate (cubic spline) and the residual shift added, which removes the bias
+    re-weighed with its window moved along by the estimate and measured again, which removes the bias
     a fixed window puts on a moving image.
 
     Convention: ``dx`` is positive when the image content moves right (toward higher column
@@ -219,15 +267,12 @@ def global_motion(
     min_valid = check_finite_scalar("min_valid", min_valid, lo=0.0, hi=1.0)
     T, H, W = arr.shape
     win = np.outer(np.hanning(H), np.hanning(W)) if window == "hann" else np.ones((H, W))
-    filled = np.stack([_fill_invalid(arr[k], valid[k]) for k in range(T)])
+    frames_ = _Frames(arr, valid, win)
     out = np.empty((T - 1, 2))
     for k in range(T - 1):
         out[k] = _pair_shift(
-            filled[k],
-            filled[k + 1],
-            valid[k],
-            valid[k + 1],
-            win,
+            frames_,
+            k,
             upsample=upsample,
             regularization=regularization,
             refine=refine,
