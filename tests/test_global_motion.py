@@ -61,6 +61,18 @@ def test_known_subpixel_shift_is_recovered(H, W, dx, dy):
     np.testing.assert_allclose(got[0], (dx, dy), atol=0.05)
 
 
+@pytest.mark.parametrize(("dx", "dy"), [(0.3, -0.2), (-1.3, 0.6)])
+def test_sharp_texture_shift_is_exact(dx, dy):
+    """A texture sharp to the pixel (blurred over half a pixel), no noise: the shift is exact to
+    the correlation's resolution. No frame is resampled: a cubic-spline warp of such a frame in
+    the refinement (the method before) was 0.03 to 0.06 px off on shifts like these."""
+    H, W = 120, 200
+    t = ndimage.gaussian_filter(np.random.default_rng(5).standard_normal((H + 2 * PAD, W + 2 * PAD)), 0.5)
+    crop = (slice(PAD, PAD + H), slice(PAD, PAD + W))
+    got = global_motion(np.stack([t[crop], fourier_shift(t, dx, dy)[crop]]))
+    np.testing.assert_allclose(got[0], (dx, dy), atol=0.005)
+
+
 def test_convention_dx_right_dy_down():
     # content moved by whole pixels: 3 columns to the right, 2 rows down (np.roll, no interpolation)
     t = texture(40, 60, seed=1)
