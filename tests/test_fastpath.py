@@ -184,3 +184,25 @@ def test_halves_match_integrate_halves(bar, normalize):
         _assert_close((got[:, side, 0], got[:, side, 1]), want[side], f"halves {side}")
     with pytest.raises(ShapeError, match="out_halves needs normalize"):
         ht.derotated_integrated(bar, normalize="contrast", out_halves=got)
+
+
+@pytest.mark.parametrize(("method", "reference"), [("exact", "pair"), ("exact", "smoothed"), ("thesis", "pair")])
+def test_threads_give_the_same_bits(bar, method, reference):
+    """Pairs shared among threads: each is computed on its own, so the field, halves and
+    integrals are the same bits as one thread's, whatever the split (3 threads over 37 pairs)."""
+    mask = np.ones(bar.frames.shape, bool)
+    mask[:, 5:9, 40:70] = False
+    rec = bar.replace(mask=mask)
+    T, H, W = rec.frames.shape
+    out = []
+    for threads in (1, 3):
+        field = np.zeros((T - 1, H - 1, W - 1, 2), np.float32)
+        halves = np.zeros((T - 1, 2, 2))
+        u, v = ht.derotated_integrated(
+            rec, method=method, reference=reference, threads=threads, out_flow=field, out_halves=halves
+        )
+        out.append((u, v, field, halves))
+    for a, b in zip(out[0], out[1], strict=True):
+        assert np.array_equal(a, b, equal_nan=True)
+    with pytest.raises(MethodError, match="threads must be a positive integer"):
+        ht.derotated_integrated(rec, threads=0)

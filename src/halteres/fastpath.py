@@ -12,8 +12,10 @@ warning at import) where the C core was not built. :func:`core_info` says which 
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal
 
 import numpy as np
@@ -119,6 +121,7 @@ def derotated_integrated(
     calibration: Calibration | None = None,
     out_flow: NDArray[np.float32] | None = None,
     out_halves: FloatArray | None = None,
+    threads: int | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Integrated EMD flow of derotated frame pairs, fused (the fast path; no field kept).
 
@@ -151,6 +154,10 @@ def derotated_integrated(
     out_halves : ndarray, shape (T - 1, 2, 2), float64, C-contiguous, optional, keyword-only
         If given, ``[[u_left, v_left], [u_right, v_right]]`` of each pair is written into it, as
         :func:`halteres.integrate_halves` integrates the field (``"l2"`` and ``"none"`` only).
+    threads : int, optional, keyword-only
+        Threads that share the pairs (each takes a contiguous run of them; the kernel releases the
+        GIL). Every pair is computed on its own, so the numbers do not depend on it. Default: the
+        CPUs this process may use, at most one per :data:`PAIR_PIXELS_PER_THREAD` pixels of work.
 
     Returns
     -------
@@ -209,7 +216,7 @@ def derotated_integrated(
     cam = rec.camera
     u = np.empty(T - 1)
     v = np.empty(T - 1)
-    _core.derot_pairs(
+    shared = (
         np.ascontiguousarray(rec.frames),
         None if rec.mask is None else np.ascontiguousarray(rec.mask),
         np.ascontiguousarray(covered),
@@ -225,16 +232,47 @@ def derotated_integrated(
         angle_c,
         _METHOD_CODE[method],
         _NORM_CODE[normalize],
-        0,
-        T - 1,
-        u,
-        v,
-        out_flow,
-        None if out_halves is None else out_halves.reshape(T - 1, 4),
-        None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9)),
-        _ray_table(cam) if method == "exact" else None,
     )
+    refs_m = None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9))
+    rays = _ray_table(cam) if method == "exact" else None
+    halves = None if out_halves is None else out_halves.reshape(T - 1, 4)
+
+    def run(p0: int, p1: int) -> None:
+        _core.derot_pairs(
+            *shared,
+            p0,
+            p1,
+            u[p0:p1],
+            v[p0:p1],
+            None if out_flow is None else out_flow[p0:p1],
+            None if halves is None else halves[p0:p1],
+            refs_m,
+            rays,
+        )
+
+    n = _thread_count(threads, T - 1, H * W)
+    if n == 1:
+        run(0, T - 1)
+    else:
+        bounds = np.linspace(0, T - 1, n + 1).round().astype(int)
+        with ThreadPoolExecutor(n) as pool:
+            for f in [pool.submit(run, int(a), int(b)) for a, b in itertools.pairwise(bounds)]:
+                f.result()
     return u, v
+
+
+#: pixels of frame-pair work per thread below which a thread costs more than it saves
+PAIR_PIXELS_PER_THREAD = 2_000_000
+
+
+def _thread_count(threads: int | None, pairs: int, pixels: int) -> int:
+    """Threads for ``pairs`` pairs of ``pixels`` pixels: the given count (1 or more), or the default."""
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise MethodError(f"threads must be a positive integer; got {threads!r}")
+        return max(1, min(threads, pairs))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, pairs, pairs * pixels // PAIR_PIXELS_PER_THREAD))
 
 
 def _ray_table(cam: Camera) -> NDArray[np.float32] | None:

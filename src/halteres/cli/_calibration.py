@@ -54,7 +54,7 @@ CheckOpt = Annotated[
     typer.Option(
         callback=non_negative,
         help="Frames on which the global image motion is measured before and after derotation, in runs spread "
-        "over the recording (0: skip).",
+        "over the recording (0: skip); fewer of large frames (20 million pixels in all, at least 20 frames).",
     ),
 ]
 FitFramesOpt = Annotated[

@@ -16,9 +16,16 @@ if TYPE_CHECKING:
 CHECK_BLOCKS = 5  # the motion check's frames: this many runs of consecutive frames, spread over the recording
 
 
-def check_blocks(lo: int, hi: int, n: int) -> list[tuple[int, int]]:
-    """Up to 'n' frames of 'lo .. hi - 1': all of them, or CHECK_BLOCKS runs spread evenly (a
-    recording's motion changes along it; each run is derotated on its own, so nothing drifts)."""
+CHECK_PIXELS = 20_000_000  # pixels (frames x frame size) the motion check measures at most
+CHECK_MIN_FRAMES = 20  # ... but never fewer frames than this (when asked for as many)
+
+
+def check_blocks(lo: int, hi: int, n: int, frame_pixels: int = 0) -> list[tuple[int, int]]:
+    """Up to 'n' frames of 'lo .. hi - 1' (fewer of large frames: CHECK_PIXELS in all, but at least
+    CHECK_MIN_FRAMES): all of them, or CHECK_BLOCKS runs spread evenly (a recording's motion changes
+    along it; each run is derotated on its own, so nothing drifts)."""
+    if frame_pixels > 0:
+        n = min(n, max(CHECK_MIN_FRAMES, CHECK_PIXELS // frame_pixels))
     if hi - lo <= n:
         return [(lo, hi)]
     k = max(1, min(CHECK_BLOCKS, n // 10))
@@ -38,10 +45,45 @@ STILL_PX = 0.05  # RMS px/frame below which the images hardly move (global_motio
 REMOVED_MIN = 0.1  # derotation that removes less than this share of the global motion gets a warning
 
 
+CROP_MIN = 0.5  # the share of the frame that the rectangle valid in a whole run must hold to be used
+
+
+def valid_rectangle(valid: np.ndarray) -> tuple[slice, slice] | None:
+    """Rows and columns of a rectangle in which every pixel is valid, peeled from the frame's
+    edges (the edge with the largest share of invalid pixels first); None when it would hold
+    less than CROP_MIN of the frame or fewer than 8 x 8 pixels."""
+    r0, r1, c0, c1 = 0, valid.shape[0], 0, valid.shape[1]
+    while r1 - r0 >= 8 and c1 - c0 >= 8:
+        box = valid[r0:r1, c0:c1]
+        if box.all():
+            break
+        bad = [1 - box[0].mean(), 1 - box[-1].mean(), 1 - box[:, 0].mean(), 1 - box[:, -1].mean()]
+        edge = int(np.argmax(bad))
+        r0, r1, c0, c1 = (r0 + (edge == 0), r1 - (edge == 1), c0 + (edge == 2), c1 - (edge == 3))
+    if r1 - r0 < 8 or c1 - c0 < 8 or (r1 - r0) * (c1 - c0) < CROP_MIN * valid.size:
+        return None
+    return slice(r0, r1), slice(c0, c1)
+
+
+def _same_pixels(raw: Recording, der: Recording) -> tuple[np.ndarray | Recording, np.ndarray | Recording]:
+    """Both frames of a run on the rectangle valid in every frame of both (so that the motion before
+    and after derotation is measured on the same pixels, and without masks, which is faster); the
+    recordings themselves where that rectangle is too small."""
+    valid = np.ones(raw.frames.shape[1:], bool)
+    for r in (raw, der):
+        if r.mask is not None:
+            valid &= r.mask.all(axis=0)
+    box = valid_rectangle(valid)
+    if box is None:
+        return raw, der
+    return raw.frames[:, box[0], box[1]], der.frames[:, box[0], box[1]]
+
+
 def report_motion(blocks: list[tuple[Recording, Recording]], what: str) -> None:
     """Print how much of the global image motion derotation removed, measured on the images by
     phase correlation (:func:`halteres.analysis.global_motion`) over blocks of consecutive frames,
-    raw and derotated, and warn when it removed little."""
+    raw and derotated, on the pixels valid in every frame of a block (:func:`valid_rectangle`),
+    and warn when it removed little."""
     from ..analysis import global_motion, motion_reduction
 
     raw0 = blocks[0][0]
@@ -51,8 +93,9 @@ def report_motion(blocks: list[tuple[Recording, Recording]], what: str) -> None:
     n = sum(r.n_frames for r, _ in blocks)
     with progress() as p:
         p.add_task(f"measuring the global image motion ({n} frames)", total=None)
-        before = np.concatenate([global_motion(r) for r, _ in blocks])
-        after = np.concatenate([global_motion(d) for _, d in blocks])
+        same = [_same_pixels(r, d) for r, d in blocks]
+        before = np.concatenate([global_motion(r) for r, _ in same])
+        after = np.concatenate([global_motion(d) for _, d in same])
         m = motion_reduction(before, after)
     if m.n_pairs == 0:
         warn("the global image motion could not be measured: no frame pair has enough texture before and after")

@@ -144,7 +144,7 @@ def flow(
     if cal is not None and head is not None and check_frames > 0:
         # "pair" warps each pair to its own orientation; whole frames are compared in the run's start's
         ref = "sequence" if reference == "pair" else reference
-        blocks = check_blocks(lo, min(hi, head.n_frames), check_frames)
+        blocks = check_blocks(lo, min(hi, head.n_frames), check_frames, H * W)
         if blocks[0][1] - blocks[0][0] < 2:
             warn("the global image motion was not measured: fewer than 2 of the frames read lie inside the gyro")
             return
@@ -384,6 +384,6 @@ def derotate_cmd(
     what = "raw | stabilised video" if out.suffix.lower() in VIDEO_SUFFIXES else "recording"
     console.print(f"wrote {out} ({what}): {der.n_frames} frames, {valid:.1f}% valid pixels")
     if options.check_frames > 0:
-        blocks = check_blocks(lo, hi, options.check_frames)
+        blocks = check_blocks(lo, hi, options.check_frames, rec.camera.height * rec.camera.width)
         pairs = [(frames_range(rec, a, b), frames_range(der, a, b)) for a, b in blocks]
         report_motion(pairs, check_label(blocks, rec.n_frames, f"{method}/{reference}"))
