@@ -198,8 +198,8 @@ def _fig_derot(r: dict[str, Any], v: str, number: str) -> Figure:
     for name, j in AXES.items():
         if v in (name, "all"):
             axes[1].plot(t, g[:, j], lw=0.9, label=f"gyro {name}")
-            axes[1].plot(t, np.degrees(ang[:, j]) / 10, lw=0.9, ls="--", label=f"angle {name} (deg / 10)")
-    axes[1].set_ylabel("rad/s")
+            axes[1].plot(t, np.degrees(ang[:, j]), lw=0.9, ls="--", label=f"angle {name} (deg)")
+    axes[1].set_ylabel("rad/s, deg")
     axes[1].legend(fontsize=7, frameon=False, ncol=3)
     axes[1].set_xlabel("time (s)")
     for k in range(SHOWN):
