@@ -152,3 +152,12 @@ def test_chapter2_pages_from_short_runs(tmp_path: Path) -> None:
 def test_one_experiment_end_to_end(tmp_path: Path) -> None:
     pages = reproduce("fig4.11", tmp_path, workers=0)
     assert pages == [tmp_path / "fig4.11" / "index.html"] and (tmp_path / "_items" / "bar2d.json").is_file()
+
+
+def test_index_links_every_experiment(tmp_path: Path) -> None:
+    from halteres.reproduce._output import Experiment, write_index
+
+    exps = [Experiment(n, f"title of {n}") for n in EXPERIMENTS]
+    html = write_index(exps, tmp_path, seconds=12.0, cpu_seconds=34.0, runs=5).read_text(encoding="utf-8")
+    assert re.findall(r'href="([^"]+)/index.html"', html) == list(EXPERIMENTS)
+    assert "5 runs, 34 s of CPU" in html

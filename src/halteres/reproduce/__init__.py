@@ -112,7 +112,8 @@ def reproduce(
         exps.append(exp)
         pages.append(write_experiment(exp, out))
     if name == "all":
-        pages.append(write_index(exps, out, seconds=wall))
+        cpu = sum(_item_seconds(out / "_items", key, "cpu_seconds") for key in unique)
+        pages.append(write_index(exps, out, seconds=wall, cpu_seconds=cpu, runs=len(unique)))
     return pages
 
 

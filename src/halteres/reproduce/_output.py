@@ -140,8 +140,12 @@ def _json_default(v: Any) -> Any:
     return float(v) if hasattr(v, "__float__") else str(v)
 
 
-def write_index(exps: list[Experiment], out_dir: Path, *, seconds: float) -> Path:
-    """``out_dir/index.html``: one line per experiment, linking its page, with its findings."""
+def write_index(
+    exps: list[Experiment], out_dir: Path, *, seconds: float, cpu_seconds: float | None = None, runs: int | None = None
+) -> Path:
+    """``out_dir/index.html``: one line per experiment, linking its page, with its findings;
+    ``seconds`` the call's wall time, ``cpu_seconds`` and ``runs`` those of every run once (experiments
+    that share a run each count it on their own line)."""
     rows = []
     for e in exps:
         link = f'<a href="{html.escape(e.name)}/index.html">{html.escape(e.title)}</a>'
@@ -154,7 +158,13 @@ def write_index(exps: list[Experiment], out_dir: Path, *, seconds: float) -> Pat
         "<style>body{font-family:system-ui,sans-serif;max-width:70rem;margin:1.5rem auto;padding:0 1rem}"
         "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:.2rem .5rem;vertical-align:top}</style>"
         "</head><body><h1>The thesis reproduced in simulation</h1>"
-        f"<p>{len(exps)} experiments, {seconds:.0f} s wall time. Every number beside the thesis's on each page.</p>"
+        f"<p>{len(exps)} experiments, {seconds:.0f} s wall time in this call (a resumed call skips the kept runs)"
+        + (
+            ""
+            if cpu_seconds is None
+            else f"; {runs} runs, {cpu_seconds:.0f} s of CPU in them, each shared run counted once"
+        )
+        + ". Every number beside the thesis's on each page.</p>"
         "<table><thead><tr><th>experiment</th><th>runs</th><th>CPU time</th><th>findings</th></tr></thead><tbody>"
         + "".join(rows)
         + "</tbody></table></body></html>"
