@@ -77,8 +77,11 @@ def halves_run(platform: str, angle_deg: float, seed: int, *, figures: bool = Fa
     rec = looming(platform="dolly" if platform == "dolly" else "legged", angle_deg=angle_deg, seed=seed)
     assert rec.truth is not None and rec.truth.smooth is not None  # the simulator always sets both
     out: dict[str, Any] = {"platform": platform, "angle_deg": angle_deg, "seed": seed}
+    row_flow = np.zeros((0, 0))
     for tag, r in (("run", rec), ("sim", rec.truth.smooth)):
         flow = emd_flow(r)
+        if tag == "run":
+            row_flow = np.abs(flow[:, LOOM_ROW, :, 0])  # row 10's EMD output, (T-1, W-1)
         u, _ = integrate(flow)
         (ul, _), (ur, _) = integrate_halves(flow)
         for part, x in (("u", u), ("left", ul), ("right", ur)):
@@ -93,6 +96,7 @@ def halves_run(platform: str, angle_deg: float, seed: int, *, figures: bool = Fa
     for part, cols in (("left", slice(0, half)), ("right", slice(half, W))):
         steps = np.abs(np.diff(rec.frames[:, LOOM_ROW, cols], axis=1))
         out[f"{part}_edges"] = float((steps > 60.0).sum(axis=1).mean())
+        out[f"{part}_row_output"] = float(np.nansum(row_flow[:, cols], axis=1).mean())  # per pair, summed |u|
     moves: dict[str, list[float]] = {"left": [], "right": []}
     for k in range(rec.n_frames - 1):
         c, d = row_shifts(rec.frames[k, LOOM_ROW], rec.frames[k + 1, LOOM_ROW])
@@ -262,9 +266,13 @@ def build(name: str, results: dict[str, Any], *, seeds: int = SEEDS) -> Experime
         )
     if any(not (r["left_abs"] > r["right_abs"]) for r in recs):
         e = {
-            k: np.nanmean([np.nan if x[k] is None else x[k] for x in rs])
-            for k in ("left_edges", "right_edges", "left_speed_px", "right_speed_px", "left_over_1px", "right_over_1px")
+            k: np.nanmean([np.nan if x.get(k) is None else x[k] for x in rs])  # None: not measured
+            for k in (
+                *("left_edges", "right_edges", "left_speed_px", "right_speed_px", "left_over_1px", "right_over_1px"),
+                *("left_row_output", "right_row_output"),
+            )
         }
+        per = {h: e[f"{h}_row_output"] / max(e[f"{h}_edges"], 1e-9) for h in ("left", "right")}
         exp.differences.append(
             f"The right half's u_int is the larger here, where the thesis's left half is. Measured on row {LOOM_ROW} "
             "(the wall is nearer on the camera's left at this angle): the left half shows "
@@ -272,13 +280,17 @@ def build(name: str, results: dict[str, Any], *, seeds: int = SEEDS) -> Experime
             f"({100 * e['left_over_1px']:.0f}% of them faster than the EMD's 1 px/frame), the right half "
             f"{e['right_edges']:.1f} edges at {e['right_speed_px']:.2f} px/frame "
             f"({100 * e['right_over_1px']:.0f}%). "
+            + f"Row {LOOM_ROW}'s EMD output (|u| summed over the half, per frame pair) is "
+            f"{e['left_row_output']:.0f} on the left and {e['right_row_output']:.0f} on the right: "
+            f"{per['left']:.0f} and {per['right']:.0f} per edge. "
             + (
-                "The near side's squares look larger, so it has fewer edges, moving faster; the far side's are more "
-                "and slower. The thesis credits its left half's lead to faster motion and more edges together; on the "
-                "simulated board the side with more edges is the far one, and the EMD's integrated output, a sum over "
-                "edges, follows the edges' number more than their speed (above about 1 px/frame it stops growing)."
-                if e["left_edges"] < e["right_edges"]
-                else "Not traced further here."
+                "The near side's squares look larger, so it has fewer edges; each gives "
+                f"{per['left'] / per['right']:.1f} times the far side's output, but the far side has "
+                f"{e['right_edges'] / e['left_edges']:.1f} times as many. The thesis credits its left half's lead to "
+                "faster motion and more edges together; on the simulated board the side with more edges is the far "
+                "one, and their number outweighs the near side's speed."
+                if e["left_edges"] < e["right_edges"] and e["left_row_output"] < e["right_row_output"]
+                else "Row 10 does not show why; not traced further."
             )
         )
     exp.findings.append(
