@@ -161,3 +161,14 @@ def test_index_links_every_experiment(tmp_path: Path) -> None:
     html = write_index(exps, tmp_path, seconds=12.0, cpu_seconds=34.0, runs=5).read_text(encoding="utf-8")
     assert re.findall(r'href="([^"]+)/index.html"', html) == list(EXPERIMENTS)
     assert "5 runs, 34 s of CPU" in html
+
+
+def test_bar_residual_not_measured_is_not_zero(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Where block matching finds no edge on the derotated bar row, the residual motion is not
+    measured (None), never a perfect 0 px/frame; the page says so instead of printing 0.000."""
+    monkeypatch.setattr(bar_looming, "row_shifts", lambda a, b: (np.zeros(0), np.zeros(0)))
+    bar = bar_looming.bar_run(0)
+    assert bar["residual_px_mean"] is None and bar["residual_px_max"] is None
+    json.dumps({k: bar[k] for k in ("residual_px_mean", "residual_px_max")}, allow_nan=False)  # the batch's JSON
+    exp = bar_looming.build("fig4.11", {"bar2d": bar})
+    assert not any("0.000 px/frame" in d for d in exp.differences)

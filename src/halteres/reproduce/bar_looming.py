@@ -62,8 +62,9 @@ def bar_run(seed: int = 0) -> dict[str, Any]:
     # the image motion left after derotation (block matching of the bar's row) against the raw motion
     shown = np.nan_to_num(masked(der)[:, BAR_ROW], nan=0.0)
     left = [d for k in range(rec.n_frames - 1) for d in row_shifts(shown[k], shown[k + 1])[1]]
-    out["residual_px_mean"] = float(np.mean(np.abs(left))) if left else 0.0
-    out["residual_px_max"] = float(np.max(np.abs(left))) if left else 0.0
+    # None where no window had an edge to follow: not measured, never a perfect 0 px/frame
+    out["residual_px_mean"] = float(np.mean(np.abs(left))) if left else None
+    out["residual_px_max"] = float(np.max(np.abs(left))) if left else None
     if rec.truth is not None and "yaw_rad" in rec.truth.extra:
         yaw_px = np.asarray(rec.truth.extra["yaw_rad"]).mean(axis=1) / rec.camera.ifov_x_rad
         out["raw_px_max"] = float(np.abs(np.diff(yaw_px)).max())
@@ -197,20 +198,31 @@ def _build_bar(r: dict[str, Any]) -> Experiment:
         "(the thesis: slightly nonzero throughout, from the bar's interpolated edges).",
     ]
     if cut >= 0.1:
+        pair = r["pair_u_std"] / r["raw_u_std"]
         exp.differences.append(
             f"The thesis's derotation leaves {100 * cut:.1f}% of u_int's std with a perfect gyro (bar2d's default, as "
-            "the thesis's); this project's exact pair derotation leaves "
-            f"{100 * r['pair_u_std'] / r['raw_u_std']:.1f}%. "
-            "Both leave about as much, so neither the thesis method's order of shifts nor its sequence reference is "
-            "the cause. Measured on the bar's row: the image motion left after derotation is "
-            f"{r['residual_px_mean']:.3f} px/frame on average (at most {r['residual_px_max']:.2f}), where the raw "
-            f"motion reaches {r.get('raw_px_max', float('nan')):.2f} px/frame. The EMD's output grows with a shift "
+            f"the thesis's); this project's exact pair derotation leaves {100 * pair:.1f}%. "
+            + (
+                "Both leave about as much, so neither the thesis method's order of shifts nor its sequence reference "
+                "is the cause. "
+                if 2 / 3 <= pair / cut <= 1.5
+                else "The two differ, so the thesis method's order of shifts or its sequence reference has a share. "
+            )
+            + "Measured on the bar's row: the image motion left after derotation is "
+            + (
+                "not measured (no window of the derotated row had an edge to follow)"
+                if r["residual_px_mean"] is None
+                else f"{r['residual_px_mean']:.3f} px/frame on average (at most {r['residual_px_max']:.2f})"
+            )
+            + f", where the raw motion reaches {r.get('raw_px_max', float('nan')):.2f} px/frame. "
+            "The EMD's output grows with a shift "
             "only up to about 1 px/frame, so the raw u_int is far below its share of the motion and the ratio of "
             "the stds overstates what is left; a residual of a tenth of a pixel on a 255-contrast edge still gives "
             "the EMD a visible output, where the thesis's plot shows none."
         )
     exp.inputs.append(
-        "The bar, the camera's geometry and the 3 Hz, unit (1 deg) yaw oscillation are the thesis's (section 4.4)."
+        "The bar, the camera's geometry and the 3 Hz yaw oscillation are the thesis's (section 4.4); its 'unitary "
+        "amplitude' has no unit in the text, and bar2d reads it as 1 deg (an estimate)."
     )
     exp.figures += [_bar_figure(r, False), _bar_figure(r, True)]
     exp.runs = 1
