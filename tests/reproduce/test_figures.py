@@ -104,7 +104,11 @@ def test_row_pages_from_short_runs(tmp_path: Path) -> None:
         for p in chapter4_rows.ANGLES
     }
     html = _written(chapter4_rows.build("fig4.2", res, seeds=1), tmp_path, 1)
-    assert "7.437" in html  # the EMD's limit, ours beside the thesis's
+    # the EMD's limit, ours (from the simulated camera and frame rate) beside the thesis's: the thesis's
+    # number alone is on the page whatever ours is, so ours is checked on its own
+    for p in chapter4_rows.ANGLES:
+        assert math.degrees(res[chapter4_rows._key(p, 0)]["emd_limit_rad_s"]) == pytest.approx(7.437, abs=5e-4)
+    assert f"{thesis.EMD_LIMIT_DEG_S:.3f} deg/s (thesis: {thesis.EMD_LIMIT_DEG_S} deg/s)" in html
     exp = chapter4_rows.build("fig4.4", res, seeds=1)
     assert [f.key for f in exp.figures] == ["fig4_4", "fig4_5", "fig4_6", "fig4_7", "fig4_8"]
     _written(exp, tmp_path, 5)

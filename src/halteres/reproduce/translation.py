@@ -118,19 +118,20 @@ def _rho(rs: list[dict[str, Any]], field: str) -> np.ndarray:
 
 def _compare_rho(exp: Experiment, axis: str, mean: float, sd: float, said: float, k: int, runs: int) -> None:
     """A finding for one correlation against the thesis's, and a difference where it lies further from
-    the thesis's than both our spread over runs and the thesis's own: its two runs of this kind
-    (sections 3.3 and 4.4) differ by ``|rho_3.3 - rho_4.4|``."""
+    the thesis's than both our spread over runs and the thesis's own: its two correlations for this
+    kind of run (sections 3.3 and 4.4; the text does not say whether they are two runs or one run
+    processed twice) differ by ``|rho_3.3 - rho_4.4|``."""
     theirs = abs(thesis.CORRELATION_3_3[k] - thesis.CORRELATION_4_4[k])
     ok = abs(mean - said) <= max(sd, theirs)
     exp.findings.append(
-        f"ρ_{axis}: ours {mean:.3f} ± {sd:.3f} over {runs} runs, the thesis's {said:.3f} (one run; its two runs of "
-        f"this kind differ by {theirs:.2f}): " + ("within the spread." if ok else "outside both spreads.")
+        f"ρ_{axis}: ours {mean:.3f} ± {sd:.3f} over {runs} runs, the thesis's {said:.3f} (one run; its sections 3.3 "
+        f"and 4.4 give correlations {theirs:.2f} apart for this kind of run): "
+        + ("within the spread." if ok else "outside both spreads.")
     )
     if not ok:
         exp.differences.append(
             f"ρ_{axis}: ours {mean:.3f} ± {sd:.3f} against the thesis's {said:.3f}, further apart than our spread "
-            f"over runs and the {theirs:.2f} between the thesis's own two runs of this kind. Not traced here: it "
-            "differs."
+            f"over runs and the {theirs:.2f} between the thesis's sections 3.3 and 4.4. Not traced here: it differs."
         )
 
 
