@@ -34,6 +34,48 @@ def check_blocks(lo: int, hi: int, n: int, frame_pixels: int = 0) -> list[tuple[
     return [(int(a), int(a) + size) for a in starts]
 
 
+class RunFrames:
+    """The motion check's runs of frames (``blocks``, recording frame indices), gathered from the
+    pieces of a recording as it streams past: each piece's frames, row times and mask where a run
+    needs them, once (pieces that share a frame give it once)."""
+
+    def __init__(self, blocks: list[tuple[int, int]]) -> None:
+        self.blocks = blocks
+        self._next = [a for a, _ in blocks]
+        self._parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]] = [[] for _ in blocks]
+        self._like: Recording | None = None
+
+    def take(self, piece: Recording, first: int) -> None:
+        """Keep what the runs need of ``piece``, which holds frames ``first .. first + n - 1``."""
+        for i, (_a, b) in enumerate(self.blocks):
+            lo, hi = max(self._next[i], first), min(b, first + piece.n_frames)
+            if hi > lo:
+                k = slice(lo - first, hi - first)
+                mask = None if piece.mask is None else piece.mask[k].copy()
+                self._parts[i].append((piece.frames[k].copy(), piece.row_time_s[k].copy(), mask))
+                self._next[i] = hi
+                self._like = piece
+
+    def runs(self) -> list[Recording]:
+        """Each run of at least 2 frames as a recording (all the gyro, no truth)."""
+        out = []
+        for parts in self._parts:
+            if self._like is None or sum(p[0].shape[0] for p in parts) < 2:
+                continue
+            mask = None
+            if any(p[2] is not None for p in parts):  # a piece without a mask is all valid
+                mask = np.concatenate([np.ones(p[0].shape, bool) if p[2] is None else p[2] for p in parts])
+            out.append(
+                self._like.replace(
+                    frames=np.concatenate([p[0] for p in parts]),
+                    row_time_s=np.concatenate([p[1] for p in parts]),
+                    mask=mask,
+                    truth=None,
+                )
+            )
+        return out
+
+
 def check_label(blocks: list[tuple[int, int]], T: int, label: str) -> str:
     if len(blocks) == 1:
         a, b = blocks[0]

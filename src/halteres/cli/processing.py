@@ -26,7 +26,7 @@ from ._calibration import (
     fit_warnings,
     frames_range,
 )
-from ._check import check_blocks, check_label, report_motion
+from ._check import RunFrames, check_blocks, check_label, report_motion
 from ._common import console, handled, progress, say, warn, warnings_as_lines
 from ._options import at_least, choice, choice_option, comma_list, out_option, still_pair
 from ._tables import calibration_table, fit_table, flow_sensor_table
@@ -98,7 +98,6 @@ def flow(
         raise HalteresError(f"flow needs at least 2 frames; the recording has {h.n_frames}")
     H, W = h.shape
     cal = None
-    head = None
     if derotate == "none":
         if options.given():
             raise MethodError(f"{', '.join(options.given())} applies only with --derotate exact or thesis")
@@ -107,8 +106,11 @@ def flow(
             reference = "smoothed" if derotate == "exact" else "pair"
         if derotate == "thesis" and reference == "smoothed":
             raise MethodError("reference 'smoothed' needs --derotate exact (the thesis method has no orientation path)")
-        cal, head = calibration_for(path, h.n_frames, H * W * 4, options)
+        cal, _head = calibration_for(path, h.n_frames, H * W * 4, options, check=False)
     lo, hi = (0, h.n_frames) if cal is None else covered_range(h.row_time_s, h.camera, h.gyro_time_s, cal)
+    # the motion check's runs of frames, gathered while the recording streams past (no second read)
+    check = cal is not None and options.check_frames > 0 and hi - lo >= 2
+    kept = RunFrames(check_blocks(lo, hi, options.check_frames, H * W) if check else [])
     per_frame = H * W * 4 * 16  # frames, field, derotation work arrays: bytes per frame in a piece
     chunk = max(2, (256 << 20) // per_frame)
     streamed = derotate == "none" or fused(derotate, reference, levels)
@@ -123,6 +125,7 @@ def flow(
         task = p.add_task(f"EMD flow (derotate={derotate})", total=h.n_frames - 1)
         a = 0  # the piece's first frame in the recording
         for rec in pieces:
+            kept.take(rec, a)
             t[a : a + rec.n_frames - 1] = pair_time_s(rec)
             i, j = max(lo - a, 0), min(hi - a, rec.n_frames)
             if j - i >= 2:
@@ -140,22 +143,20 @@ def flow(
         np.column_stack([t, u, v, ul, ur, w[:, 2], w[:, 1]]),
     )
     console.print(f"wrote {out}: {len(t)} frame pairs, std u_int {np.nanstd(u):.3f}, std v_int {np.nanstd(v):.3f}")
-    check_frames = options.check_frames
-    if cal is not None and head is not None and check_frames > 0:
+    if cal is not None and options.check_frames > 0:
         # "pair" warps each pair to its own orientation; whole frames are compared in the run's start's
         ref = "sequence" if reference == "pair" else reference
-        blocks = check_blocks(lo, min(hi, head.n_frames), check_frames, H * W)
-        if blocks[0][1] - blocks[0][0] < 2:
-            warn("the global image motion was not measured: fewer than 2 of the frames read lie inside the gyro")
+        runs = kept.runs()
+        if not runs:
+            warn("the global image motion was not measured: fewer than 2 frames lie inside the gyro")
             return
         pairs = []
         with progress() as p, warnings_as_lines("motion check"):
             p.add_task("derotating for the motion check", total=None)
-            for a, b in blocks:
-                raw = frames_range(head, a, b)
+            for raw in runs:
                 der = derotate_frames(raw, method=cast("Method", derotate), reference=cast("Any", ref), calibration=cal)
                 pairs.append((raw, der))
-        report_motion(pairs, check_label(blocks, h.n_frames, f"{derotate}/{ref} derotation"))
+        report_motion(pairs, check_label(kept.blocks, h.n_frames, f"{derotate}/{ref} derotation"))
 
 
 def fused(derotate: str, reference: str, levels: int) -> bool:
