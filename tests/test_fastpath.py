@@ -22,7 +22,7 @@ import pytest
 import halteres as ht
 from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
-from halteres.errors import MethodError, ShapeError
+from halteres.errors import MethodError, RangeError, ShapeError
 from halteres.motion import trajectory
 from tests.fastpath_expect import assert_fastpath_close
 
@@ -204,5 +204,15 @@ def test_threads_give_the_same_bits(bar, method, reference):
         out.append((u, v, field, halves))
     for a, b in zip(out[0], out[1], strict=True):
         assert np.array_equal(a, b, equal_nan=True)
-    with pytest.raises(MethodError, match="threads must be a positive integer"):
+    with pytest.raises(RangeError, match="threads"):
         ht.derotated_integrated(rec, threads=0)
+    with pytest.raises(TypeError, match="threads must be an integer"):
+        ht.derotated_integrated(rec, threads="2")  # type: ignore[arg-type]
+
+
+def test_thread_cap_from_the_environment(monkeypatch):
+    monkeypatch.setenv(fastpath.THREADS_ENV, "1")
+    assert fastpath._thread_count(None, 1000, 10**6) == 1
+    monkeypatch.setenv(fastpath.THREADS_ENV, "two")
+    with pytest.raises(MethodError, match="HALTERES_THREADS must be a positive integer"):
+        fastpath._thread_count(None, 1000, 10**6)

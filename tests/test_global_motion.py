@@ -198,3 +198,20 @@ def test_bad_input_raises_naming_the_argument():
         global_motion(good, min_psr=float("nan"))
     with pytest.raises(ShapeError, match="shifts must have shape"):
         global_motion_rms(np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("upsample", [1, 3, 20])
+def test_no_motion_is_exactly_zero_at_any_upsampling(upsample):
+    """The sub-pixel grid is centred on the integer peak, so identical frames give 0 exactly."""
+    img = texture(30, 152, 11)[PAD:-PAD, PAD:-PAD]
+    got = global_motion(np.stack([img, img]), upsample=upsample)
+    assert np.array_equal(got, np.zeros((1, 2)))
+
+
+@pytest.mark.parametrize(("H", "W"), [(30, 152), (97, 121)])
+def test_periodic_image_without_window(H, W):
+    """window='none' on a periodic image (a sub-pixel Fourier shift, wrapped): transformed at its
+    own size, unpadded, the phase correlation is exact to the grid's resolution."""
+    img = texture(H, W, 12)[PAD:-PAD, PAD:-PAD]
+    got = global_motion(np.stack([img, fourier_shift(img, 0.3, -0.2)]), window="none")
+    np.testing.assert_allclose(got[0], (0.3, -0.2), atol=0.01)

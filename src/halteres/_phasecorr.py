@@ -21,9 +21,12 @@ _PSR_EXCLUDE_PX = 4  # radius about the peak left out of the sidelobe statistics
 _BLAS_MIN = 65_536  # pixels from which the upsampled DFT's products go to BLAS (einsum below)
 
 
-def spectrum_shape(H: int, W: int) -> tuple[int, int]:
-    """The transform size of an H x W frame: zero-padded up to sizes the FFT factors fast (the
-    windowed frames fall to zero at their edges, so the padding adds no edge)."""
+def spectrum_shape(H: int, W: int, *, pad: bool = True) -> tuple[int, int]:
+    """The transform size of an H x W frame: zero-padded up to sizes the FFT factors fast when
+    ``pad`` (for windowed frames, which fall to zero at their edges, so the padding adds no edge);
+    the frame's own size otherwise (an unwindowed periodic image must wrap as it is)."""
+    if not pad:
+        return H, W
     return int(sfft.next_fast_len(H, real=True)), int(sfft.next_fast_len(W, real=True))
 
 
@@ -99,12 +102,15 @@ def _surface(R: NDArray[Any], shape: tuple[int, int], ys: FloatArray, xs: FloatA
 
 
 def upsampled_peak(R: NDArray[Any], shape: tuple[int, int], y0: float, x0: float, upsample: int) -> tuple[float, float]:
-    """Peak of the correlation surface within 1.5 px of (y0, x0), on a grid ``1 / upsample`` px
-    fine, then a parabola through its top. The grid is searched in two stages: a quarter-pixel
-    grid over the whole range, then the fine grid over the quarter pixel about its best point
-    (the same point as one fine grid over the whole range finds, at a fraction of the products)."""
+    """Peak of the correlation surface about (y0, x0) (at least 1.5 px either way), on a grid
+    ``1 / upsample`` px fine centred on (y0, x0), then a parabola through its top. Above 4 steps
+    per pixel the grid is searched in two stages: a quarter-pixel grid over the whole range, then
+    the fine grid over the quarter pixel either side of its best point, at a fraction of the
+    products. That is the point one fine grid over the whole range finds whenever its best point
+    lies within a quarter pixel of the quarter-pixel grid's (a single smooth peak)."""
     step = 0.25 if upsample > 4 else 1.0 / upsample
-    offs = np.arange(-1.5, 1.5 + 1e-9, step)
+    n = math.ceil(1.5 / step - 1e-9)
+    offs = np.arange(-n, n + 1, dtype=np.float64) * step  # centred: the integer peak itself is a grid point
     c = _surface(R, shape, y0 + offs, x0 + offs)
     j, i = np.unravel_index(int(np.argmax(c)), c.shape)
     yc, xc = y0 + float(offs[j]), x0 + float(offs[i])

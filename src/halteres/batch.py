@@ -187,6 +187,8 @@ def _run_dask(
         dist: Any = importlib.import_module("distributed")
     except ImportError as exc:
         raise ImportError("batches on Dask need dask.distributed: pip install 'halteres[dask]' (or workers=0)") from exc
+    from .fastpath import THREADS_ENV
+
     cluster = None
     if scheduler is None:
         if workers < 1:
@@ -197,6 +199,7 @@ def _run_dask(
             processes=True,
             dashboard_address=":0",  # a free port: never a clash with another cluster (a warning)
             worker_dashboard_address=":0",
+            env={THREADS_ENV: "1"},  # one worker per CPU already: the fused kernel's threads would oversubscribe
         )
         client = dist.Client(cluster)
     else:

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from ._validate import check_int
 from .calibrate.model import Calibration
 from .derotate import (
     METHODS,
@@ -157,7 +158,8 @@ def derotated_integrated(
     threads : int, optional, keyword-only
         Threads that share the pairs (each takes a contiguous run of them; the kernel releases the
         GIL). Every pair is computed on its own, so the numbers do not depend on it. Default: the
-        CPUs this process may use, at most one per :data:`PAIR_PIXELS_PER_THREAD` pixels of work.
+        CPUs this process may use (at most ``$HALTERES_THREADS``; the batch runner's workers set 1),
+        at most one per :data:`PAIR_PIXELS_PER_THREAD` pixels of work.
 
     Returns
     -------
@@ -175,6 +177,8 @@ def derotated_integrated(
     check_choice("normalize", normalize, _NORMALIZE)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
+    if threads is not None:
+        threads = check_int("threads", threads, lo=1)
     rec.require_frames(2, "derotated_integrated")
     if ref_rotations is not None and len(ref_rotations) != rec.n_frames:
         raise ShapeError(f"ref_rotations must hold one rotation per frame ({rec.n_frames}); got {len(ref_rotations)}")
@@ -265,13 +269,22 @@ def derotated_integrated(
 PAIR_PIXELS_PER_THREAD = 2_000_000
 
 
+#: environment variable that caps the default thread count (the batch runner's workers set it to 1)
+THREADS_ENV = "HALTERES_THREADS"
+
+
 def _thread_count(threads: int | None, pairs: int, pixels: int) -> int:
-    """Threads for ``pairs`` pairs of ``pixels`` pixels: the given count (1 or more), or the default."""
+    """Threads for ``pairs`` pairs of ``pixels`` pixels: the given count (checked, 1 or more), or the
+    default: the CPUs this process may use (at most ``$HALTERES_THREADS``), one per
+    :data:`PAIR_PIXELS_PER_THREAD` pixels of work."""
     if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise MethodError(f"threads must be a positive integer; got {threads!r}")
         return max(1, min(threads, pairs))
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cap = os.environ.get(THREADS_ENV, "")
+    if cap:
+        if not cap.isdigit() or int(cap) < 1:
+            raise MethodError(f"{THREADS_ENV} must be a positive integer; got {cap!r}")
+        cpus = min(cpus, int(cap))
     return max(1, min(cpus, pairs, pairs * pixels // PAIR_PIXELS_PER_THREAD))
 
 

@@ -96,11 +96,12 @@ class _Frames:
     each frame's distance to its nearest invalid pixel (inf when it has none), and each fully
     valid frame's spectrum under the fixed window."""
 
-    def __init__(self, arr: FloatArray, valid: NDArray[np.bool_], window: FloatArray) -> None:
+    def __init__(self, arr: FloatArray, valid: NDArray[np.bool_], window: FloatArray, *, hann: bool) -> None:
         self.filled = [_fill_invalid(arr[k], valid[k]) for k in range(arr.shape[0])]
         self.valid = valid
         self.window = window
-        self.shape = spectrum_shape(*arr.shape[1:])
+        self.hann = hann  # a window that falls to zero at the edges (moved with the content, padded)
+        self.shape = spectrum_shape(*arr.shape[1:], pad=hann)
         self._dist: dict[int, FloatArray | None] = {}
         self._spec: dict[int, NDArray[Any] | None] = {}
 
@@ -110,6 +111,11 @@ class _Frames:
             v = self.valid[k]
             self._dist[k] = None if v.all() else np.asarray(ndimage.distance_transform_edt(v), dtype=np.float64)
         return self._dist[k]
+
+    def release(self, k: int) -> None:
+        """Forget frame ``k``'s distance map and spectrum (no later pair needs them)."""
+        self._dist.pop(k, None)
+        self._spec.pop(k, None)
 
     def spectrum(self, k: int) -> NDArray[Any] | None:
         """Frame ``k``'s spectrum under the window alone (a fully valid frame)."""
@@ -133,13 +139,17 @@ def _pair_shift(
 
     Frame ``k + 1`` is never resampled: each refinement moves its weight (window and taper) along
     with the estimated shift, so that both frames weigh the same content. A frame has the fixed
-    window's spectrum reused from its other pair when neither frame has invalid pixels."""
+    window's spectrum reused from its other pair when neither frame has invalid pixels. With no
+    window ("none"; periodic images) and no invalid pixel there is nothing to move: one step.
+    A weight that leaves a frame without contrast gives NaN, at any step."""
     nan = (float("nan"), float("nan"))
     a, b, shape = fr.filled[k], fr.filled[k + 1], fr.shape
     da, db = fr.dist(k), fr.dist(k + 1)
     plain = da is None and db is None
     dy = dx = 0.0
-    for step in range(refine + 1):
+    # a flat window ("none", periodic images) does not move with the content: nothing to refine
+    steps = refine + 1 if (fr.hann or not plain) else 1
+    for step in range(steps):
         if plain:
             Sa = fr.spectrum(k)
             Sb = fr.spectrum(k + 1) if step == 0 else weighted_spectrum(b, _shift_linear(fr.window, dy, dx), shape)
@@ -155,8 +165,8 @@ def _pair_shift(
             wa = fr.window * _taper(dist, taper_px)
             Sa = weighted_spectrum(a, wa, shape)
             Sb = weighted_spectrum(b, wa if step == 0 else _shift_linear(wa, dy, dx), shape)
-        if Sa is None or Sb is None:
-            return nan if step == 0 else (dx, dy)
+        if Sa is None or Sb is None:  # no contrast under the (moved) weight: not measured
+            return nan
         R = normalised_cross_power(Sa, Sb, shape, regularization)
         iy, ix, psr = integer_peak(R, shape)
         if step == 0 and not psr >= min_psr:
@@ -206,7 +216,8 @@ def global_motion(
     mask : ndarray of bool, shape (T, H, W), optional
         False where a pixel holds no measurement; by default the Recording's, or all valid.
     window : "hann" or "none"
-        Apodisation; "none" is only sensible for periodic images.
+        Apodisation; "none" is only sensible for periodic images (they are then transformed at
+        their own size, unpadded, and not refined unless masked).
     upsample : int
         Sub-pixel grid of the peak search, in steps per pixel (the parabola refines further).
     regularization : float
@@ -267,9 +278,10 @@ def global_motion(
     min_valid = check_finite_scalar("min_valid", min_valid, lo=0.0, hi=1.0)
     T, H, W = arr.shape
     win = np.outer(np.hanning(H), np.hanning(W)) if window == "hann" else np.ones((H, W))
-    frames_ = _Frames(arr, valid, win)
+    frames_ = _Frames(arr, valid, win, hann=window == "hann")
     out = np.empty((T - 1, 2))
     for k in range(T - 1):
+        frames_.release(k - 1)
         out[k] = _pair_shift(
             frames_,
             k,
