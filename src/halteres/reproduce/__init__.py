@@ -118,9 +118,12 @@ def reproduce(
 
 
 def _item_seconds(d: Path, key: str, field: str) -> float:
+    """A finished run's recorded time; NaN (so that a page's total says it is unknown, not low)
+    where its file or the field is missing or unreadable."""
     import json
+    import math
 
     try:
-        return float(json.loads((d / f"{key}.json").read_text(encoding="utf-8")).get(field, 0.0))
-    except (OSError, ValueError):
-        return 0.0
+        return float(json.loads((d / f"{key}.json").read_text(encoding="utf-8")).get(field, math.nan))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return math.nan
