@@ -93,8 +93,8 @@ def _shift_linear(img: FloatArray, dy: float, dx: float) -> FloatArray:
 
 class _Frames:
     """The frames of a :func:`global_motion` call with what each pair reuses: the filled frames,
-    each frame's distance to its nearest invalid pixel (inf when it has none), and each fully
-    valid frame's spectrum under the fixed window."""
+    each frame's distance to its nearest invalid pixel (None for a frame without one), and each
+    fully valid frame's spectrum under the fixed window (released once no pair needs them)."""
 
     def __init__(self, arr: FloatArray, valid: NDArray[np.bool_], window: FloatArray, *, hann: bool) -> None:
         self.filled = [_fill_invalid(arr[k], valid[k]) for k in range(arr.shape[0])]
