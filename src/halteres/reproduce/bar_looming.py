@@ -94,10 +94,11 @@ def halves_run(platform: str, angle_deg: float, seed: int, *, figures: bool = Fa
             out[tag] = _figure_arrays(r, LOOM_ROW)
     # what each half sees (row 10, every pair): edges per frame, and how fast they move
     W, half = rec.frames.shape[2], rec.frames.shape[2] // 2
-    for part, cols in (("left", slice(0, half)), ("right", slice(half, W))):
+    fh = (W - 1) // 2  # the field's halves as integrate_halves splits them
+    for part, cols, fcols in (("left", slice(0, half), slice(0, fh)), ("right", slice(half, W), slice(fh, W - 1))):
         steps = np.abs(np.diff(rec.frames[:, LOOM_ROW, cols], axis=1))
         out[f"{part}_edges"] = float((steps > 60.0).sum(axis=1).mean())
-        out[f"{part}_row_output"] = float(np.nansum(row_flow[:, cols], axis=1).mean())  # per pair, summed |u|
+        out[f"{part}_row_output"] = float(np.nansum(row_flow[:, fcols], axis=1).mean())  # per pair, summed |u|
     moves: dict[str, list[float]] = {"left": [], "right": []}
     for k in range(rec.n_frames - 1):
         c, d = row_shifts(rec.frames[k, LOOM_ROW], rec.frames[k + 1, LOOM_ROW])
@@ -276,7 +277,8 @@ def build(name: str, results: dict[str, Any], *, seeds: int = SEEDS) -> Experime
             f"{rec['thesis_u_mean']:.2f} ± {rec['thesis_u_std']:.2f}: "
             + ("within a factor 2 (or 0.3)." if ok else "outside a factor 2 (and 0.3); see Table 4.2's page for why.")
         )
-    if any(not (r["left_abs"] > r["right_abs"]) for r in recs):
+    larger = [("dolly" if r["flow"] == "run" else "smooth twin") for r in recs if not r["left_abs"] > r["right_abs"]]
+    if larger:
         e = {
             k: np.nanmean([np.nan if x.get(k) is None else x[k] for x in rs])  # None: not measured
             for k in (
@@ -286,7 +288,8 @@ def build(name: str, results: dict[str, Any], *, seeds: int = SEEDS) -> Experime
         }
         per = {h: e[f"{h}_row_output"] / max(e[f"{h}_edges"], 1e-9) for h in ("left", "right")}
         exp.differences.append(
-            f"The right half's u_int is the larger here, where the thesis's left half is. Measured on row {LOOM_ROW} "
+            f"The right half's u_int is the larger ({' and '.join(larger)}), where the thesis's left half is. "
+            f"Measured on the run's frames, row {LOOM_ROW} "
             "(the wall is nearer on the camera's left at this angle): the left half shows "
             f"{e['left_edges']:.1f} edges per frame moving at a median {e['left_speed_px']:.2f} px/frame "
             f"({100 * e['left_over_1px']:.0f}% of them faster than the EMD's 1 px/frame), the right half "
