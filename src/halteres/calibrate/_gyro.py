@@ -62,6 +62,7 @@ class _Data:
     # rectification of an oscillating motion turns into a steady drift. Taken at the prior's
     # parameters and held fixed while the fit moves them (its dependence on them is second order).
     second_order: FloatArray | None = None
+    one_time: bool = False  # every row of every frame captured at its frame's one time (global shutter)
 
 
 def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
@@ -108,6 +109,7 @@ def _measure(rec: Recording, bands: int, levels: int, prior: _GyroPrior | None =
         gyro_time_s=np.asarray(rec.gyro_time_s, float),
         gyro_rad_s=np.asarray(rec.gyro_rad_s, float),
         second_order=second,
+        one_time=bool(np.all(rec.row_time_s == rec.row_time_s[:, :1])),
     )
 
 
@@ -159,9 +161,14 @@ def _row_rotation(d: _Data, offset: float, readout_s: float | None) -> tuple[Flo
     if readout_s is not None:
         shift = (readout_s - d.readout0) * d.frac[None, :]
         t0, t1 = t0 + shift, t1 + shift
+    elif d.one_time:  # every row of a frame at one time (a global shutter): one evaluation a frame
+        t0, t1 = t0[:, :1], t1[:, :1]
     a, b = t0 + offset, t1 + offset
     covered = (a.min(axis=1) >= d.gyro_span[0]) & (b.max(axis=1) <= d.gyro_span[1])
     dA = np.asarray(d.angle(np.clip(b, *d.gyro_span))) - np.asarray(d.angle(np.clip(a, *d.gyro_span)))
+    if dA.shape[1] != d.t0.shape[1]:
+        H = d.t0.shape[1]
+        return np.broadcast_to(dA, (dA.shape[0], H, 3)), np.broadcast_to(t1 - t0, d.t0.shape), covered
     return dA, t1 - t0, covered
 
 
@@ -170,6 +177,11 @@ def _gyro_rotation(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The gyro's rotation (P, B, 3) in camera axes as each image estimate weighs the rows."""
     dA, dt, covered = _row_rotation(d, offset, readout_s)
+    if d.one_time and readout_s is None:  # one rotation a pair, whatever the rows' shares
+        cam1 = dA[:, 0] @ M.T
+        if bias is not None:
+            cam1 = cam1 - bias * dt[:, :1]
+        return d.weights.sum(axis=-1) * cam1[:, None, :], covered
     cam = dA @ M.T
     if bias is not None:
         cam = cam - bias * dt[..., None]
