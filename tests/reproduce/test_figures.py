@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from halteres import emd_flow, integrate
 from halteres.cli.reproduce import _NAMES
 from halteres.reproduce import (
     EXPERIMENTS,
@@ -26,6 +27,7 @@ from halteres.reproduce import (
 )
 from halteres.reproduce._output import write_experiment
 from halteres.reproduce._runs import farr, jarr, row_shifts
+from halteres.sim import looming
 
 THESIS_TEXT = Path(__file__).resolve().parents[2] / ".." / "shared" / "seed" / "000_7f894c4ab04dcd45.txt"
 
@@ -125,7 +127,9 @@ def test_translation_pages_from_short_runs(tmp_path: Path) -> None:
     assert exp.tables[0].key == "section3_3"  # Table 3.1's own table, reused
     _written(exp, tmp_path, 1)
     exp = translation.build("fig4.9", res, runs=1)
-    assert "0.58" in exp.tables[0].rows[0][1] and "0.26" in exp.tables[0].rows[0][2]
+    assert "0.58" in exp.tables[0].rows[0][1] and "0.26" in exp.tables[0].rows[0][2]  # the thesis's, beside ours
+    # ours is the run's correlation, as Table 3.1's independent path computes it
+    assert exp.tables[0].records[0]["rho_u_mean"] == pytest.approx(res["t31_s0"]["u_rho"], abs=1e-2)
     _written(exp, tmp_path, 2)
 
 
@@ -136,6 +140,10 @@ def test_bar_and_looming_pages_from_short_runs(tmp_path: Path) -> None:
     res = {"halves_dolly_s0": bar_looming.halves_run("dolly", bar_looming.ANGLE, 0, figures=True)}
     exp = bar_looming.build("fig4.13", res, seeds=1)
     assert "1.53 ± 0.42" in exp.tables[0].rows[1][1]  # the thesis's smooth simulation, Table 4.2's first run
+    run = next(r for r in exp.tables[0].records if r["flow"] == "run")
+    rec = looming(platform="dolly", angle_deg=bar_looming.ANGLE, seed=0)  # the same seeded run, simulated again
+    u, _v = integrate(emd_flow(rec))  # ours from the recording itself, not through the page's code
+    assert run["u_mean"] == pytest.approx(float(np.nanmean(u)), rel=1e-6)
     _written(exp, tmp_path, 2)
 
 
