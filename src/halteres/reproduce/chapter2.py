@@ -274,8 +274,8 @@ def _build_sweep(results: dict[str, Any], freqs: tuple[float, ...]) -> Experimen
         r["roll_fundamental_rad_s"] > max(r["pitch_fundamental_rad_s"], r["yaw_fundamental_rad_s"]) for r in recs
     )
     exp.findings.append(
-        "Roll dominates the spectra at every stride frequency and terrain (the thesis: roll dominates): "
-        + ("yes." if roll_first else "not everywhere.")
+        "Roll dominates the spectra at the stride fundamental, at every stride frequency and terrain (the thesis: "
+        "roll dominates; compared at the fundamental only): " + ("yes." if roll_first else "not everywhere.")
     )
     exp.inputs += [
         "The gait was built from these figures (sim/motion_models.py): the roll resonances at 4 and 7 Hz on tile and "
