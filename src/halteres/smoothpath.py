@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from .errors import RangeError
@@ -55,6 +54,8 @@ def _smoothed_rotations(
         x = (np.asarray(t_s, dtype=float) - time_s[0]) / span
         qi = np.moveaxis(np.asarray(np.polynomial.polynomial.polyval(x, coef)), 0, -1)
     else:
+        from scipy import signal  # here, not at import: scipy.signal costs 0.7 s to load
+
         taps = signal.savgol_coeffs(window, 2, use="conv")
         qs = signal.oaconvolve(q, taps[:, None], mode="same", axes=0)
         k = np.arange(window, dtype=float)

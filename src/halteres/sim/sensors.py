@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from .._validate import check_finite_scalar, check_positive, check_vector
@@ -174,6 +173,8 @@ class GyroModel:
     def _sos(self) -> NDArray[np.float64] | None:
         if self.lowpass_hz is None:
             return None
+        from scipy import signal  # here, not at import: scipy.signal costs 0.7 s to load
+
         return np.asarray(signal.butter(2, self.lowpass_hz, fs=self.internal_rate_hz, output="sos"))
 
     def filter_delay_s(self) -> float:
@@ -181,6 +182,8 @@ class GyroModel:
         sos = self._sos()
         if sos is None:
             return 0.0
+        from scipy import signal
+
         b, a = signal.sos2tf(sos)
         _, gd = signal.group_delay((b, a), w=[1e-6], fs=self.internal_rate_hz)
         return float(gd[0]) / self.internal_rate_hz
@@ -233,6 +236,8 @@ class GyroModel:
             x = np.asarray(rate_fn(grid), dtype=float)
             x = x + self.noise_density_rad_s_rthz * np.sqrt(fs / 2.0) * rng.standard_normal(x.shape)
             if sos is not None:
+                from scipy import signal
+
                 zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]  # start at steady state
                 x, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
             clean = np.stack([np.interp(t_cam, grid, x[:, j]) for j in range(3)], axis=-1)
