@@ -7,6 +7,7 @@ readout, axis map and bias (see :mod:`halteres.calibrate.selfcal` for the model)
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -63,6 +64,11 @@ class _Data:
     # parameters and held fixed while the fit moves them (its dependence on them is second order).
     second_order: FloatArray | None = None
     one_time: bool = False  # every row of every frame captured at its frame's one time (global shutter)
+
+    @functools.cached_property
+    def weight_sum(self) -> FloatArray:
+        """(P, B, 3): each estimate's row weights summed (what one time for every row reduces them to)."""
+        return np.asarray(self.weights.sum(axis=-1))
 
 
 def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
@@ -181,7 +187,7 @@ def _gyro_rotation(
         cam1 = dA[:, 0] @ M.T
         if bias is not None:
             cam1 = cam1 - bias * dt[:, :1]
-        return d.weights.sum(axis=-1) * cam1[:, None, :], covered
+        return d.weight_sum * cam1[:, None, :], covered
     cam = dA @ M.T
     if bias is not None:
         cam = cam - bias * dt[..., None]
