@@ -3,12 +3,14 @@
 An *arm* is a platform and a derotation (``"legged:exact"``, ``"legged:none"``, ``"dolly:exact"``).
 :func:`run_arm` runs its trials and writes ``summary.json`` (``success_rate`` and one row per trial)
 and ``trajectories.png`` (the paths over the arenas, collisions marked); :func:`comparison_table`
-formats the arms side by side.
+formats the arms side by side; :func:`paired_comparison` compares two runs of an arm (defaults and
+tuned gains) arena by arena, with a two-sided sign test (:func:`sign_test`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,8 +23,9 @@ from .loop import TrialResult
 from .metrics import summarize
 from .robot import PLATFORMS, Platform
 from .runner import run_trials, trial_specs
+from .tune import Objective, trial_return
 
-__all__ = ["comparison_table", "parse_arm", "run_arm", "write_figure"]
+__all__ = ["comparison_table", "paired_comparison", "parse_arm", "run_arm", "sign_test", "write_figure"]
 
 
 def parse_arm(arm: str) -> tuple[Platform, Derotation]:
@@ -146,3 +149,56 @@ def comparison_table(summaries: Sequence[dict[str, Any]]) -> str:
         for s in summaries
     ]
     return "\n".join(lines)
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact sign test: P(a split at least as uneven as ``wins : losses`` under 1/2 each); 1 for 0 : 0."""
+    n = int(wins) + int(losses)
+    if n == 0:
+        return 1.0
+    k = min(int(wins), int(losses))
+    return float(min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n))
+
+
+def paired_comparison(
+    base: dict[str, Any], other: dict[str, Any], *, objective: Objective = "open", tie_tol: float = 1e-9
+) -> dict[str, Any]:
+    """``other`` against ``base`` (two :func:`run_arm` summaries), paired by arena and trial seed.
+
+    Successes first (the discordant arenas, sign test), then the per-trial return
+    (:func:`halteres.avoid.tune.trial_return` with ``objective``; differences within ``tie_tol`` are
+    ties and leave the test): ``wins`` count the arenas where ``other`` is better.
+    """
+    a = {(int(r["arena_seed"]), int(r["trial_seed"])): r for r in base["rows"]}
+    b = {(int(r["arena_seed"]), int(r["trial_seed"])): r for r in other["rows"]}
+    common = sorted(set(a) & set(b))
+    if not common:
+        raise ShapeError("the two runs share no trial (arena and trial seed)")
+
+    def ret(r: dict[str, Any], s: dict[str, Any]) -> float:
+        return trial_return(r["t_end_s"], s["duration_s"], r["min_clearance_m"], r["distance_m"], objective)
+
+    ra = [ret(a[k], base) for k in common]
+    rb = [ret(b[k], other) for k in common]
+    s_win = sum(bool(b[k]["success"]) and not a[k]["success"] for k in common)
+    s_loss = sum(bool(a[k]["success"]) and not b[k]["success"] for k in common)
+    d = [y - x for x, y in zip(ra, rb, strict=True)]
+    r_win = sum(v > tie_tol for v in d)
+    r_loss = sum(v < -tie_tol for v in d)
+    return {
+        "trials": len(common),
+        "objective": objective,
+        "base_successes": sum(bool(a[k]["success"]) for k in common),
+        "other_successes": sum(bool(b[k]["success"]) for k in common),
+        "success_wins": s_win,
+        "success_losses": s_loss,
+        "success_p": sign_test(s_win, s_loss),
+        "base_mean_return": float(sum(ra) / len(ra)),
+        "other_mean_return": float(sum(rb) / len(rb)),
+        "return_wins": r_win,
+        "return_losses": r_loss,
+        "return_ties": len(common) - r_win - r_loss,
+        "return_p": sign_test(r_win, r_loss),
+        "base_mean_survival_s": float(sum(a[k]["t_end_s"] for k in common) / len(common)),
+        "other_mean_survival_s": float(sum(b[k]["t_end_s"] for k in common) / len(common)),
+    }
