@@ -96,6 +96,23 @@ def test_field_is_the_reference_field(bar):
     np.testing.assert_array_equal(out, want)  # NaN where the reference is NaN, the same bits elsewhere
 
 
+@pytest.mark.parametrize("reference", ["pair", "smoothed"])
+@pytest.mark.parametrize("shutter", ["rolling", "global"])
+def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, reference, shutter):
+    # The kernel skips the rolling-shutter steps where a frame's rows share one orientation, and warps
+    # each frame once under the smoothed reference (both pairs see it in its own reference): neither
+    # may change a bit of the field.
+    rec = bar
+    if shutter == "global":
+        rt = np.repeat(bar.row_time_s.mean(axis=1, keepdims=True), bar.row_time_s.shape[1], axis=1)
+        rec = bar.replace(row_time_s=rt)
+    assert np.ptp(rec.row_time_s, axis=1).min() > 0 if shutter == "rolling" else np.ptp(rec.row_time_s) > 0
+    want = ht.derotated_flow(rec, method="exact", reference=reference)
+    out = np.full(want.shape, 7.0, np.float32)
+    ht.derotated_integrated(rec, reference=reference, out_flow=out, threads=1)
+    np.testing.assert_array_equal(out, want)
+
+
 @pytest.mark.parametrize("method", ["exact", "thesis"])
 def test_looming_with_calibration_matches_numpy(method):
     rec = ht.sim.looming(platform="legged", duration_s=0.8, seed=2)

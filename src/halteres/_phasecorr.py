@@ -5,14 +5,14 @@ al. 2008)."""
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any
 
 import numpy as np
 import scipy.fft as sfft
 from numpy.typing import NDArray
-from threadpoolctl import ThreadpoolController
+
+from ._blas import one_blas_thread
 
 __all__ = ["integer_peak", "normalised_cross_power", "spectrum_shape", "upsampled_peak", "weighted_spectrum"]
 
@@ -81,11 +81,6 @@ def _parabola(v: FloatArray, j: int) -> float:
     return float(np.clip(0.5 * (lo - hi) / curv, -0.5, 0.5))
 
 
-@functools.cache
-def _blas() -> ThreadpoolController:
-    return ThreadpoolController()
-
-
 def _surface(R: NDArray[Any], shape: tuple[int, int], ys: FloatArray, xs: FloatArray) -> FloatArray:
     """The real correlation surface of the half spectrum ``R`` at rows ``ys`` and columns ``xs``
     (an inverse DFT evaluated there, Guizar-Sicairos et al. 2008)."""
@@ -96,7 +91,7 @@ def _surface(R: NDArray[Any], shape: tuple[int, int], ys: FloatArray, xs: FloatA
     # einsum on small frames; BLAS on video-sized ones, where einsum's own loops take 50 ms a product
     # at 854 x 480. One BLAS thread: on a busy machine more threads cost ten times more (5 against 50 ms).
     if R.size > _BLAS_MIN:
-        with _blas().limit(limits=1, user_api="blas"):
+        with one_blas_thread():
             return np.asarray(np.real(Ey @ (R @ Ex)))
     return np.asarray(np.real(np.einsum("nh,hm->nm", Ey, np.einsum("hw,wm->hm", R, Ex))))
 

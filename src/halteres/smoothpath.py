@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from ._blas import one_blas_thread
 from .errors import RangeError
 from .motion import Trajectory
 
@@ -45,6 +46,13 @@ def _smoothed_rotations(
     # time. A forward-backward Butterworth with padding bent the first and last second of short runs
     # (oracle legged looming, 4 thesis angles x 2 seeds: per-frame corr with the twin 0.54 there at
     # 1 Hz; this gave 0.63 at 1 Hz and 0.70 at the default 0.3 Hz, the pair reference 0.56).
+    with one_blas_thread():  # the fits are tiny; spinning BLAS threads would slow the kernel after them
+        qi = _low_pass(time_s, q, t_s, fs, cutoff_hz)
+    return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
+
+
+def _low_pass(time_s: FloatArray, q: FloatArray, t_s: FloatArray, fs: float, cutoff_hz: float) -> FloatArray:
+    """The continuous quaternion path ``q`` at ``time_s``, low-passed (see above) and interpolated to ``t_s``."""
     n = len(q)
     half = math.ceil((3.0 * fs / cutoff_hz + 4.6) / 3.2)
     window = 2 * half + 1
@@ -64,7 +72,7 @@ def _smoothed_rotations(
         qs[:half] = np.asarray(np.polynomial.polynomial.polyval(k[:half], head)).T
         qs[n - half :] = np.asarray(np.polynomial.polynomial.polyval(k[half + 1 :], tail)).T
         qi = np.stack([np.interp(t_s, time_s, qs[:, c]) for c in range(4)], axis=-1)
-    return Rotation.from_quat(qi / np.linalg.norm(qi, axis=-1, keepdims=True))
+    return np.asarray(qi, dtype=float)
 
 
 def smoothed_reference(

@@ -25,6 +25,7 @@ typedef struct {
     double *xcol;                /* (W,) angular column position (thesis), rad */
     double *cb, *sb;             /* (W,) one row's clipped column and sensor row */
     float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
+    float *tb;                   /* (W,) the rolling-shutter step's row offsets (exact) */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
     float *q00;                  /* (4, W) the four neighbours of each sample */
     float *Mall;                 /* (H, 9) each kept row's matrix R_row^T R_ref (exact), float32 */
@@ -146,17 +147,85 @@ static void gather_row(const geometry *g, const float *img, float *o, float *vo)
     gather_row_c(g, img, o, vo, 0);
 }
 
+/* The rolling-shutter step's row offset t (float32) of each column of kept row j: the kept-row index
+ * of the last guess's sensor row frb, clipped to the sensor, less j (warp_rows: np.interp, then
+ * float32). Rows from 0 by a power of two are exact in float32 (as pass 2 below). */
+HT_INLINE void landing_rows(const geometry *g, size_t j) {
+    const size_t W = g->W;
+    const float *restrict frb = g->frb;
+    float *restrict tb = g->tb;
+    const double s0 = g->s0, sN = g->sN;
+    if (g->float_rows) {
+        const float sNf = (float)sN, ipf = (float)g->inv_pitch, jf = (float)j;
+        for (size_t i = 0; i < W; ++i) { /* vectorised */
+            const float f = frb[i], x = f < 0.0f ? 0.0f : (f > sNf ? sNf : f);
+            tb[i] = x * ipf - jf;
+        }
+    } else if (g->uniform) {
+        const double ip = g->inv_pitch, hm1 = (double)(g->H - 1), jd = (double)j;
+        for (size_t i = 0; i < W; ++i) { /* vectorised: selects, no call */
+            const double f = (double)frb[i], x = f < s0 ? s0 : (f > sN ? sN : f), r = (x - s0) * ip;
+            tb[i] = (float)((x >= sN ? hm1 : r) - jd);
+        }
+    } else {
+        for (size_t i = 0; i < W; ++i) {
+            const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
+            tb[i] = (float)(row_index(g, x) - (double)j);
+        }
+    }
+}
+
+/* Pass 1 of warp_exact for a pinhole camera: each column's ray (1, ray_y, ray_z[j]) seen along
+ * (M + D t) in float32 and projected (Camera.project_xyz, warp_rows). A guess (last = 0) needs
+ * only its sensor row, for the next rolling-shutter step. */
+HT_INLINE void project_pinhole(const geometry *g, const float *M, const float *d9, float rz, float row_ok,
+                               int last) {
+    const size_t W = g->W;
+    const float cxf = (float)g->cam->cx, cyf = (float)g->cam->cy;
+    const float ifx = (float)g->cam->ifov_x, ify = (float)g->cam->ifov_y, wm1 = (float)(W - 1);
+    const float clo = g->clo, chi = g->chi, slo = g->slo, shi = g->shi;
+    const float *restrict ray_y = g->ray_y, *restrict tb = g->tb;
+    float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
+    const float m0 = M[0], m1 = M[1], m3 = M[3], m4 = M[4], m6 = M[6], m7 = M[7];
+    const float e0 = d9[0], e1 = d9[1], e3 = d9[3], e4 = d9[4], e6 = d9[6], e7 = d9[7];
+    const float m2r = M[2] * rz, m5r = M[5] * rz, m8r = M[8] * rz;
+    const float d2r = d9[2] * rz, d5r = d9[5] * rz, d8r = d9[8] * rz;
+    if (!last) {
+        for (size_t i = 0; i < W; ++i) { /* vectorised */
+            const float ry = ray_y[i], t = tb[i];
+            const float dx = ((m0 + e0 * t) + (m1 + e1 * t) * ry) + (m2r + d2r * t);
+            const float dz = ((m6 + e6 * t) + (m7 + e7 * t) * ry) + (m8r + d8r * t);
+            frb[i] = cyf - dz / (dx > 1e-12f ? dx : 1.0f) / ify;
+        }
+        return;
+    }
+    for (size_t i = 0; i < W; ++i) { /* vectorised */
+        const float ry = ray_y[i], t = tb[i];
+        const float dx = ((m0 + e0 * t) + (m1 + e1 * t) * ry) + (m2r + d2r * t);
+        const float dy = ((m3 + e3 * t) + (m4 + e4 * t) * ry) + (m5r + d5r * t);
+        const float dz = ((m6 + e6 * t) + (m7 + e7 * t) * ry) + (m8r + d8r * t);
+        const int front = dx > 1e-12f;
+        const float xs = front ? dx : 1.0f;
+        const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
+        const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
+        okb[i] = ok ? row_ok : 0.0f;
+        const float cc0 = c < 0 ? 0.0f : c;
+        fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
+        frb[i] = sr;
+    }
+}
+
 /* Pass 1 of warp_exact for an equidistant camera: each pixel's own ray (cam->rays), seen along
  * (M + D t) r in float32, projected by its angle off the axis in double and rounded to float32
  * (Camera.project_xyz, then warp_rows). */
-HT_CLONES static void project_equidistant(const geometry *g, const float *M, const float *d9, size_t j, int it,
+HT_CLONES static void project_equidistant(const geometry *g, const float *M, const float *d9, size_t j,
                                           float row_ok) {
     const size_t W = g->W;
     const float wm1 = (float)(W - 1);
     const double cx = g->cam->cx, cy = g->cam->cy, ifx = g->cam->ifov_x, ify = g->cam->ifov_y;
     const float *r = g->cam->rays + 3 * W * j;
     for (size_t i = 0; i < W; ++i, r += 3) {
-        const float t = it > 0 ? (float)(g->sb[i] - (double)j) : 0.0f;
+        const float t = g->tb[i];
         const float dx = ((M[0] + d9[0] * t) * r[0] + (M[1] + d9[1] * t) * r[1]) + (M[2] + d9[2] * t) * r[2];
         const float dy = ((M[3] + d9[3] * t) * r[0] + (M[4] + d9[4] * t) * r[1]) + (M[5] + d9[5] * t) * r[2];
         const float dz = ((M[6] + d9[6] * t) * r[0] + (M[7] + d9[7] * t) * r[1]) + (M[8] + d9[8] * t) * r[2];
@@ -178,16 +247,12 @@ HT_CLONES static void project_equidistant(const geometry *g, const float *M, con
 HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsigned char *msk, int covered,
                        const double *Rrow, const double *Rref, float *out, float *valid) {
     const size_t W = g->W, H = g->H;
-    const float cxf = (float)g->cam->cx, cyf = (float)g->cam->cy;
-    const float ifx = (float)g->cam->ifov_x, ify = (float)g->cam->ifov_y, wm1 = (float)(W - 1);
-    const float clo = g->clo, chi = g->chi, slo = g->slo, shi = g->shi;
     const double s0 = g->s0, sN = g->sN;
     const float sNf = (float)g->sN, ipf = (float)g->inv_pitch;
     const int wm2 = (int)W - 2, hm2 = (int)H - 2;
     double *restrict cb = g->cb, *restrict sb = g->sb;
     float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
     int *restrict idx = g->idx;
-    const float *restrict ray_y = g->ray_y;
     float *restrict Mall = g->Mall;
     for (size_t j = 0; j < H; ++j) {
         const double *A = Rrow + 9 * j;
@@ -206,32 +271,19 @@ HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsi
         const float *D = Mall + 9 * (j + 1 < H ? j : j - 1);
         float d9[9];
         for (int q = 0; q < 9; ++q) d9[q] = D[9 + q] - D[q];
-        const float m2r = M[2] * rz, m5r = M[5] * rz, m8r = M[8] * rz;
-        const float d2r = d9[2] * rz, d5r = d9[5] * rz, d8r = d9[8] * rz;
-        for (int it = 0; it <= HT_RS_STEPS; ++it) {
-            if (it > 0)
-                for (size_t i = 0; i < W; ++i) { /* the landing row (kept-row index) of the last guess */
-                    const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
-                    sb[i] = g->uniform ? (x >= sN ? (double)(H - 1) : (x - s0) * g->inv_pitch) : row_index(g, x);
-                }
+        /* a global shutter (or a still camera): the rows' matrices are equal, d9 is zero and every
+         * step would give the t = 0 warp again, to the bit */
+        int steps = 0;
+        for (int q = 0; q < 9; ++q) steps |= d9[q] != 0.0f;
+        steps = steps ? HT_RS_STEPS : 0;
+        for (int it = 0; it <= steps; ++it) {
+            if (it > 0) landing_rows(g, j);
+            else memset(g->tb, 0, W * sizeof(float)); /* t = 0: the same-row warp */
             if (g->cam->projection == HT_EQUIDISTANT) {
-                project_equidistant(g, M, d9, j, it, row_ok);
+                project_equidistant(g, M, d9, j, row_ok);
                 continue;
             }
-            for (size_t i = 0; i < W; ++i) { /* vectorised */
-                const float ry = ray_y[i], t = it > 0 ? (float)(sb[i] - (double)j) : 0.0f;
-                const float dx = ((M[0] + d9[0] * t) + (M[1] + d9[1] * t) * ry) + (m2r + d2r * t);
-                const float dy = ((M[3] + d9[3] * t) + (M[4] + d9[4] * t) * ry) + (m5r + d5r * t);
-                const float dz = ((M[6] + d9[6] * t) + (M[7] + d9[7] * t) * ry) + (m8r + d8r * t);
-                const int front = dx > 1e-12f;
-                const float xs = front ? dx : 1.0f;
-                const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
-                const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
-                okb[i] = ok ? row_ok : 0.0f;
-                const float cc0 = c < 0 ? 0.0f : c;
-                fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
-                frb[i] = sr;
-            }
+            project_pinhole(g, M, d9, rz, row_ok, it == steps);
         }
         if (g->float_rows) {
             for (size_t i = 0; i < W; ++i) { /* pass 2 in float32: numpy's double numbers exactly */
@@ -328,7 +380,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     const size_t per_row = method == HT_EXACT ? 9 : 3;
     /* one block: doubles (row tables, slopes, columns), then floats (two frames, their validity,
      * the both-valid map, the rays, three row buffers), then three byte maps */
-    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 8 * W + H + 9 * H;
+    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 9 * W + H + 9 * H;
     unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + W * sizeof(int) + 3 * n);
     if (!blk) return -1;
     double *slope = (double *)blk;
@@ -336,7 +388,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     double *cb = xcol + W, *sb = cb + W;
     float *fa = (float *)(sb + W), *fb = fa + n, *va = fb + n, *vb = va + n, *m = vb + n;
     float *ray_y = m + n, *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    float *q00 = frb + W, *Mall = q00 + 4 * W;
+    float *tb = frb + W, *q00 = tb + W, *Mall = q00 + 4 * W;
     int *idx = (int *)(Mall + 9 * H);
     unsigned char *ok = (unsigned char *)(idx + W), *wx = ok + n, *wy = wx + n;
 
@@ -353,7 +405,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     g.clo = (float)-1e-9; g.chi = (float)((double)(W - 1) + 1e-9);
     g.slo = float_bound(g.s0 - 1e-9, 1); g.shi = float_bound(g.sN + 1e-9, 0);
     g.slope = slope; g.ray_y = ray_y; g.ray_z = ray_z; g.xcol = xcol; g.cb = cb; g.sb = sb;
-    g.fcb = fcb; g.frb = frb; g.okb = okb; g.idx = idx; g.q00 = q00; g.Mall = Mall;
+    g.fcb = fcb; g.frb = frb; g.tb = tb; g.okb = okb; g.idx = idx; g.q00 = q00; g.Mall = Mall;
 #if HT_AVX2_GATHER
     g.avx2 = __builtin_cpu_supports("avx2");
 #else
@@ -375,8 +427,8 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         size_t guess = 0;
         const float *img0 = frames + p * n, *img1 = img0 + n;
         const unsigned char *m0 = mask ? mask + p * n : NULL, *m1 = mask ? m0 + n : NULL;
-        if (method == HT_EXACT && refs) {
-            warp_exact(&g, img0, m0, covered[p], rows_a, refs + 9 * p, fa, va);
+        if (method == HT_EXACT && refs) { /* each frame in its own reference: frame p as the last pair left it */
+            if (p == p0) warp_exact(&g, img0, m0, covered[p], rows_a, refs + 9 * p, fa, va);
             warp_exact(&g, img1, m1, covered[p + 1], rows_b, refs + 9 * (p + 1), fb, vb);
         } else if (method == HT_EXACT) {
             ht_orientation(traj, tref, &guess, ref);
@@ -401,6 +453,10 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         if (halves) { /* left: u, v; right: u, v (halteres.integrate_halves) */
             integrated(sums, normalize, halves + 4 * o, halves + 4 * o + 1);
             integrated(sums + 6, normalize, halves + 4 * o + 2, halves + 4 * o + 3);
+        }
+        if (refs) { /* frame p + 1, warped into its own reference, is the next pair's first frame */
+            float *t = fa; fa = fb; fb = t;
+            t = va; va = vb; vb = t;
         }
     }
     free(blk);

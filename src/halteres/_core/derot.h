@@ -9,7 +9,9 @@
  *              relative rotation (orientation at the row's time by one 4th-order Magnus step from the
  *              nearest knot's quaternion, as halteres.motion.Trajectory.at); under a rolling shutter
  *              each source pixel then takes the orientation of the row it lies in, by HT_RS_STEPS
- *              fixed-point steps with the row matrix linear in the row about the output row.
+ *              fixed-point steps with the row matrix linear in the row about the output row (none
+ *              where a frame's rows share one orientation: a global shutter gives the same bits
+ *              without them). With refs each frame is warped once, for both of its pairs.
  *   HT_THESIS  thesis section 4.3: shift by the row's yaw and pitch angle, rotate by its roll about
  *              the image centre; angles are the per-axis integrated rates (Trajectory.angle_at) since
  *              the reference time.
