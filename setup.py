@@ -20,7 +20,7 @@ C_ARGS = ["-O3", "-std=c99", "-ffp-contract=off", "-fno-trapping-math"]
 EXTENSIONS = [
     Extension(
         "halteres._emdcore",
-        sources=[f"src/halteres/_core/{name}.c" for name in ("emd", "traj", "sums", "derot", "module")],
+        sources=[f"src/halteres/_core/{name}.c" for name in ("emd", "traj", "sums", "warp", "derot", "module")],
         extra_compile_args=C_ARGS,
     ),
     Extension(  # the integer on-board core (also cross-compiled for the MCU: embedded/)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from halteres.derotate import _warped_numpy
+
 #: tests/test_fastpath.py's bound: the fused kernel's float32 sums against numpy's float64 ones,
 #: the largest difference relative to the reference's RMS over the pairs.
 FASTPATH_REL = 1e-4
@@ -21,3 +23,13 @@ def assert_fastpath_close(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert rms > 0, f"{what}: the reference is all zero (a test that cannot fail)"
     err = float(np.max(np.abs(got[ok] - want[ok])))
     assert err <= FASTPATH_REL * rms, f"{what}: max |diff| {err:.3g} > {FASTPATH_REL} x RMS {rms:.3g}"
+
+
+def numpy_derotate(rec, method, reference, bias=None, offset=0.0):
+    """What ``ht.derotate`` returns (frames, mask), computed by numpy's ``warp_rows`` (the C core's reference)."""
+    frames, valid, covered = _warped_numpy(rec, method, reference, bias, offset, 0.3)
+    frames[~covered] = 0.0
+    valid[~covered] = False
+    if rec.mask is not None:
+        valid &= rec.mask
+    return frames, valid

@@ -24,7 +24,7 @@ from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
 from halteres.errors import MethodError, RangeError, ShapeError
 from halteres.motion import trajectory
-from tests.fastpath_expect import assert_fastpath_close
+from tests.fastpath_expect import assert_fastpath_close, numpy_derotate
 
 NO_COMPILER = os.environ.get(fastpath.NO_COMPILER_ENV) == "1"
 
@@ -111,6 +111,34 @@ def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, refere
     out = np.full(want.shape, 7.0, np.float32)
     ht.derotated_integrated(rec, reference=reference, out_flow=out, threads=1)
     np.testing.assert_array_equal(out, want)
+
+
+@pytest.mark.parametrize(
+    ("method", "reference"), [("exact", "sequence"), ("exact", "smoothed"), ("thesis", "sequence")]
+)
+def test_derotate_gives_numpy_bits(bar, method, reference):
+    # ht.derotate warps in the C core; numpy's warp_rows is the reference, to the bit (frames and mask)
+    got = ht.derotate(bar, method=method, reference=reference)
+    frames, valid = numpy_derotate(bar, method, reference)
+    assert 0.5 < valid.mean() < 1.0  # the bar's yaw takes some pixels out of view
+    np.testing.assert_array_equal(got.frames, frames)
+    np.testing.assert_array_equal(got.mask, valid)
+
+
+def test_derotate_gives_numpy_bits_with_a_mask_and_an_uncovered_frame():
+    rec = ht.sim.looming(platform="legged", duration_s=0.6, seed=3)
+    mask = np.ones(rec.frames.shape, dtype=bool)
+    mask[:, :, :10] = False
+    late = float(rec.row_time_s[1].max() - rec.gyro_time_s[0]) + 1e-3  # the gyro starts after frame 1
+    rec = rec.replace(mask=mask, gyro_time_s=rec.gyro_time_s + late, truth=None)
+    bias = np.array([0.01, -0.02, 0.005])
+    with pytest.warns(RuntimeWarning, match="outside the gyro"):
+        got = ht.derotate(rec, method="exact", reference="smoothed", bias_rad_s=bias, time_offset_s=0.004)
+    with pytest.warns(RuntimeWarning, match="outside the gyro"):
+        frames, valid = numpy_derotate(rec, "exact", "smoothed", bias, 0.004)
+    assert not valid[0].any() and not valid[:, :, :10].any() and valid[-1].any()
+    np.testing.assert_array_equal(got.frames, frames)
+    np.testing.assert_array_equal(got.mask, valid)
 
 
 @pytest.mark.parametrize("method", ["exact", "thesis"])

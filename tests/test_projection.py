@@ -20,6 +20,7 @@ import halteres as ht
 from halteres.camera import VISION_TO_CAM
 from halteres.errors import FormatError, ShapeError
 from halteres.flow.rotation import _projected_basis, rotation_basis
+from tests.fastpath_expect import numpy_derotate
 
 
 def _camera(projection: str, ifov: float = 0.016, width: int = 96, height: int = 64) -> ht.Camera:
@@ -108,6 +109,11 @@ def test_fused_kernel_matches_numpy_under_an_equidistant_lens(wobble):
         wu, wv = ht.integrate(want)
         np.testing.assert_allclose(u, wu, rtol=1e-5, atol=1e-9)
         np.testing.assert_allclose(v, wv, rtol=1e-5, atol=1e-9)
+    for reference in ("sequence", "smoothed"):  # ht.derotate's frames, warped in the C core
+        got = ht.derotate(rec, method="exact", reference=reference)
+        frames, valid = numpy_derotate(rec, "exact", reference)
+        np.testing.assert_array_equal(got.frames, frames)
+        np.testing.assert_array_equal(got.mask, valid)
     # the thesis's paraxial warp takes no projection: it runs on the same recording
     assert np.isfinite(ht.derotated_integrated(rec, method="thesis")[0]).all()
 

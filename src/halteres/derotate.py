@@ -61,7 +61,7 @@ METHODS: tuple[str, ...] = ("exact", "thesis")
 REFERENCES: tuple[str, ...] = ("pair", "sequence", "smoothed")
 FloatArray = NDArray[np.float64]
 #: fixed-point steps of the rolling-shutter inverse in the exact warp (see warp_rows); the fused
-#: C kernel takes the same number (derot.c, HT_RS_STEPS)
+#: C kernel takes the same number (derot.h, HT_RS_STEPS)
 _RS_STEPS = 2
 
 
@@ -90,7 +90,7 @@ def _sample(
 
 def _ray_map(camera: Camera, M: NDArray[np.float32], D: NDArray[np.float32]) -> Callable[[NDArray[np.float32]], Any]:
     """The direction each reference ray is seen along, ``(M + D t) ray`` per row, as a function of
-    the row offset ``t`` (P, H, W); float32 in the fused kernel's order (derot.c)."""
+    the row offset ``t`` (P, H, W); float32 in the fused kernel's order (warp.c)."""
     H, W = M.shape[1], camera.width
     if camera.projection == "pinhole":  # rays (1, y(column), z(row)): apply M component by component
         ry = camera.rays(np.arange(W, dtype=float), np.full(W, camera.cy))[:, 1][None, None, :].astype(np.float32)
@@ -158,7 +158,7 @@ def warp_rows(
         # row's difference; its change from row to row is the angular acceleration's, ~1e-5 rad
         # over a row). Each step shrinks the row's error by about (turn rate x row period) / (a
         # row's angle), a few percent on a shaking robot: two steps leave far below 1e-3 row. The
-        # fused kernel (derot.c) does the same in the same order.
+        # fused kernel (warp.c) does the same in the same order.
         D = np.empty_like(M)
         D[:, :-1] = M[:, 1:] - M[:, :-1]
         D[:, -1] = D[:, -2]
@@ -352,6 +352,7 @@ def derotate(
     recording, as the thesis; ``"smoothed"``: a low-pass path). Invalid pixels are 0 in
     ``frames`` and False in ``mask``; the gyro and times are kept, ``meta["derotated"]`` records
     the method. ``bias_rad_s``, ``time_offset_s`` and ``calibration`` as :func:`derotated_flow`.
+    The C core warps the frames (the bits of :func:`warp_rows`, numpy's, which runs without it).
     """
     check_choice("method", method, METHODS)
     check_choice("reference", reference, ("sequence", "smoothed"))
@@ -360,6 +361,34 @@ def derotate(
     if rec.n_frames < 1:
         raise EmptyRecordingError("derotate needs at least one frame")
     rec, bias_rad_s, time_offset_s = _calibrated(rec, calibration, bias_rad_s, time_offset_s)
+    if method == "thesis" and reference == "smoothed":
+        raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
+    from .fastpath import warped_frames  # the C core's warps (it imports this module)
+
+    fused = warped_frames(rec, method, reference, bias_rad_s, time_offset_s, smooth_cutoff_hz)
+    frames, valid, covered = (
+        fused
+        if fused is not None
+        else _warped_numpy(rec, method, reference, bias_rad_s, time_offset_s, smooth_cutoff_hz)
+    )
+    valid[~covered] = False
+    frames[~covered] = 0.0
+    if rec.mask is not None:
+        valid &= rec.mask
+    meta: dict[str, Any] = dict(rec.meta)
+    meta["derotated"] = f"{method}/{reference}"
+    return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)
+
+
+def _warped_numpy(
+    rec: Recording,
+    method: Method,
+    reference: Literal["sequence", "smoothed"],
+    bias_rad_s: FloatArray | None,
+    time_offset_s: float,
+    smooth_cutoff_hz: float,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]]:
+    """:func:`derotate`'s warps in numpy (the reference, and the path without the C core)."""
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     T = rec.n_frames
     rt, covered = _covered(rec, traj)
@@ -368,8 +397,6 @@ def derotate(
     if reference == "sequence":
         ref_t = np.full(T, rt[int(np.argmax(covered)), 0])
     else:
-        if method == "thesis":
-            raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
         ref_t = t_mid
         ref_rot = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)  # as derotated_flow's
     frames = np.empty(rec.frames.shape, dtype=np.float32)
@@ -386,10 +413,4 @@ def derotate(
             method=method,
             ref_rotations=None if ref_rot is None else ref_rot[s:e],
         )
-    valid[~covered] = False
-    frames[~covered] = 0.0
-    if rec.mask is not None:
-        valid &= rec.mask
-    meta: dict[str, Any] = dict(rec.meta)
-    meta["derotated"] = f"{method}/{reference}"
-    return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)
+    return frames, valid, covered

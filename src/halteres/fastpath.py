@@ -15,6 +15,7 @@ import importlib.util
 import itertools
 import os
 import warnings
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal
 
@@ -254,15 +255,59 @@ def derotated_integrated(
             rays,
         )
 
-    n = _thread_count(threads, T - 1, H * W)
-    if n == 1:
-        run(0, T - 1)
-    else:
-        bounds = np.linspace(0, T - 1, n + 1).round().astype(int)
-        with ThreadPoolExecutor(n) as pool:
-            for f in [pool.submit(run, int(a), int(b)) for a, b in itertools.pairwise(bounds)]:
-                f.result()
+    _split(run, T - 1, _thread_count(threads, T - 1, H * W))
     return u, v
+
+
+def warped_frames(
+    rec: Recording,
+    method: Method,
+    reference: Literal["sequence", "smoothed"],
+    bias_rad_s: FloatArray | None,
+    time_offset_s: float,
+    smooth_cutoff_hz: float,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]] | None:
+    """:func:`halteres.derotate`'s warps in the C core: the frames, where each pixel was seen, and
+    which frames the gyro covers (the same bits as :func:`halteres.derotate.warp_rows`;
+    ``tests/test_fastpath.py``). ``rec`` is already calibrated. None where the core is missing or the
+    gyro log is too short for it (the caller's numpy path then runs)."""
+    if _core is None or rec.gyro_time_s.size < 4:
+        return None
+    knots, quat, rate_c, angle_c = _c_trajectory(rec, bias_rad_s, time_offset_s)
+    rt, covered = _covered_span(rec, knots)
+    T, H, W = rec.frames.shape
+    if reference == "sequence":  # the first covered frame's first row, as derotate()
+        ref_t, refs = np.full(T, rt[int(np.argmax(covered)), 0]), None
+    else:
+        ref_t = rt.mean(axis=1)
+        path = smoothed_reference(rec.row_time_s, (knots, quat), smooth_cutoff_hz)
+        refs = np.ascontiguousarray(path.as_matrix().reshape(T, 9))
+    cam = rec.camera
+    out = np.empty((T, H, W), np.float32)
+    valid = np.empty((T, H, W), np.bool_)
+    shared = (np.ascontiguousarray(rec.frames), np.ascontiguousarray(covered), np.ascontiguousarray(rt))
+    geometry = (np.ascontiguousarray(cam.sensor_rows, dtype=np.float64), cam.cx, cam.cy, cam.ifov_x_rad, cam.ifov_y_rad)
+    rays = _ray_table(cam) if method == "exact" else None
+
+    def run(f0: int, f1: int) -> None:
+        _core.warp_frames(
+            *shared, *geometry, knots, quat, rate_c, angle_c, _METHOD_CODE[method], f0, f1, ref_t, refs, rays,
+            out[f0:f1], valid[f0:f1],
+        )  # fmt: skip
+
+    _split(run, T, _thread_count(None, T, H * W))
+    return out, valid, covered
+
+
+def _split(run: Callable[[int, int], None], n: int, threads: int) -> None:
+    """``run(a, b)`` over contiguous parts of range(n), one per thread (each releases the GIL)."""
+    if threads == 1:
+        run(0, n)
+        return
+    bounds = np.linspace(0, n, threads + 1).round().astype(int)
+    with ThreadPoolExecutor(threads) as pool:
+        for f in [pool.submit(run, int(a), int(b)) for a, b in itertools.pairwise(bounds)]:
+            f.result()
 
 
 #: pixels of frame-pair work per thread below which a thread costs more than it saves

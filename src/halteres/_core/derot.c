@@ -1,349 +1,10 @@
-/* Fused per-pair derotation + masked EMD + integration: libc and libm only. See derot.h. */
+/* Fused per-pair derotation + masked EMD + integration, and the derotated frames on their own:
+ * libc and libm only. See derot.h; the warps are warp.c's. */
 #include <math.h>
 #include <stdlib.h>
-#include <string.h>
 #include "derot.h"
 #include "simd.h"
-#if HT_AVX2_GATHER
-#include <immintrin.h>
-#endif
-
-/* ---- the warp ------------------------------------------------------------------------------ */
-
-/* Per-row buffers of the warp: each row is done in three passes, the first two free of branches
- * and calls so that the compiler vectorises them, the third the bilinear gather. */
-typedef struct {
-    const ht_camera *cam;
-    size_t W, H;
-    int uniform;                 /* sensor rows evenly spaced: the row index is one multiply */
-    int float_rows;              /* ... from row 0 by a power of two: exact in float32 too */
-    double s0, sN, inv_pitch;    /* first and last sensor row, 1 / their mean spacing */
-    float clo, chi, slo, shi;    /* validity bounds on the column and sensor row, float32 */
-    double *slope;               /* (H - 1,) 1 / (s[j + 1] - s[j]), as np.interp */
-    float *ray_y;                /* (W,) reference ray's y component per column (float32, as numpy) */
-    float *ray_z;                /* (H,) its z component per kept row */
-    double *xcol;                /* (W,) angular column position (thesis), rad */
-    double *cb, *sb;             /* (W,) one row's clipped column and sensor row */
-    float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
-    float *tb;                   /* (W,) the rolling-shutter step's row offsets (exact) */
-    int *idx;                    /* (W,) offset of each sample's top-left pixel */
-    float *q00;                  /* (4, W) the four neighbours of each sample */
-    float *Mall;                 /* (H, 9) each kept row's matrix R_row^T R_ref (exact), float32 */
-    int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */
-} geometry;
-
-/* Inlined into each caller, the AVX2 clones included: a call from AVX code into this function's
- * SSE form stalled on the register-state switch (the rolling-shutter pass ran 60x slower). */
-#if defined(__GNUC__)
-#define HT_INLINE static inline __attribute__((always_inline))
-#else
-#define HT_INLINE static inline
-#endif
-
-/* Kept-row index of sensor row x in [s0, sN]: np.interp(x, sensor_rows, arange(H)). */
-HT_INLINE double row_index(const geometry *g, double x) {
-    const double *s = g->cam->sensor_rows;
-    const size_t H = g->H;
-    if (x >= g->sN) return (double)(H - 1);
-    double q = (x - g->s0) * g->inv_pitch;
-    size_t j = q > 0 ? (size_t)q : 0;
-    if (j > H - 2) j = H - 2;
-    while (j > 0 && s[j] > x) --j;
-    while (j < H - 2 && s[j + 1] <= x) ++j;
-    return g->slope[j] * (x - s[j]) + (double)j;
-}
-
-/* Largest float32 f with (double)f <= x (up = 0), or smallest with (double)f >= x (up = 1). */
-static float float_bound(double x, int up) {
-    float f = (float)x;
-    if (up && (double)f < x) f = nextafterf(f, INFINITY);
-    if (!up && (double)f > x) f = nextafterf(f, -INFINITY);
-    return f;
-}
-
-/* Passes 2 and 3: bilinear samples of img at the row's clipped positions (cb, sb), 0 where invalid.
- * Weights as numpy: float32(c - floor(c)) of the double position. */
-HT_CLONES static void prepare_row(const geometry *g) {
-    const size_t W = g->W;
-    const int wm2 = (int)W - 2, hm2 = (int)g->H - 2;
-    const double *restrict cb = g->cb, *restrict sb = g->sb;
-    int *restrict idx = g->idx;
-    float *restrict fcb = g->fcb, *restrict frb = g->frb;
-    if (g->uniform) {
-        const double s0 = g->s0, ip = g->inv_pitch;
-        for (size_t i = 0; i < W; ++i) { /* vectorised */
-            const double c = cb[i], r = (sb[i] - s0) * ip;
-            int c0 = (int)c, r0 = (int)r;
-            c0 = c0 > wm2 ? wm2 : c0;
-            r0 = r0 > hm2 ? hm2 : r0;
-            fcb[i] = (float)(c - (double)c0);
-            frb[i] = (float)(r - (double)r0);
-            idx[i] = r0 * (int)W + c0;
-        }
-    } else {
-        for (size_t i = 0; i < W; ++i) {
-            const double c = cb[i], r = row_index(g, sb[i]);
-            int c0 = (int)c, r0 = (int)r;
-            c0 = c0 > wm2 ? wm2 : c0;
-            r0 = r0 > hm2 ? hm2 : r0;
-            fcb[i] = (float)(c - (double)c0);
-            frb[i] = (float)(r - (double)r0);
-            idx[i] = r0 * (int)W + c0;
-        }
-    }
-}
-
-/* Pass 3: the bilinear gather of one row at the prepared offsets and weights; 0 where invalid.
- * The loads are split from the arithmetic so that the blend vectorises. */
-HT_CLONES static void gather_row_c(const geometry *g, const float *restrict img, float *restrict o, float *restrict vo,
-                                   size_t i0) {
-    const size_t W = g->W;
-    const int *restrict idx = g->idx;
-    const float *restrict fcb = g->fcb, *restrict frb = g->frb, *restrict okb = g->okb;
-    float *restrict q00 = g->q00, *restrict q01 = q00 + W, *restrict q10 = q01 + W, *restrict q11 = q10 + W;
-    for (size_t i = i0; i < W; ++i) {
-        const float *p = img + idx[i];
-        q00[i] = p[0]; q01[i] = p[1]; q10[i] = p[W]; q11[i] = p[W + 1];
-    }
-    for (size_t i = i0; i < W; ++i) {
-        const float fc = fcb[i], fr = frb[i];
-        const float top = q00[i] * (1 - fc) + q01[i] * fc;
-        const float bot = q10[i] * (1 - fc) + q11[i] * fc;
-        const float v = top * (1 - fr) + bot * fr;
-        o[i] = okb[i] != 0 ? v : 0.0f;
-        vo[i] = okb[i];
-    }
-}
-
-#if HT_AVX2_GATHER
-__attribute__((target("avx2"))) static void gather_row_avx2(const geometry *g, const float *img, float *o, float *vo) {
-    const size_t W = g->W;
-    const __m256 one = _mm256_set1_ps(1.0f), zero = _mm256_setzero_ps();
-    size_t i = 0;
-    for (; i + 8 <= W; i += 8) {
-        const __m256i id = _mm256_loadu_si256((const __m256i *)(const void *)(g->idx + i));
-        const __m256 p00 = _mm256_i32gather_ps(img, id, 4), p01 = _mm256_i32gather_ps(img + 1, id, 4);
-        const __m256 p10 = _mm256_i32gather_ps(img + W, id, 4), p11 = _mm256_i32gather_ps(img + W + 1, id, 4);
-        const __m256 fc = _mm256_loadu_ps(g->fcb + i), fr = _mm256_loadu_ps(g->frb + i);
-        const __m256 ok = _mm256_loadu_ps(g->okb + i);
-        const __m256 ic = _mm256_sub_ps(one, fc), ir = _mm256_sub_ps(one, fr);
-        const __m256 top = _mm256_add_ps(_mm256_mul_ps(p00, ic), _mm256_mul_ps(p01, fc));
-        const __m256 bot = _mm256_add_ps(_mm256_mul_ps(p10, ic), _mm256_mul_ps(p11, fc));
-        const __m256 v = _mm256_add_ps(_mm256_mul_ps(top, ir), _mm256_mul_ps(bot, fr));
-        _mm256_storeu_ps(o + i, _mm256_and_ps(v, _mm256_cmp_ps(ok, zero, _CMP_NEQ_OQ)));
-        _mm256_storeu_ps(vo + i, ok);
-    }
-    gather_row_c(g, img, o, vo, i);
-}
-#endif
-
-static void gather_row(const geometry *g, const float *img, float *o, float *vo) {
-#if HT_AVX2_GATHER
-    if (g->avx2) {
-        gather_row_avx2(g, img, o, vo);
-        return;
-    }
-#endif
-    gather_row_c(g, img, o, vo, 0);
-}
-
-/* The rolling-shutter step's row offset t (float32) of each column of kept row j: the kept-row index
- * of the last guess's sensor row frb, clipped to the sensor, less j (warp_rows: np.interp, then
- * float32). Rows from 0 by a power of two are exact in float32 (as pass 2 below). */
-HT_INLINE void landing_rows(const geometry *g, size_t j) {
-    const size_t W = g->W;
-    const float *restrict frb = g->frb;
-    float *restrict tb = g->tb;
-    const double s0 = g->s0, sN = g->sN;
-    if (g->float_rows) {
-        const float sNf = (float)sN, ipf = (float)g->inv_pitch, jf = (float)j;
-        for (size_t i = 0; i < W; ++i) { /* vectorised */
-            const float f = frb[i], x = f < 0.0f ? 0.0f : (f > sNf ? sNf : f);
-            tb[i] = x * ipf - jf;
-        }
-    } else if (g->uniform) {
-        const double ip = g->inv_pitch, hm1 = (double)(g->H - 1), jd = (double)j;
-        for (size_t i = 0; i < W; ++i) { /* vectorised: selects, no call */
-            const double f = (double)frb[i], x = f < s0 ? s0 : (f > sN ? sN : f), r = (x - s0) * ip;
-            tb[i] = (float)((x >= sN ? hm1 : r) - jd);
-        }
-    } else {
-        for (size_t i = 0; i < W; ++i) {
-            const double x = (double)frb[i] < s0 ? s0 : ((double)frb[i] > sN ? sN : (double)frb[i]);
-            tb[i] = (float)(row_index(g, x) - (double)j);
-        }
-    }
-}
-
-/* Pass 1 of warp_exact for a pinhole camera: each column's ray (1, ray_y, ray_z[j]) seen along
- * (M + D t) in float32 and projected (Camera.project_xyz, warp_rows). A guess (last = 0) needs
- * only its sensor row, for the next rolling-shutter step. */
-HT_INLINE void project_pinhole(const geometry *g, const float *M, const float *d9, float rz, float row_ok,
-                               int last) {
-    const size_t W = g->W;
-    const float cxf = (float)g->cam->cx, cyf = (float)g->cam->cy;
-    const float ifx = (float)g->cam->ifov_x, ify = (float)g->cam->ifov_y, wm1 = (float)(W - 1);
-    const float clo = g->clo, chi = g->chi, slo = g->slo, shi = g->shi;
-    const float *restrict ray_y = g->ray_y, *restrict tb = g->tb;
-    float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
-    const float m0 = M[0], m1 = M[1], m3 = M[3], m4 = M[4], m6 = M[6], m7 = M[7];
-    const float e0 = d9[0], e1 = d9[1], e3 = d9[3], e4 = d9[4], e6 = d9[6], e7 = d9[7];
-    const float m2r = M[2] * rz, m5r = M[5] * rz, m8r = M[8] * rz;
-    const float d2r = d9[2] * rz, d5r = d9[5] * rz, d8r = d9[8] * rz;
-    if (!last) {
-        for (size_t i = 0; i < W; ++i) { /* vectorised */
-            const float ry = ray_y[i], t = tb[i];
-            const float dx = ((m0 + e0 * t) + (m1 + e1 * t) * ry) + (m2r + d2r * t);
-            const float dz = ((m6 + e6 * t) + (m7 + e7 * t) * ry) + (m8r + d8r * t);
-            frb[i] = cyf - dz / (dx > 1e-12f ? dx : 1.0f) / ify;
-        }
-        return;
-    }
-    for (size_t i = 0; i < W; ++i) { /* vectorised */
-        const float ry = ray_y[i], t = tb[i];
-        const float dx = ((m0 + e0 * t) + (m1 + e1 * t) * ry) + (m2r + d2r * t);
-        const float dy = ((m3 + e3 * t) + (m4 + e4 * t) * ry) + (m5r + d5r * t);
-        const float dz = ((m6 + e6 * t) + (m7 + e7 * t) * ry) + (m8r + d8r * t);
-        const int front = dx > 1e-12f;
-        const float xs = front ? dx : 1.0f;
-        const float c = cxf - dy / xs / ifx, sr = cyf - dz / xs / ify;
-        const int ok = front & (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
-        okb[i] = ok ? row_ok : 0.0f;
-        const float cc0 = c < 0 ? 0.0f : c;
-        fcb[i] = cc0 > wm1 ? wm1 : cc0; /* clipped column and raw sensor row, for pass 2 */
-        frb[i] = sr;
-    }
-}
-
-/* Pass 1 of warp_exact for an equidistant camera: each pixel's own ray (cam->rays), seen along
- * (M + D t) r in float32, projected by its angle off the axis in double and rounded to float32
- * (Camera.project_xyz, then warp_rows). */
-HT_CLONES static void project_equidistant(const geometry *g, const float *M, const float *d9, size_t j,
-                                          float row_ok) {
-    const size_t W = g->W;
-    const float wm1 = (float)(W - 1);
-    const double cx = g->cam->cx, cy = g->cam->cy, ifx = g->cam->ifov_x, ify = g->cam->ifov_y;
-    const float *r = g->cam->rays + 3 * W * j;
-    for (size_t i = 0; i < W; ++i, r += 3) {
-        const float t = g->tb[i];
-        const float dx = ((M[0] + d9[0] * t) * r[0] + (M[1] + d9[1] * t) * r[1]) + (M[2] + d9[2] * t) * r[2];
-        const float dy = ((M[3] + d9[3] * t) * r[0] + (M[4] + d9[4] * t) * r[1]) + (M[5] + d9[5] * t) * r[2];
-        const float dz = ((M[6] + d9[6] * t) * r[0] + (M[7] + d9[7] * t) * r[1]) + (M[8] + d9[8] * t) * r[2];
-        const double rho = sqrt((double)dy * dy + (double)dz * dz), theta = atan2(rho, (double)dx);
-        const int front = theta < 3.14159265358979323846 - 1e-9;
-        const double xp = dx > 0 ? (double)dx : 1.0, q = rho / xp;
-        const double k = dx > 0 && rho < 1e-6 * (double)dx ? (1.0 - q * q / 3.0) / xp : theta / (rho > 0 ? rho : 1.0);
-        const float c = (float)(cx - (double)dy * k / ifx), sr = (float)(cy - (double)dz * k / ify);
-        const int ok = front & (c >= g->clo) & (c <= g->chi) & (sr >= g->slo) & (sr <= g->shi);
-        g->okb[i] = ok ? row_ok : 0.0f;
-        const float cc0 = c < 0 ? 0.0f : c;
-        g->fcb[i] = cc0 > wm1 ? wm1 : cc0;
-        g->frb[i] = sr;
-    }
-}
-
-/* Frame img (mask msk or NULL) into the reference, exact method: row matrices Rrow (H, 9) and
- * the reference Rref (9). The ray and projection in float32 in numpy's order (warp_rows). */
-HT_CLONES static void warp_exact(const geometry *g, const float *img, const unsigned char *msk, int covered,
-                       const double *Rrow, const double *Rref, float *out, float *valid) {
-    const size_t W = g->W, H = g->H;
-    const double s0 = g->s0, sN = g->sN;
-    const float sNf = (float)g->sN, ipf = (float)g->inv_pitch;
-    const int wm2 = (int)W - 2, hm2 = (int)H - 2;
-    double *restrict cb = g->cb, *restrict sb = g->sb;
-    float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
-    int *restrict idx = g->idx;
-    float *restrict Mall = g->Mall;
-    for (size_t j = 0; j < H; ++j) {
-        const double *A = Rrow + 9 * j;
-        for (int i = 0; i < 3; ++i)
-            for (int k = 0; k < 3; ++k)
-                Mall[9 * j + 3 * i + k] = (float)(A[i] * Rref[k] + A[3 + i] * Rref[3 + k] + A[6 + i] * Rref[6 + k]);
-    }
-    for (size_t j = 0; j < H; ++j) {
-        const float *M = Mall + 9 * j;
-        const float rz = g->ray_z[j];
-        const unsigned char *mo = msk ? msk + j * W : NULL;
-        const float row_ok = covered ? 1.0f : 0.0f;
-        /* pass 1: positions and validity, then the rolling-shutter inverse: the source pixel's own
-         * row's orientation, by fixed-point iteration from this row (t = 0, the same-row warp) with
-         * the matrix linear in the row about this one (warp_rows) */
-        const float *D = Mall + 9 * (j + 1 < H ? j : j - 1);
-        float d9[9];
-        for (int q = 0; q < 9; ++q) d9[q] = D[9 + q] - D[q];
-        /* a global shutter (or a still camera): the rows' matrices are equal, d9 is zero and every
-         * step would give the t = 0 warp again, to the bit */
-        int steps = 0;
-        for (int q = 0; q < 9; ++q) steps |= d9[q] != 0.0f;
-        steps = steps ? HT_RS_STEPS : 0;
-        for (int it = 0; it <= steps; ++it) {
-            if (it > 0) landing_rows(g, j);
-            else memset(g->tb, 0, W * sizeof(float)); /* t = 0: the same-row warp */
-            if (g->cam->projection == HT_EQUIDISTANT) {
-                project_equidistant(g, M, d9, j, row_ok);
-                continue;
-            }
-            project_pinhole(g, M, d9, rz, row_ok, it == steps);
-        }
-        if (g->float_rows) {
-            for (size_t i = 0; i < W; ++i) { /* pass 2 in float32: numpy's double numbers exactly */
-                const float cc = fcb[i], ss0 = frb[i] < 0 ? 0.0f : frb[i], r = (ss0 > sNf ? sNf : ss0) * ipf;
-                int c0 = (int)cc, r0 = (int)r;
-                c0 = c0 > wm2 ? wm2 : c0;
-                r0 = r0 > hm2 ? hm2 : r0;
-                fcb[i] = cc - (float)c0;
-                frb[i] = r - (float)r0;
-                idx[i] = r0 * (int)W + c0;
-            }
-        } else {
-            for (size_t i = 0; i < W; ++i) {
-                cb[i] = (double)fcb[i];
-                const double ss = (double)frb[i] < s0 ? s0 : (double)frb[i]; /* numpy clips in double */
-                sb[i] = ss > sN ? sN : ss;
-            }
-            prepare_row(g);
-        }
-        if (mo)
-            for (size_t i = 0; i < W; ++i) okb[i] = mo[i] ? okb[i] : 0.0f;
-        gather_row(g, img, out + j * W, valid + j * W);
-    }
-}
-
-/* Thesis method: per-row angles ang (H, 3) minus the reference angle aref (3); double, as numpy. */
-HT_CLONES static void warp_thesis(const geometry *g, const float *img, const unsigned char *msk, int covered,
-                        const double *ang, const double *aref, float *out, float *valid) {
-    const size_t W = g->W, H = g->H;
-    const double cx = g->cam->cx, cy = g->cam->cy, ifx = g->cam->ifov_x, ify = g->cam->ifov_y;
-    const double clo = -1e-9, chi = (double)(W - 1) + 1e-9, slo = g->s0 - 1e-9, shi = g->sN + 1e-9;
-    const double wm1 = (double)(W - 1), s0 = g->s0, sN = g->sN;
-    const double *s = g->cam->sensor_rows, *xcol = g->xcol;
-    double *restrict cb = g->cb, *restrict sb = g->sb;
-    float *restrict okb = g->okb;
-    for (size_t j = 0; j < H; ++j) {
-        const double roll = ang[3 * j] - aref[0], pitch = ang[3 * j + 1] - aref[1], yaw = ang[3 * j + 2] - aref[2];
-        const double cr = cos(roll), sn = sin(roll), y = (s[j] - cy) * ify;
-        const unsigned char *mo = msk ? msk + j * W : NULL;
-        const float row_ok = covered ? 1.0f : 0.0f;
-        for (size_t i = 0; i < W; ++i) {
-            const double x = xcol[i];
-            /* numpy: (cr x + sn y) + yaw and (-sn x + cr y) - pitch */
-            const double xs = cr * x + sn * y + yaw, ys = -sn * x + cr * y - pitch;
-            const double c = cx + xs / ifx, sr = cy + ys / ify;
-            const int ok = (c >= clo) & (c <= chi) & (sr >= slo) & (sr <= shi);
-            okb[i] = ok ? row_ok : 0.0f;
-            const double cc = c < 0 ? 0.0 : c;
-            cb[i] = cc > wm1 ? wm1 : cc;
-            const double ss = sr < s0 ? s0 : sr;
-            sb[i] = ss > sN ? sN : ss;
-        }
-        prepare_row(g);
-        if (mo)
-            for (size_t i = 0; i < W; ++i) okb[i] = mo[i] ? okb[i] : 0.0f;
-        gather_row(g, img, out + j * W, valid + j * W);
-    }
-}
-
-/* ---- the driver ---------------------------------------------------------------------------- */
+#include "warp.h"
 
 /* u, v integrated from sums (u, v, u^2, v^2, valid counts): L2 or plain, NaN with no valid entry
  * and 0 for valid zeros under L2 (halteres.integrate). */
@@ -354,15 +15,6 @@ static void integrated(const double s[6], int normalize, double *u, double *v) {
     } else {
         *u = s[4] > 0 ? (s[2] > 0 ? s[0] / sqrt(s[2]) : 0.0) : NAN;
         *v = s[5] > 0 ? (s[3] > 0 ? s[1] / sqrt(s[3]) : 0.0) : NAN;
-    }
-}
-
-/* Per-row rotation (exact: H x 9 matrices) or angles (thesis: H x 3) of frame f. */
-static void frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int method, double *dst) {
-    size_t guess = 0;
-    for (size_t j = 0; j < H; ++j) {
-        if (method == HT_EXACT) ht_orientation(tr, rt[j], &guess, dst + 9 * j);
-        else ht_angle(tr, rt[j], &guess, dst + 3 * j);
     }
 }
 
@@ -378,48 +30,23 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         return -2;
     if (p1 <= p0) return 0;
     const size_t per_row = method == HT_EXACT ? 9 : 3;
-    /* one block: doubles (row tables, slopes, columns), then floats (two frames, their validity,
-     * the both-valid map, the rays, three row buffers), then three byte maps */
-    const size_t nd = H + 2 * H * per_row + 9 + 3 * W, nf = 5 * n + 9 * W + H + 9 * H;
-    unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + W * sizeof(int) + 3 * n);
-    if (!blk) return -1;
-    double *slope = (double *)blk;
-    double *rows_a = slope + H, *rows_b = rows_a + H * per_row, *ref = rows_b + H * per_row, *xcol = ref + 9;
-    double *cb = xcol + W, *sb = cb + W;
-    float *fa = (float *)(sb + W), *fb = fa + n, *va = fb + n, *vb = va + n, *m = vb + n;
-    float *ray_y = m + n, *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    float *tb = frb + W, *q00 = tb + W, *Mall = q00 + 4 * W;
-    int *idx = (int *)(Mall + 9 * H);
-    unsigned char *ok = (unsigned char *)(idx + W), *wx = ok + n, *wy = wx + n;
-
-    const double *s = cam->sensor_rows;
     geometry g;
-    int expo;
-    g.cam = cam; g.W = W; g.H = H;
-    g.s0 = s[0]; g.sN = s[H - 1]; g.inv_pitch = (double)(H - 1) / (g.sN - g.s0);
-    g.uniform = 1;
-    for (size_t j = 0; j < H; ++j) /* evenly spaced: the linear map hits every kept row exactly */
-        if ((s[j] - g.s0) * g.inv_pitch != (double)j) g.uniform = 0;
-    g.float_rows = g.uniform && g.s0 == 0.0 && (double)(float)g.sN == g.sN && frexp(g.inv_pitch, &expo) == 0.5;
-    /* numpy compares float32 columns with float32(bound) and float32 rows with double bounds */
-    g.clo = (float)-1e-9; g.chi = (float)((double)(W - 1) + 1e-9);
-    g.slo = float_bound(g.s0 - 1e-9, 1); g.shi = float_bound(g.sN + 1e-9, 0);
-    g.slope = slope; g.ray_y = ray_y; g.ray_z = ray_z; g.xcol = xcol; g.cb = cb; g.sb = sb;
-    g.fcb = fcb; g.frb = frb; g.tb = tb; g.okb = okb; g.idx = idx; g.q00 = q00; g.Mall = Mall;
-#if HT_AVX2_GATHER
-    g.avx2 = __builtin_cpu_supports("avx2");
-#else
-    g.avx2 = 0;
-#endif
-    for (size_t j = 0; j + 1 < H; ++j) slope[j] = 1.0 / (s[j + 1] - s[j]);
-    for (size_t i = 0; i < W; ++i) ray_y[i] = (float)(-((double)i - cam->cx) * cam->ifov_x);
-    for (size_t i = 0; i < W; ++i) xcol[i] = ((double)i - cam->cx) * cam->ifov_x;
-    for (size_t j = 0; j < H; ++j) ray_z[j] = (float)(-(s[j] - cam->cy) * cam->ifov_y);
+    if (ht_geometry_init(&g, cam) != 0) return -1;
+    /* one block: doubles (two frames' row tables, the reference), floats (two frames, their
+     * validity, the both-valid map), then three byte maps */
+    unsigned char *blk = malloc((2 * H * per_row + 9) * sizeof(double) + 5 * n * sizeof(float) + 3 * n);
+    if (!blk) {
+        ht_geometry_free(&g);
+        return -1;
+    }
+    double *rows_a = (double *)blk, *rows_b = rows_a + H * per_row, *ref = rows_b + H * per_row;
+    float *fa = (float *)(ref + 9), *fb = fa + n, *va = fb + n, *vb = va + n, *m = vb + n;
+    unsigned char *ok = (unsigned char *)(m + n), *wx = ok + n, *wy = wx + n;
 
-    frame_rows(traj, row_time_s + p0 * H, H, method, rows_b); /* becomes frame p0's rows below */
+    ht_frame_rows(traj, row_time_s + p0 * H, H, method, rows_b); /* becomes frame p0's rows below */
     for (size_t p = p0; p < p1; ++p) {
         double *tmp = rows_a; rows_a = rows_b; rows_b = tmp;  /* frame p's rows from the last pair */
-        frame_rows(traj, row_time_s + (p + 1) * H, H, method, rows_b);
+        ht_frame_rows(traj, row_time_s + (p + 1) * H, H, method, rows_b);
         const double *rt = row_time_s + p * H;
         double tref = 0;
         for (size_t j = 0; j < H; ++j) tref += rt[j];
@@ -428,16 +55,16 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         const float *img0 = frames + p * n, *img1 = img0 + n;
         const unsigned char *m0 = mask ? mask + p * n : NULL, *m1 = mask ? m0 + n : NULL;
         if (method == HT_EXACT && refs) { /* each frame in its own reference: frame p as the last pair left it */
-            if (p == p0) warp_exact(&g, img0, m0, covered[p], rows_a, refs + 9 * p, fa, va);
-            warp_exact(&g, img1, m1, covered[p + 1], rows_b, refs + 9 * (p + 1), fb, vb);
+            if (p == p0) ht_warp_exact(&g, img0, m0, covered[p], rows_a, refs + 9 * p, fa, va);
+            ht_warp_exact(&g, img1, m1, covered[p + 1], rows_b, refs + 9 * (p + 1), fb, vb);
         } else if (method == HT_EXACT) {
             ht_orientation(traj, tref, &guess, ref);
-            warp_exact(&g, img0, m0, covered[p], rows_a, ref, fa, va);
-            warp_exact(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
+            ht_warp_exact(&g, img0, m0, covered[p], rows_a, ref, fa, va);
+            ht_warp_exact(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         } else {
             ht_angle(traj, tref, &guess, ref);
-            warp_thesis(&g, img0, m0, covered[p], rows_a, ref, fa, va);
-            warp_thesis(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
+            ht_warp_thesis(&g, img0, m0, covered[p], rows_a, ref, fa, va);
+            ht_warp_thesis(&g, img1, m1, covered[p + 1], rows_b, ref, fb, vb);
         }
         double sums[12];
         ht_emd_sums(W, H, fa, fb, va, vb, m, field ? field + (p - p0) * (H - 1) * (W - 1) * 2 : NULL, (W - 1) / 2,
@@ -460,5 +87,45 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         }
     }
     free(blk);
+    ht_geometry_free(&g);
+    return 0;
+}
+
+int ht_warp_frames_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
+                       const unsigned char *covered, const double *row_time_s, const double *ref_time_s,
+                       const double *refs, size_t f0, size_t f1, int method, float *out, unsigned char *valid) {
+    const size_t W = cam->width, H = cam->height, n = W * H;
+    if (cam->projection != HT_PINHOLE && (cam->projection != HT_EQUIDISTANT || !cam->rays || method != HT_EXACT))
+        return -2;
+    if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) || (refs && method != HT_EXACT))
+        return -2;
+    if (f1 <= f0) return 0;
+    geometry g;
+    if (ht_geometry_init(&g, cam) != 0) return -1;
+    const size_t per_row = method == HT_EXACT ? 9 : 3;
+    double *rows = malloc((H * per_row + 9) * sizeof(double)), *ref = rows ? rows + H * per_row : NULL;
+    float *v = malloc(n * sizeof(float));
+    if (!rows || !v) {
+        free(rows);
+        free(v);
+        ht_geometry_free(&g);
+        return -1;
+    }
+    for (size_t f = f0; f < f1; ++f) {
+        size_t guess = 0;
+        const size_t o = (f - f0) * n;
+        ht_frame_rows(traj, row_time_s + f * H, H, method, rows);
+        if (method == HT_EXACT) {
+            if (!refs) ht_orientation(traj, ref_time_s[f], &guess, ref);
+            ht_warp_exact(&g, frames + f * n, NULL, covered[f], rows, refs ? refs + 9 * f : ref, out + o, v);
+        } else {
+            ht_angle(traj, ref_time_s[f], &guess, ref);
+            ht_warp_thesis(&g, frames + f * n, NULL, covered[f], rows, ref, out + o, v);
+        }
+        for (size_t i = 0; i < n; ++i) valid[o + i] = v[i] != 0.0f;
+    }
+    free(rows);
+    free(v);
+    ht_geometry_free(&g);
     return 0;
 }

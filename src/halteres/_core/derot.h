@@ -71,4 +71,15 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        size_t p0, size_t p1, int method, int normalize,
                        double *u_int, double *v_int, float *field, double *halves, const double *refs);
 
+/* Frames f0 <= f < f1 each warped into its reference (halteres.derotate: the same warps):
+ *   ref_time_s  (T,) the reference's time on the trajectory's clock (used where refs is NULL)
+ *   refs        (T, 9) row-major reference rotations (HT_EXACT only), or NULL
+ *   out         (f1 - f0, H, W) float32 output: the warped frame, 0 where invalid
+ *   valid       (f1 - f0, H, W) bytes output: 1 where the pixel was seen (not masked: the caller
+ *               applies a recording's mask), 0 everywhere in a frame that covered marks 0
+ * Returns 0, -1 without memory, -2 for bad arguments. */
+int ht_warp_frames_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
+                       const unsigned char *covered, const double *row_time_s, const double *ref_time_s,
+                       const double *refs, size_t f0, size_t f1, int method, float *out, unsigned char *valid);
+
 #endif

@@ -194,6 +194,72 @@ done:
     return ret;
 }
 
+/* warp_frames(frames, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y, knots, quat, rate_c,
+ *             angle_c, method, f0, f1, ref_time_s, refs|None, rays|None, out, valid): each frame of
+ *             [f0, f1) in its reference (see derot.h); out and valid hold f1 - f0 frames */
+static PyObject *py_warp_frames(PyObject *self, PyObject *args) {
+    PyObject *of, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ort0, *oref, *orays, *oo, *ov;
+    double cx, cy, ifx, ify;
+    int method;
+    Py_ssize_t f0, f1;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOddddOOOOinnOOOOO", &of, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq, &orc,
+                          &oac, &method, &f0, &f1, &ort0, &oref, &orays, &oo, &ov))
+        return NULL;
+    bufset s = {.n = 0};
+    PyObject *ret = NULL;
+    ht_trajectory tr;
+    Py_buffer *bf = take(&s, of, "frames", "f", 3, 0);
+    if (!bf) goto done;
+    Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
+    if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
+    Py_buffer *bc = take(&s, oc, "covered", "?B", 1, 0);
+    if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) goto done;
+    Py_buffer *brt = take(&s, ort, "row_time_s", "d", 2, 0);
+    if (!brt || !shape_is(brt, "row_time_s", T, H, 0, 0)) goto done;
+    Py_buffer *bsr = take(&s, osr, "sensor_rows", "d", 1, 0);
+    if (!bsr || !shape_is(bsr, "sensor_rows", H, 0, 0, 0)) goto done;
+    if (!fill_traj(&s, ok, oq, orc, oac, &tr)) goto done;
+    if (f0 < 0 || f1 < f0 || f1 > T) {
+        PyErr_Format(PyExc_ValueError, "frames [%zd, %zd) do not lie in [0, %zd)", f0, f1, T);
+        goto done;
+    }
+    Py_buffer *bt0 = take(&s, ort0, "ref_time_s", "d", 1, 0);
+    if (!bt0 || !shape_is(bt0, "ref_time_s", T, 0, 0, 0)) goto done;
+    const double *refs = NULL;
+    if (oref != Py_None) {
+        Py_buffer *bref = take(&s, oref, "refs", "d", 2, 0);
+        if (!bref || !shape_is(bref, "refs", T, 9, 0, 0)) goto done;
+        refs = bref->buf;
+    }
+    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, HT_PINHOLE, NULL};
+    if (orays != Py_None) {
+        Py_buffer *brays = take(&s, orays, "rays", "f", 3, 0);
+        if (!brays || !shape_is(brays, "rays", H, W, 3, 0)) goto done;
+        cam.projection = HT_EQUIDISTANT;
+        cam.rays = brays->buf;
+    }
+    Py_buffer *bo = take(&s, oo, "out", "f", 3, 1);
+    if (!bo || !shape_is(bo, "out", f1 - f0, H, W, 0)) goto done;
+    Py_buffer *bv = take(&s, ov, "valid", "?B", 3, 1);
+    if (!bv || !shape_is(bv, "valid", f1 - f0, H, W, 0)) goto done;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = ht_warp_frames_f32(&cam, &tr, bf->buf, bc->buf, brt->buf, bt0->buf, refs, (size_t)f0, (size_t)f1, method,
+                            bo->buf, bv->buf);
+    Py_END_ALLOW_THREADS
+    if (rc == -1) { PyErr_NoMemory(); goto done; }
+    if (rc != 0) {
+        PyErr_Format(PyExc_ValueError, "warp_frames: bad method %d (refs and rays: exact only)", method);
+        goto done;
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    release_all(&s);
+    return ret;
+}
+
 /* traj_matrices(knots, quat, rate_c, angle_c, t, out): out (m, 3, 3) = R(t), as the kernel computes it. */
 static PyObject *py_traj_matrices(PyObject *self, PyObject *args) {
     PyObject *ok, *oq, *orc, *oac, *ot, *oo;
@@ -252,6 +318,7 @@ static PyMethodDef methods[] = {
     {"emd_pairs", py_emd_pairs, METH_VARARGS, "EMD field of frame pairs (see emd.h)."},
     {"emd_integrate", py_emd_integrate, METH_VARARGS, "Fused EMD and integration (see emd.h)."},
     {"derot_pairs", py_derot_pairs, METH_VARARGS, "Fused derotation, masked EMD and integration (see derot.h)."},
+    {"warp_frames", py_warp_frames, METH_VARARGS, "Frames derotated into their references (see derot.h)."},
     {"traj_build", py_traj_build, METH_VARARGS, "Trajectory from gyro samples (see derot.h)."},
     {"traj_matrices", py_traj_matrices, METH_VARARGS, "Orientation matrices of a trajectory (see derot.h)."},
     {NULL, NULL, 0, NULL},
