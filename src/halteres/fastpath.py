@@ -324,13 +324,18 @@ def _thread_count(threads: int | None, pairs: int, pixels: int) -> int:
     :data:`PAIR_PIXELS_PER_THREAD` pixels of work."""
     if threads is not None:
         return max(1, min(threads, pairs))
+    return max(1, min(available_threads(), pairs, pairs * pixels // PAIR_PIXELS_PER_THREAD))
+
+
+def available_threads() -> int:
+    """The CPUs this process may use, at most ``$HALTERES_THREADS`` (checked: a positive integer)."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     cap = os.environ.get(THREADS_ENV, "")
     if cap:
         if not cap.isdigit() or int(cap) < 1:
             raise MethodError(f"{THREADS_ENV} must be a positive integer; got {cap!r}")
         cpus = min(cpus, int(cap))
-    return max(1, min(cpus, pairs, pairs * pixels // PAIR_PIXELS_PER_THREAD))
+    return cpus
 
 
 def _ray_table(cam: Camera) -> NDArray[np.float32] | None:

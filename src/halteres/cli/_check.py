@@ -4,10 +4,13 @@ recording) and how much of the global image motion derotation removed, with a wa
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._blas import one_blas_thread
+from ..fastpath import available_threads
 from ._common import progress, say, warn
 
 if TYPE_CHECKING:
@@ -136,8 +139,12 @@ def report_motion(blocks: list[tuple[Recording, Recording]], what: str) -> None:
     with progress() as p:
         p.add_task(f"measuring the global image motion ({n} frames)", total=None)
         same = [_same_pixels(r, d) for r, d in blocks]
-        before = np.concatenate([global_motion(r) for r, _ in same])
-        after = np.concatenate([global_motion(d) for _, d in same])
+        inputs = [r for r, _ in same] + [d for _, d in same]
+        # each run on its own thread (the FFTs release the GIL; the numbers do not depend on it),
+        # BLAS held to one thread around them all (threadpoolctl's limit is process-wide)
+        with one_blas_thread(), ThreadPoolExecutor(min(len(inputs), available_threads())) as pool:
+            shifts = list(pool.map(global_motion, inputs))
+        before, after = np.concatenate(shifts[: len(same)]), np.concatenate(shifts[len(same) :])
         m = motion_reduction(before, after)
     if m.n_pairs == 0:
         warn("the global image motion could not be measured: no frame pair has enough texture before and after")
