@@ -182,7 +182,13 @@ def _fit_model(
         m = [np.ones(f[0].shape, bool) if mask is None else np.asarray(mask[s : e + 1], bool)]
         for _ in range(1, levels):
             f.append(_pyramid_down(f[-1]))
-            m.append(ndimage.minimum_filter(m[-1], size=(1, 5, 5), mode="nearest")[:, ::2, ::2])
+            # an all-valid level stays all valid (the filter's minimum of ones): no filter to run
+            fine = m[-1]
+            m.append(
+                np.ones(fine[:, ::2, ::2].shape, bool)
+                if fine.all()
+                else ndimage.minimum_filter(fine, size=(1, 5, 5), mode="nearest")[:, ::2, ::2]
+            )
         p = np.zeros((e - s, n_params)) if initial is None else np.nan_to_num(initial[s:e]).astype(float)
         for level in range(levels - 1, finest - 1, -1):
             fl, ml = f[level], m[level]
