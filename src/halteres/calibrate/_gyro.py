@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from ..flow._pyramid import Pyramids
 from ..flow.rotation import band_rows, rotation_flow
 from ..motion import integrate_gyro
 from ..recording import Recording
@@ -80,13 +81,15 @@ def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
     return min(max(levels, finest + 2), most), finest
 
 
-def _measure(rec: Recording, bands: int, levels: int, prior: _GyroPrior | None = None) -> _Data:
+def _measure(
+    rec: Recording, bands: int, levels: int, prior: _GyroPrior | None = None, pyramids: Pyramids | None = None
+) -> _Data:
     """Measure the images' rotations; with a ``prior``, what the images show on top of it (each
     pixel looked for with the orientation of the row it lands on), returned with the prior's
     same-row rotation added back (as weighed by each estimate)."""
     lv, finest = _pyramid(rec, levels)
     rot, cov, weights, expansion = rotation_flow(
-        rec, bands=bands, levels=lv, prior=None if prior is None else prior.pose, finest_level=finest
+        rec, bands=bands, levels=lv, prior=None if prior is None else prior.pose, finest_level=finest, pyramids=pyramids
     )
     s = rec.camera.sensor_rows
     if bands > 1:

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import Camera, Projection
+from ..flow._pyramid import Pyramids
 from ..recording import Recording
 from ._fit import _fine, _Fit, _prior
 from ._gyro import _Data, _measure
@@ -50,6 +51,7 @@ def _refine(
     still: tuple[FloatArray, FloatArray] | None,
     max_offset_s: float,
     outer: int,
+    pyramids: Pyramids | None = None,
 ) -> _Refined:
     """The outer rounds of :func:`calibrate` under ``st.camera``'s projection; the round with the
     smallest residual is kept when the residual runs away (``stopped`` says so)."""
@@ -65,7 +67,7 @@ def _refine(
         )
         fit = dataclasses.replace(fit, gain=np.array([fit.gain[0], 1.0, 1.0]))  # relative to the new camera
         dk = _measure(
-            rec.replace(camera=cam), nb, 2 if it == 0 else 1, prior=_prior(cur.data, fit, M)
+            rec.replace(camera=cam), nb, 2 if it == 0 else 1, prior=_prior(cur.data, fit, M), pyramids=pyramids
         )  # few levels: the prior is close
         good_k = np.asarray(cur.good & np.isfinite(dk.rot).all(axis=(1, 2)) & np.isfinite(dk.cov).all(axis=(1, 2)))
         if good_k.sum() < 8:
@@ -101,6 +103,7 @@ def _refine_model(
     measured: NDArray[np.bool_],
     still: tuple[FloatArray, FloatArray] | None,
     max_offset_s: float,
+    pyramids: Pyramids | None = None,
 ) -> _Refined:
     """:func:`_refine` under ``projection``, from the starting measurement ``d`` and ``fit`` when it
     is the recording's own model, else from a fresh one under that model with the nominal field
@@ -109,11 +112,11 @@ def _refine_model(
     state = _Refined(rec.camera, d, fit, good)
     if projection != rec.camera.projection:
         cam = dataclasses.replace(rec.camera, projection=projection)
-        d_p = _measure(rec.replace(camera=cam), nb, levels)
+        d_p = _measure(rec.replace(camera=cam), nb, levels, pyramids=pyramids)
         good_p = np.asarray(good & np.isfinite(d_p.rot).all(axis=(1, 2)) & np.isfinite(d_p.cov).all(axis=(1, 2)))
         fit_p = _fine(d_p, M, offset, readout_start, excited, measured, good_p, still, max_offset_s)
         state = _Refined(cam, d_p, fit_p, good_p)
-    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer)
+    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer, pyramids)
 
 
 def _score(resid: FloatArray, axes: list[int]) -> float:

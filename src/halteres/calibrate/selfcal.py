@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from ..analysis import gyro_targets
 from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
+from ..flow._pyramid import Pyramids
 from ..flow.emd import emd_integrated
 from ..recording import Recording
 from ._fit import _coarse, _fine, _jackknife
@@ -167,7 +168,8 @@ def calibrate(
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
     if fit_readout and nb < 2:
         raise MethodError(f"estimating the readout needs bands >= 2; got {nb}")
-    d = _measure(rec, nb, levels)
+    pyramids = Pyramids()  # every measurement below reads these frames: each frame's pyramid is built once
+    d = _measure(rec, nb, levels, pyramids=pyramids)
     good: NDArray[np.bool_] = np.asarray(np.isfinite(d.rot).all(axis=(1, 2)) & np.isfinite(d.cov).all(axis=(1, 2)))
     if good.sum() < 8:
         raise EmptyRecordingError(
@@ -240,12 +242,8 @@ def calibrate(
         no_projection = "no field of view is fitted, so the lens model cannot be told either (the recording's kept)"
         search_projection = False
     candidates = PROJECTIONS if search_projection else (rec.camera.projection,)
-    refined = {
-        proj: _refine_model(
-            rec, proj, d, fit, good, (nb, levels, outer), M, off0, readout_start, excited, measured, still, max_offset_s
-        )
-        for proj in candidates
-    }
+    shared = (M, off0, readout_start, excited, measured, still, max_offset_s, pyramids)
+    refined = {proj: _refine_model(rec, proj, d, fit, good, (nb, levels, outer), *shared) for proj in candidates}
     chosen, projection_diag = _choose_projection(refined, excited)
     cam, d, fit, good = refined[chosen].camera, refined[chosen].data, refined[chosen].fit, refined[chosen].good
     if refined[chosen].stopped:

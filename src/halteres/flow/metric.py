@@ -42,7 +42,7 @@ from .._validate import check_int
 from ..errors import EmptyRecordingError, RangeError
 from ..recording import Recording
 from ._frames import _frames_and_mask
-from .emd import _pyramid_down
+from ._pyramid import Pyramids
 
 __all__ = ["Basis", "Displace", "metric_flow"]
 
@@ -164,6 +164,7 @@ def _fit_model(
     min_valid: int,
     initial: FloatArray | None = None,
     finest: int = 0,
+    pyramids: Pyramids | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     T, H, W = frames.shape
     if T < 2:
@@ -176,22 +177,14 @@ def _fit_model(
     cov = np.full((T - 1, n_params, n_params), np.nan)
     rows = np.full((T - 1, n_params, H), np.nan)
     step = max(1, _PIX_PER_CHUNK // (H * W * max(n_params, 1)))
+    pyr = Pyramids() if pyramids is None else pyramids  # one of this call's own keeps what the next chunk shares
     for s in range(0, T - 1, step):
         e = min(T - 1, s + step)
-        f = [frames[s : e + 1]]
-        m = [np.ones(f[0].shape, bool) if mask is None else np.asarray(mask[s : e + 1], bool)]
-        for _ in range(1, levels):
-            f.append(_pyramid_down(f[-1]))
-            # an all-valid level stays all valid (the filter's minimum of ones): no filter to run
-            fine = m[-1]
-            m.append(
-                np.ones(fine[:, ::2, ::2].shape, bool)
-                if fine.all()
-                else ndimage.minimum_filter(fine, size=(1, 5, 5), mode="nearest")[:, ::2, ::2]
-            )
+        f, m = pyr.chunk(frames, mask, s, e, levels, finest, keep_from=0 if pyramids is not None else s)
         p = np.zeros((e - s, n_params)) if initial is None else np.nan_to_num(initial[s:e]).astype(float)
         for level in range(levels - 1, finest - 1, -1):
             fl, ml = f[level], m[level]
+            assert fl is not None and ml is not None
             B, displace = basis(level, fl.shape[1], fl.shape[2], slice(s, e))
             valid = np.stack([ml[:-1], ml[1:]])
             p, c, r = _gauss_newton(fl[:-1], fl[1:], valid, B, displace, p, iterations, max(8, min_valid // 4**level))

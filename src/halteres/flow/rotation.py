@@ -19,6 +19,7 @@ from .._validate import as_array, check_finite, check_int, check_shape
 from ..errors import MethodError, ShapeError
 from ..recording import Camera, Recording
 from ._frames import _frames_and_mask
+from ._pyramid import Pyramids
 from .metric import Displace, _fit_model
 
 __all__ = ["RotationFlow", "band_rows", "rotation_basis", "rotation_flow"]
@@ -188,6 +189,7 @@ def rotation_flow(
     initial: FloatArray | None = None,
     prior: FloatArray | None = None,
     finest_level: int = 0,
+    pyramids: Pyramids | None = None,
 ) -> RotationFlow:
     """The camera's rotation between consecutive frames as the images show it.
 
@@ -219,6 +221,9 @@ def rotation_flow(
     finest_level : int, keyword-only
         Stop the coarse-to-fine fit at this pyramid level (0: full resolution); large images
         measure a rotation well enough, and much faster, a level or two up.
+    pyramids : Pyramids, optional, keyword-only
+        Kept by a caller that fits the same frames again (the calibration's rounds): each frame's
+        pyramid is then built once (:class:`halteres.flow._pyramid.Pyramids`; the same numbers).
 
     Returns
     -------
@@ -319,6 +324,7 @@ def rotation_flow(
         min_valid=min_valid,
         initial=start,
         finest=finest_level,
+        pyramids=pyramids,
     )
     return RotationFlow(
         rotation=p[:, :k].reshape(-1, bands, 3),
