@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.fft as sfft
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
@@ -62,10 +63,7 @@ def _low_pass(time_s: FloatArray, q: FloatArray, t_s: FloatArray, fs: float, cut
         x = (np.asarray(t_s, dtype=float) - time_s[0]) / span
         qi = np.moveaxis(np.asarray(np.polynomial.polynomial.polyval(x, coef)), 0, -1)
     else:
-        from scipy import signal  # here, not at import: scipy.signal costs 0.7 s to load
-
-        taps = signal.savgol_coeffs(window, 2, use="conv")
-        qs = signal.oaconvolve(q, taps[:, None], mode="same", axes=0)
+        qs = _convolve_same(q, savgol_quadratic(half))
         k = np.arange(window, dtype=float)
         head = np.polynomial.polynomial.polyfit(k, q[:window], 2)
         tail = np.polynomial.polynomial.polyfit(k, q[n - window :], 2)
@@ -73,6 +71,25 @@ def _low_pass(time_s: FloatArray, q: FloatArray, t_s: FloatArray, fs: float, cut
         qs[n - half :] = np.asarray(np.polynomial.polynomial.polyval(k[half + 1 :], tail)).T
         qi = np.stack([np.interp(t_s, time_s, qs[:, c]) for c in range(4)], axis=-1)
     return np.asarray(qi, dtype=float)
+
+
+def savgol_quadratic(half: int) -> FloatArray:
+    """The Savitzky-Golay smoothing taps of a quadratic over ``2 half + 1`` samples (``scipy.signal.savgol_coeffs(2
+    half + 1, 2)``, in closed form: Savitzky and Golay 1964): ``3 (3 m^2 + 3 m - 1 - 5 k^2) / ((2 m + 3)(2 m + 1)(2 m -
+    1))`` for ``k = -m .. m``. Here rather than from scipy.signal, whose import (0.7 s) every derotating command
+    would pay."""
+    m = float(half)
+    k = np.arange(-half, half + 1, dtype=float)
+    return np.asarray(3.0 * (3.0 * m * m + 3.0 * m - 1.0 - 5.0 * k * k) / ((2 * m + 3) * (2 * m + 1) * (2 * m - 1)))
+
+
+def _convolve_same(x: FloatArray, taps: FloatArray) -> FloatArray:
+    """``x`` (n, c) convolved along its first axis with ``taps`` (odd length), the central n samples (zeros beyond
+    the ends; ``scipy.signal.oaconvolve(x, taps[:, None], mode="same", axes=0)``), by real FFTs."""
+    n, half = len(x), len(taps) // 2
+    size = sfft.next_fast_len(n + len(taps) - 1, real=True)
+    full = sfft.irfft(sfft.rfft(x, size, axis=0) * sfft.rfft(taps, size)[:, None], size, axis=0)
+    return np.asarray(full[half : half + n])
 
 
 def smoothed_reference(

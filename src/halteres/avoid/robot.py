@@ -27,7 +27,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from ..errors import ShapeError, check_choice
 from ..sim import Dolly, GyroModel, LeggedRobot
@@ -239,6 +238,8 @@ class StreamingGyro:
         self.model = model
         self.rng = rng
         self._m = round(ratio)
+        from scipy import signal  # here, not at import: scipy.signal costs 0.5 s to load (every CLI command pays it)
+
         self._sos = (
             None
             if model.lowpass_hz is None
@@ -267,6 +268,8 @@ class StreamingGyro:
         if g.noise_density_rad_s_rthz > 0:
             x = x + g.noise_density_rad_s_rthz * np.sqrt(fs / 2.0) * self.rng.standard_normal(x.shape)
         if self._sos is not None:
+            from scipy import signal
+
             if self._zi is None:
                 self._zi = signal.sosfilt_zi(self._sos)[:, :, None] * x[0][None, None, :]
             x, self._zi = signal.sosfilt(self._sos, x, axis=0, zi=self._zi)
