@@ -3,8 +3,11 @@ test that compares the two."""
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
+import halteres as ht
 from halteres.derotate import _warped_numpy
 
 #: tests/test_fastpath.py's bound: the fused kernel's float32 sums against numpy's float64 ones,
@@ -33,3 +36,19 @@ def numpy_derotate(rec, method, reference, bias=None, offset=0.0):
     if rec.mask is not None:
         valid &= rec.mask
     return frames, valid
+
+
+def c_derotate(rec, **kw):
+    """``ht.derotate(rec, **kw)`` that fails unless the C core warped the frames (numpy's path is not
+    taken: a test comparing it with :func:`numpy_derotate` then compares C with numpy)."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("ht.derotate took the numpy path: the C core did not warp the frames")
+
+    module = importlib.import_module("halteres.derotate")  # the module (ht.derotate is the function)
+    saved = module._warped_numpy
+    module._warped_numpy = refuse
+    try:
+        return ht.derotate(rec, **kw)
+    finally:
+        module._warped_numpy = saved

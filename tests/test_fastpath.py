@@ -22,9 +22,9 @@ import pytest
 import halteres as ht
 from halteres import fastpath
 from halteres.derotate import _covered, warp_rows
-from halteres.errors import MethodError, RangeError, ShapeError
+from halteres.errors import MethodError, NonFiniteError, RangeError, ShapeError
 from halteres.motion import trajectory
-from tests.fastpath_expect import assert_fastpath_close, numpy_derotate
+from tests.fastpath_expect import assert_fastpath_close, c_derotate, numpy_derotate
 
 NO_COMPILER = os.environ.get(fastpath.NO_COMPILER_ENV) == "1"
 
@@ -118,7 +118,7 @@ def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, refere
 )
 def test_derotate_gives_numpy_bits(bar, method, reference):
     # ht.derotate warps in the C core; numpy's warp_rows is the reference, to the bit (frames and mask)
-    got = ht.derotate(bar, method=method, reference=reference)
+    got = c_derotate(bar, method=method, reference=reference)
     frames, valid = numpy_derotate(bar, method, reference)
     assert 0.5 < valid.mean() < 1.0  # the bar's yaw takes some pixels out of view
     np.testing.assert_array_equal(got.frames, frames)
@@ -133,12 +133,52 @@ def test_derotate_gives_numpy_bits_with_a_mask_and_an_uncovered_frame():
     rec = rec.replace(mask=mask, gyro_time_s=rec.gyro_time_s + late, truth=None)
     bias = np.array([0.01, -0.02, 0.005])
     with pytest.warns(RuntimeWarning, match="outside the gyro"):
-        got = ht.derotate(rec, method="exact", reference="smoothed", bias_rad_s=bias, time_offset_s=0.004)
+        got = c_derotate(rec, method="exact", reference="smoothed", bias_rad_s=bias, time_offset_s=0.004)
     with pytest.warns(RuntimeWarning, match="outside the gyro"):
         frames, valid = numpy_derotate(rec, "exact", "smoothed", bias, 0.004)
     assert not valid[0].any() and not valid[:, :, :10].any() and valid[-1].any()
     np.testing.assert_array_equal(got.frames, frames)
     np.testing.assert_array_equal(got.mask, valid)
+
+
+def _camera_variant(rec, rows, projection="pinhole", ifov=None):
+    cam = rec.camera
+    ifx = cam.ifov_x_rad if ifov is None else ifov
+    ify = cam.ifov_y_rad if ifov is None else 1.1 * ifov
+    W = cam.width
+    c = ht.Camera(W, len(rows), ifx, ify, rows, (W - 1) / 2, (rows[0] + rows[-1]) / 2, projection=projection)
+    return rec.replace(camera=c, truth=None)
+
+
+@pytest.mark.parametrize(
+    "variant",
+    ["pitch 3 from 5 (uniform, not float32)", "uneven rows", "equidistant, global shutter", "pitch 4, on threads"],
+)
+def test_derotate_gives_numpy_bits_on_other_cameras(variant, monkeypatch):
+    # the kernel's other landing-row paths (uniform rows that float32 cannot hold, uneven rows), the equidistant
+    # lens under a global shutter, and frames shared among threads: numpy's bits in each
+    base = ht.sim.looming(platform="legged", duration_s=0.5, seed=3)
+    H = base.camera.height
+    rng = np.random.default_rng(0)
+    if variant.startswith("pitch 3"):
+        rec = _camera_variant(base, 5.0 + 3.0 * np.arange(H))
+    elif variant == "uneven rows":
+        rec = _camera_variant(base, np.cumsum(rng.uniform(0.5, 6.0, H)))
+    elif variant.startswith("equidistant"):
+        rt = np.repeat(base.row_time_s.mean(axis=1, keepdims=True), H, axis=1)
+        rec = _camera_variant(base.replace(row_time_s=rt), np.arange(H, dtype=float), "equidistant", 0.02)
+    else:
+        monkeypatch.setenv(fastpath.THREADS_ENV, "3")
+        monkeypatch.setattr(fastpath, "PAIR_PIXELS_PER_THREAD", 1)
+        rec = _camera_variant(base, 4.0 * np.arange(H))
+    for method, reference in (("exact", "sequence"), ("exact", "smoothed"), ("thesis", "sequence")):
+        if method == "thesis" and rec.camera.projection != "pinhole":
+            continue
+        got = c_derotate(rec, method=method, reference=reference)
+        frames, valid = numpy_derotate(rec, method, reference)
+        assert 0.3 < valid.mean() < 1.0, variant
+        np.testing.assert_array_equal(got.frames, frames)
+        np.testing.assert_array_equal(got.mask, valid)
 
 
 @pytest.mark.parametrize("method", ["exact", "thesis"])
@@ -261,3 +301,18 @@ def test_thread_cap_from_the_environment(monkeypatch):
     monkeypatch.setenv(fastpath.THREADS_ENV, "two")
     with pytest.raises(MethodError, match="HALTERES_THREADS must be a positive integer"):
         fastpath._thread_count(None, 1000, 10**6)
+
+
+@pytest.mark.parametrize("c_core", [True, False])
+def test_derotate_warns_at_the_callers_line_and_refuses_a_non_finite_offset(c_core, monkeypatch):
+    # the same warning location and error type on both paths (the C core's and numpy's)
+    if not c_core:
+        monkeypatch.setattr(fastpath, "warped_frames", lambda *a, **k: None)
+    rec = ht.sim.looming(platform="legged", duration_s=0.4, seed=3)
+    late = float(rec.row_time_s[1].max() - rec.gyro_time_s[0]) + 1e-3
+    rec = rec.replace(gyro_time_s=rec.gyro_time_s + late, truth=None)
+    with pytest.warns(RuntimeWarning, match="outside the gyro") as caught:
+        ht.derotate(rec, method="exact")
+    assert [w.filename for w in caught] == [__file__]
+    with pytest.raises(NonFiniteError, match="time_offset_s"):
+        ht.derotate(rec, time_offset_s=float("nan"))

@@ -20,7 +20,7 @@ import halteres as ht
 from halteres.camera import VISION_TO_CAM
 from halteres.errors import FormatError, ShapeError
 from halteres.flow.rotation import _projected_basis, rotation_basis
-from tests.fastpath_expect import numpy_derotate
+from tests.fastpath_expect import c_derotate, numpy_derotate
 
 
 def _camera(projection: str, ifov: float = 0.016, width: int = 96, height: int = 64) -> ht.Camera:
@@ -110,7 +110,7 @@ def test_fused_kernel_matches_numpy_under_an_equidistant_lens(wobble):
         np.testing.assert_allclose(u, wu, rtol=1e-5, atol=1e-9)
         np.testing.assert_allclose(v, wv, rtol=1e-5, atol=1e-9)
     for reference in ("sequence", "smoothed"):  # ht.derotate's frames, warped in the C core
-        got = ht.derotate(rec, method="exact", reference=reference)
+        got = c_derotate(rec, method="exact", reference=reference)
         frames, valid = numpy_derotate(rec, "exact", reference)
         np.testing.assert_array_equal(got.frames, frames)
         np.testing.assert_array_equal(got.mask, valid)

@@ -193,13 +193,14 @@ def _pair_chunk(H: int, W: int) -> int:
     return max(1, 2**17 // (H * W))
 
 
-def _covered(rec: Recording, traj: Trajectory) -> tuple[FloatArray, NDArray[np.bool_]]:
+def _covered(rec: Recording, traj: Trajectory, *, stacklevel: int = 4) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Row times clamped to the gyro's span, and which frames lie wholly inside it.
 
     A frame the gyro does not cover (after a time offset, the gyro may start a little after the
-    first frame) is masked out entirely, with a warning: no flow is made up for it.
+    first frame) is masked out entirely, with a warning (at the caller's caller, ``stacklevel``): no
+    flow is made up for it.
     """
-    return _covered_span(rec, traj.time_s, stacklevel=4)
+    return _covered_span(rec, traj.time_s, stacklevel=stacklevel)
 
 
 def _covered_span(
@@ -391,7 +392,7 @@ def _warped_numpy(
     """:func:`derotate`'s warps in numpy (the reference, and the path without the C core)."""
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
     T = rec.n_frames
-    rt, covered = _covered(rec, traj)
+    rt, covered = _covered(rec, traj, stacklevel=5)  # the warning at derotate's caller
     t_mid = rt.mean(axis=1)
     ref_rot: Rotation | None = None
     if reference == "sequence":

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ._validate import check_int
+from ._validate import check_finite_scalar, check_int
 from .calibrate.model import Calibration
 from .derotate import (
     METHODS,
@@ -99,9 +99,7 @@ def _c_trajectory(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """:func:`halteres.trajectory` in the C core (the same spline and Magnus steps, see derot.h):
     knot times on the camera clock, knot quaternions, the rate and angle splines' coefficients."""
-    off = float(time_offset_s)
-    if not np.isfinite(off):
-        raise ShapeError(f"time_offset_s must be finite; got {time_offset_s!r}")
+    off = check_finite_scalar("time_offset_s", time_offset_s)  # as halteres.trajectory checks it
     t = np.ascontiguousarray(rec.gyro_time_s - off, dtype=np.float64)
     w = rec.gyro_rad_s if bias_rad_s is None else remove_bias(rec.gyro_rad_s, bias_rad_s)
     n = t.size
@@ -239,6 +237,8 @@ def derotated_integrated(
         _NORM_CODE[normalize],
     )
     refs_m = None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9))
+    # the pair reference's time: numpy's mean of each frame's row times (its summation order), as derotated_flow's
+    ref_t = np.ascontiguousarray(rt.mean(axis=1)) if refs is None else None
     rays = _ray_table(cam) if method == "exact" else None
     halves = None if out_halves is None else out_halves.reshape(T - 1, 4)
 
@@ -253,6 +253,7 @@ def derotated_integrated(
             None if halves is None else halves[p0:p1],
             refs_m,
             rays,
+            ref_t,
         )
 
     _split(run, T - 1, _thread_count(threads, T - 1, H * W))
@@ -274,7 +275,7 @@ def warped_frames(
     if _core is None or rec.gyro_time_s.size < 4:
         return None
     knots, quat, rate_c, angle_c = _c_trajectory(rec, bias_rad_s, time_offset_s)
-    rt, covered = _covered_span(rec, knots)
+    rt, covered = _covered_span(rec, knots, stacklevel=4)  # the warning at derotate's caller
     T, H, W = rec.frames.shape
     if reference == "sequence":  # the first covered frame's first row, as derotate()
         ref_t, refs = np.full(T, rt[int(np.argmax(covered)), 0]), None

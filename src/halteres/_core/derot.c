@@ -21,7 +21,8 @@ static void integrated(const double s[6], int normalize, double *u, double *v) {
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field, double *halves, const double *refs) {
+                       double *u_int, double *v_int, float *field, double *halves, const double *refs,
+                       const double *ref_time_s) {
     const size_t W = cam->width, H = cam->height, n = W * H;
     if (cam->projection != HT_PINHOLE && (cam->projection != HT_EQUIDISTANT || !cam->rays || method != HT_EXACT))
         return -2;
@@ -49,8 +50,12 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
         ht_frame_rows(traj, row_time_s + (p + 1) * H, H, method, rows_b);
         const double *rt = row_time_s + p * H;
         double tref = 0;
-        for (size_t j = 0; j < H; ++j) tref += rt[j];
-        tref /= (double)H;
+        if (ref_time_s) {
+            tref = ref_time_s[p];
+        } else {
+            for (size_t j = 0; j < H; ++j) tref += rt[j];
+            tref /= (double)H;
+        }
         size_t guess = 0;
         const float *img0 = frames + p * n, *img1 = img0 + n;
         const unsigned char *m0 = mask ? mask + p * n : NULL, *m1 = mask ? m0 + n : NULL;

@@ -1,5 +1,5 @@
 /* Fused per-pair derotation + masked EMD + integration: portable C99, libc and libm only, no Python
- * (on x86-64 with GCC or Clang, AVX2 forms of the hot loops are chosen at run time: derot.c).
+ * (on x86-64 with GCC or Clang, AVX2 forms of the hot loops are chosen at run time: warp.c, sums.c).
  *
  * For the pair of frames k, k + 1 both frames are expressed in the camera orientation at frame k's
  * mean row time (halteres.derotated_flow's reference="pair"), or each frame in its own given
@@ -65,11 +65,14 @@ typedef struct {
  *   refs        (T, 9) row-major rotation matrices: frame f is expressed in refs[f] (HT_EXACT only;
  *               halteres.derotated_flow's reference="smoothed" passes its low-pass path), or NULL for
  *               the pair reference (both frames of a pair in the orientation at frame k's mean time)
+ *   ref_time_s  (T,) the pair reference's time of each frame (numpy's mean of its row times, so that
+ *               both paths take the same reference to the bit), or NULL: the kernel's own mean
  * Returns 0, or -1 if the workspace could not be allocated, -2 for bad arguments. */
 int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const float *frames,
                        const unsigned char *mask, const unsigned char *covered, const double *row_time_s,
                        size_t p0, size_t p1, int method, int normalize,
-                       double *u_int, double *v_int, float *field, double *halves, const double *refs);
+                       double *u_int, double *v_int, float *field, double *halves, const double *refs,
+                       const double *ref_time_s);
 
 /* Frames f0 <= f < f1 each warped into its reference (halteres.derotate: the same warps):
  *   ref_time_s  (T,) the reference's time on the trajectory's clock (used where refs is NULL)

@@ -1,10 +1,11 @@
 /* CPython binding of the portable core (all Python-specific code lives here). */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <limits.h>
 #include "emd.h"
 #include "derot.h"
 
-#define MAXBUF 16
+#define MAXBUF 20
 typedef struct { Py_buffer b[MAXBUF]; int n; } bufset;
 
 static void release_all(bufset *s) { for (int i = 0; i < s->n; ++i) PyBuffer_Release(&s->b[i]); s->n = 0; }
@@ -113,13 +114,13 @@ static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObj
  *             halves|None, refs|None, rays|None): rays (H, W, 3) float32 for an equidistant camera */
 static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
     PyObject *of, *om, *oc, *ort, *osr, *ok, *oq, *orc, *oac, *ou, *ov, *ofl, *oh = Py_None, *oref = Py_None;
-    PyObject *orays = Py_None;
+    PyObject *orays = Py_None, *ort0 = Py_None;
     double cx, cy, ifx, ify;
     int method, normalize;
     Py_ssize_t p0, p1;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|OOO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
-                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh, &oref, &orays))
+    if (!PyArg_ParseTuple(args, "OOOOOddddOOOOiinnOOO|OOOO", &of, &om, &oc, &ort, &osr, &cx, &cy, &ifx, &ify, &ok, &oq,
+                          &orc, &oac, &method, &normalize, &p0, &p1, &ou, &ov, &ofl, &oh, &oref, &orays, &ort0))
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
@@ -128,6 +129,10 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
     if (!bf) goto done;
     Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
     if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
+    if (H > INT_MAX / W) { /* the warps index a frame's pixels in int */
+        PyErr_Format(PyExc_ValueError, "frames of %zd x %zd pixels are too large (at most %d pixels)", H, W, INT_MAX);
+        goto done;
+    }
     const unsigned char *mask = NULL;
     if (om != Py_None) {
         Py_buffer *bm = take(&s, om, "mask", "?B", 3, 0);
@@ -175,10 +180,16 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         cam.projection = HT_EQUIDISTANT;
         cam.rays = brays->buf;
     }
+    const double *ref_t = NULL;
+    if (ort0 != Py_None) {
+        Py_buffer *bt0 = take(&s, ort0, "ref_time_s", "d", 1, 0);
+        if (!bt0 || !shape_is(bt0, "ref_time_s", T, 0, 0, 0)) goto done;
+        ref_t = bt0->buf;
+    }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
-                            bu->buf, bv->buf, field, halves, refs);
+                            bu->buf, bv->buf, field, halves, refs, ref_t);
     Py_END_ALLOW_THREADS
     if (rc == -1) { PyErr_NoMemory(); goto done; }
     if (rc != 0) {
@@ -213,6 +224,10 @@ static PyObject *py_warp_frames(PyObject *self, PyObject *args) {
     if (!bf) goto done;
     Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
     if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
+    if (H > INT_MAX / W) { /* the warps index a frame's pixels in int */
+        PyErr_Format(PyExc_ValueError, "frames of %zd x %zd pixels are too large (at most %d pixels)", H, W, INT_MAX);
+        goto done;
+    }
     Py_buffer *bc = take(&s, oc, "covered", "?B", 1, 0);
     if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) goto done;
     Py_buffer *brt = take(&s, ort, "row_time_s", "d", 2, 0);

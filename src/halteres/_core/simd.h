@@ -1,4 +1,4 @@
-/* Internal to the float kernels (derot.c, sums.c): lanes, where AVX2 forms are built, sums.c's functions. */
+/* Internal to the float kernels (warp.c, sums.c): lanes, where AVX2 forms are built, sums.c's functions. */
 #ifndef HALTERES_SIMD_H
 #define HALTERES_SIMD_H
 #include <stddef.h>

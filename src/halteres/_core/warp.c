@@ -227,10 +227,12 @@ HT_CLONES void ht_warp_exact(const geometry *g, const float *img, const unsigned
     const double s0 = g->s0, sN = g->sN;
     const float sNf = (float)g->sN, ipf = (float)g->inv_pitch;
     const int wm2 = (int)W - 2, hm2 = (int)H - 2;
-    double *restrict cb = g->cb, *restrict sb = g->sb;
-    float *restrict okb = g->okb, *restrict fcb = g->fcb, *restrict frb = g->frb;
-    int *restrict idx = g->idx;
-    float *restrict Mall = g->Mall;
+    /* not restrict: the passes below (landing_rows, project_*, prepare_row, gather_row) reach the
+     * same buffers through g */
+    double *cb = g->cb, *sb = g->sb;
+    float *okb = g->okb, *fcb = g->fcb, *frb = g->frb;
+    int *idx = g->idx;
+    float *Mall = g->Mall;
     for (size_t j = 0; j < H; ++j) {
         const double *A = Rrow + 9 * j;
         for (int i = 0; i < 3; ++i)
@@ -294,8 +296,8 @@ HT_CLONES void ht_warp_thesis(const geometry *g, const float *img, const unsigne
     const double clo = -1e-9, chi = (double)(W - 1) + 1e-9, slo = g->s0 - 1e-9, shi = g->sN + 1e-9;
     const double wm1 = (double)(W - 1), s0 = g->s0, sN = g->sN;
     const double *s = g->cam->sensor_rows, *xcol = g->xcol;
-    double *restrict cb = g->cb, *restrict sb = g->sb;
-    float *restrict okb = g->okb;
+    double *cb = g->cb, *sb = g->sb; /* not restrict: prepare_row and gather_row reach them through g */
+    float *okb = g->okb;
     for (size_t j = 0; j < H; ++j) {
         const double roll = ang[3 * j] - aref[0], pitch = ang[3 * j + 1] - aref[1], yaw = ang[3 * j + 2] - aref[2];
         const double cr = cos(roll), sn = sin(roll), y = (s[j] - cy) * ify;
