@@ -316,3 +316,14 @@ def test_derotate_warns_at_the_callers_line_and_refuses_a_non_finite_offset(c_co
     assert [w.filename for w in caught] == [__file__]
     with pytest.raises(NonFiniteError, match="time_offset_s"):
         ht.derotate(rec, time_offset_s=float("nan"))
+
+
+def test_thesis_pair_field_is_numpys_bits_on_unit_pitch_rows():
+    # the pair reference's time is numpy's mean of the row times (a plain running sum differs from it in the last
+    # bit on some frames here, and the thesis warp's angles then differ)
+    base = ht.sim.looming(platform="legged", duration_s=0.6, seed=3)
+    rec = _camera_variant(base, np.arange(base.camera.height, dtype=float))
+    want = ht.derotated_flow(rec, method="thesis", reference="pair")
+    out = np.full(want.shape, 7.0, np.float32)
+    ht.derotated_integrated(rec, method="thesis", reference="pair", out_flow=out)
+    np.testing.assert_array_equal(out, want)
