@@ -109,6 +109,17 @@ static int fill_traj(bufset *s, PyObject *ok, PyObject *oq, PyObject *orc, PyObj
     return 1;
 }
 
+/* An optional read-only buffer of ndim dimensions (a, b, c): *out = NULL for None; 0 on error (exception set). */
+static int optional(bufset *s, PyObject *o, const char *name, const char *fmts, int ndim, Py_ssize_t a, Py_ssize_t b,
+                    Py_ssize_t c, const void **out) {
+    *out = NULL;
+    if (o == Py_None) return 1;
+    Py_buffer *v = take(s, o, name, fmts, ndim, 0);
+    if (!v || !shape_is(v, name, a, b, c, 0)) return 0;
+    *out = v->buf;
+    return 1;
+}
+
 /* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
  *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None,
  *             halves|None, refs|None, rays|None): rays (H, W, 3) float32 for an equidistant camera */
@@ -167,25 +178,12 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         if (!bh || !shape_is(bh, "halves", P, 4, 0, 0)) goto done;
         halves = bh->buf;
     }
-    const double *refs = NULL;
-    if (oref != Py_None) {
-        Py_buffer *bref = take(&s, oref, "refs", "d", 2, 0);
-        if (!bref || !shape_is(bref, "refs", T, 9, 0, 0)) goto done;
-        refs = bref->buf;
-    }
-    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, HT_PINHOLE, NULL};
-    if (orays != Py_None) {
-        Py_buffer *brays = take(&s, orays, "rays", "f", 3, 0);
-        if (!brays || !shape_is(brays, "rays", H, W, 3, 0)) goto done;
-        cam.projection = HT_EQUIDISTANT;
-        cam.rays = brays->buf;
-    }
-    const double *ref_t = NULL;
-    if (ort0 != Py_None) {
-        Py_buffer *bt0 = take(&s, ort0, "ref_time_s", "d", 1, 0);
-        if (!bt0 || !shape_is(bt0, "ref_time_s", T, 0, 0, 0)) goto done;
-        ref_t = bt0->buf;
-    }
+    const void *refs, *rays;  /* the reference rotations (T, 9); an equidistant camera's rays (H, W, 3) */
+    if (!optional(&s, oref, "refs", "d", 2, T, 9, 0, &refs) || !optional(&s, orays, "rays", "f", 3, H, W, 3, &rays))
+        goto done;
+    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, rays ? HT_EQUIDISTANT : HT_PINHOLE, rays};
+    const void *ref_t;
+    if (!optional(&s, ort0, "ref_time_s", "d", 1, T, 0, 0, &ref_t)) goto done;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
@@ -241,19 +239,10 @@ static PyObject *py_warp_frames(PyObject *self, PyObject *args) {
     }
     Py_buffer *bt0 = take(&s, ort0, "ref_time_s", "d", 1, 0);
     if (!bt0 || !shape_is(bt0, "ref_time_s", T, 0, 0, 0)) goto done;
-    const double *refs = NULL;
-    if (oref != Py_None) {
-        Py_buffer *bref = take(&s, oref, "refs", "d", 2, 0);
-        if (!bref || !shape_is(bref, "refs", T, 9, 0, 0)) goto done;
-        refs = bref->buf;
-    }
-    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, HT_PINHOLE, NULL};
-    if (orays != Py_None) {
-        Py_buffer *brays = take(&s, orays, "rays", "f", 3, 0);
-        if (!brays || !shape_is(brays, "rays", H, W, 3, 0)) goto done;
-        cam.projection = HT_EQUIDISTANT;
-        cam.rays = brays->buf;
-    }
+    const void *refs, *rays;  /* the reference rotations (T, 9); an equidistant camera's rays (H, W, 3) */
+    if (!optional(&s, oref, "refs", "d", 2, T, 9, 0, &refs) || !optional(&s, orays, "rays", "f", 3, H, W, 3, &rays))
+        goto done;
+    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, rays ? HT_EQUIDISTANT : HT_PINHOLE, rays};
     Py_buffer *bo = take(&s, oo, "out", "f", 3, 1);
     if (!bo || !shape_is(bo, "out", f1 - f0, H, W, 0)) goto done;
     Py_buffer *bv = take(&s, ov, "valid", "?B", 3, 1);
