@@ -49,25 +49,12 @@ __all__ = [
     "save_source",
 ]
 
-
-def _io_threads() -> int:
-    """The CPUs this process may use, at most ``$HALTERES_THREADS`` when that is a positive integer (it is
-    checked where the kernel's threads are chosen, halteres.fastpath)."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    cap = os.environ.get("HALTERES_THREADS", "")
-    return max(1, min(cpus, int(cap))) if cap.isdigit() and int(cap) > 0 else cpus
-
-
 SCHEMA = "halteres.recording"
 VERSION = 1
 _FLOWLOG_FIELDS = FLOWLOG_FIELDS  # the flow-sensor log's schema lives with its type (halteres.flowsensor)
 # Blosc with Zstandard level 1 and bit shuffle (hdf5plugin registers the filter on import): on
 # karma 5.5x faster to write and 2x faster to read than gzip 4 + shuffle, for 6% more bytes
 # (docs/format.md, "Frame compression"). Files written with gzip still load.
-# c-blosc takes its thread count from BLOSC_NTHREADS when hdf5plugin loads it, so it is set (unless the
-# user has set it) before the import: the CPUs this process may use, at most $HALTERES_THREADS (the
-# batch runner's workers set 1). Reading karma's frames (593 MB): 1.97 s on one thread, 1.24 s on two.
-os.environ.setdefault("BLOSC_NTHREADS", str(_io_threads()))
 import hdf5plugin  # noqa: E402
 
 _COMPRESSION: dict[str, Any] = dict(hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.BITSHUFFLE))
