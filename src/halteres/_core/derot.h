@@ -36,7 +36,7 @@
 #include "traj.h"
 
 enum { HT_EXACT = 0, HT_THESIS = 1 };
-/* fixed-point steps of the rolling-shutter inverse (halteres.derotate._RS_STEPS) */
+/* fixed-point steps of the rolling-shutter inverse (halteres.rowwarp._RS_STEPS) */
 #define HT_RS_STEPS 2
 enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };
 
