@@ -20,6 +20,7 @@ import halteres as ht
 from halteres.camera import VISION_TO_CAM
 from halteres.errors import FormatError, ShapeError
 from halteres.flow.rotation import _projected_basis, rotation_basis
+from tests.conftest import square_camera
 from tests.fastpath_expect import c_derotate, numpy_derotate
 
 
@@ -203,8 +204,8 @@ def test_a_lens_model_without_a_usable_fit_is_not_chosen():
     from halteres.calibrate._refine import _choose_projection
 
     def state(resid, used):
-        fit = type("Fit", (), {"resid": np.asarray(resid, float), "used": np.asarray(used, bool)})()
-        return type("Refined", (), {"fit": fit, "stopped": None})()
+        fit = type("Fit", (), {"resid": np.asarray(resid, float), "used": np.asarray(used, bool), "have": None})()
+        return type("Refined", (), {"fit": fit, "stopped": None, "runaway": False})()
 
     excited = np.array([True, True, True])
     resid = np.full((4, 1, 3), 0.2)
@@ -219,3 +220,25 @@ def test_a_lens_model_without_a_usable_fit_is_not_chosen():
         {"pinhole": state(nan, [True] * 4), "equidistant": state(resid, [True] * 4)}, excited
     )
     assert chosen == "equidistant"
+
+
+def test_a_field_of_view_that_runs_away_stops_the_refinement_and_loses_the_choice():
+    from halteres.calibrate._refine import _choose_projection, _out_of_range
+
+    cam = square_camera(30, 152)
+    a = cam.ifov_x_rad
+    assert _out_of_range({"ifov_x_rad": 3.9 * a, "ifov_y_rad": a / 3.9}, cam) == ""
+    far = _out_of_range({"ifov_x_rad": 4.5 * a, "ifov_y_rad": a}, cam)
+    assert "ifov_x_rad" in far and "beyond 4x" in far
+    wide = dataclasses.replace(cam, ifov_y_rad=0.5)
+    assert "ifov_y_rad" in _out_of_range({"ifov_x_rad": a, "ifov_y_rad": 1.2}, wide)  # never 1 rad a row
+
+    def state(res, runaway):
+        fit = type("Fit", (), {"resid": np.full((4, 1, 3), res), "used": np.ones(4, bool), "have": None})()
+        return type("Refined", (), {"fit": fit, "stopped": "ran away" if runaway else None, "runaway": runaway})()
+
+    # the runaway model's residual is the smaller (a huge field of view makes every turn small)
+    chosen, diag = _choose_projection(
+        {"pinhole": state(0.01, True), "equidistant": state(0.2, False)}, np.ones(3, bool)
+    )
+    assert chosen == "equidistant" and diag == {"projection_runaway_pinhole": 1.0}

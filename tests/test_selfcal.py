@@ -93,6 +93,19 @@ def walking():
     return ht.sim.translation(duration_s=1.5, seed=3)
 
 
+def test_strips_of_rows_keep_the_floor_out_of_a_walk_bias(walking):
+    # The walking robot's camera sees the floor 3 cm below it in its lower half: that forward
+    # translation flow looks like pitch. Measured over the whole image it moved this 1.5 s walk's pitch
+    # bias by 1.3 deg/s (and roll by 1.8). Measured in two strips, the floor's strip explains the gyro
+    # far worse than the upper one and counts for little. Expected values: the simulator's bias
+    # (its mean over the run); the bound is a third of the whole image's error.
+    cal = ht.calibrate(walking)
+    assert cal.diagnostics["regions"] == 2
+    err = np.rad2deg(cal.bias_rad_s - walking.truth.bias_mean_rad_s)
+    assert abs(err[1]) < 0.45, err
+    assert np.all(np.abs(err) <= 2.5 * np.rad2deg(cal.stderr.bias_rad_s)), (err, cal.stderr.bias_rad_s)
+
+
 @pytest.mark.parametrize("k", [0, 1])
 def test_axis_map_search_finds_a_permuted_gyro(walking, k):
     spec = AXIS_MAPS[np.random.default_rng(k).integers(1, len(AXIS_MAPS))]
@@ -183,6 +196,9 @@ def test_an_unknown_lens_gets_its_field_of_view_fitted_or_a_warning():
     with pytest.warns(RuntimeWarning, match="ifov_y_rad: the lens's field of view is unknown"):
         cal = ht.calibrate(rec)
     assert cal.ifov_x_rad == pytest.approx(cam.ifov_x_rad, rel=0.02)
+    # the bar fills the middle rows: measured in two strips each would see half of it, and they
+    # agree with the gyro equally, so the whole image (better conditioned) is measured
+    assert cal.diagnostics["regions"] == 1
     assert "placeholder" in cal.reasons["ifov_y_rad"] and cal.ifov_y_rad == placeholder.ifov_y_rad
 
 

@@ -100,3 +100,31 @@ def test_rotation_flow_refuses_bad_arguments_by_kind():
         ht.rotation_flow(frames, cam, prior=np.full((1, 30, 3), np.nan))
     with pytest.raises(ShapeError, match="initial"):
         ht.rotation_flow(frames, cam, initial=np.zeros((1, 2, 3)))
+
+
+def test_rotation_flow_by_regions_measures_each_strip_on_its_own():
+    # A known roll and a known yaw shift of a texture seen by a 40-row camera: every strip of rows
+    # sees the same turn (the expected values are the applied ones), and each strip's numbers are
+    # its own: block-diagonal covariance, row weights only on its rows, one expansion each.
+    base = _texture(4, (400, 400))
+    H, W = 40, 152
+    cam = square_camera(H, W)
+    angle, shift = 0.02, 1.5  # roll (rad), then a yaw of 1.5 px (columns)
+    rot = _fourier_shift(ndimage.rotate(base, np.rad2deg(angle), reshape=False, order=3), -shift, 0.0)
+    crop = (slice(200 - H // 2, 200 - H // 2 + H), slice(200 - W // 2, 200 - W // 2 + W))
+    frames = np.stack([base[crop], rot[crop]]).astype(np.float32)
+    whole = ht.rotation_flow(frames, cam, levels=2)
+    got = ht.rotation_flow(frames, cam, levels=2, regions=2)
+    assert got.rotation.shape == (1, 2, 3) and got.expansion.shape == (1, 2)
+    assert got.covariance.shape == (1, 6, 6) and np.all(got.covariance[0, :3, 3:] == 0)
+    assert np.all(got.row_weights[0, 0, :, H // 2 :] == 0) and np.all(got.row_weights[0, 1, :, : H // 2] == 0)
+    np.testing.assert_allclose(got.row_weights.sum(axis=-1), 1.0)
+    for r in range(2):
+        assert got.rotation[0, r, 0] == pytest.approx(angle, rel=0.05)
+        assert got.rotation[0, r, 2] == pytest.approx(whole.rotation[0, 0, 2], rel=0.03)
+    # a uniform shift is a yaw of about shift x ifov (less towards the pinhole's edges)
+    assert abs(whole.rotation[0, 0, 2]) == pytest.approx(shift * cam.ifov_x_rad, rel=0.05)
+    with pytest.raises(MethodError, match="regions and bands"):
+        ht.rotation_flow(frames, cam, regions=2, bands=2)
+    with pytest.raises(RangeError, match="regions=4 leaves strips of 10 rows"):
+        ht.rotation_flow(frames, cam, regions=4, levels=3)

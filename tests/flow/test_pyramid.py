@@ -42,3 +42,16 @@ def test_a_kept_pyramid_gives_the_same_fit_and_is_not_stale():
         _same(rotation_flow(rec, bands=2, pyramids=kept, finest_level=1), rotation_flow(rec, bands=2, finest_level=1))
     # b's own frames, not a's: the store started afresh
     assert not np.allclose(rotation_flow(a).rotation, rotation_flow(b, pyramids=kept).rotation, equal_nan=True)
+
+
+def test_a_new_view_of_the_same_rows_is_the_same_frames_and_parts_are_kept_apart():
+    rec = ht.sim.bar2d(duration_s=0.3, seed=1)
+    kept = Pyramids()
+    top = kept.part(("rows", 0, 15))
+    assert kept.part(("rows", 0, 15)) is top and kept.part(("rows", 15, 30)) is not top
+    top.chunk(rec.frames[:, :15], None, 0, 2, levels=2, finest=0)
+    stored = top._store[(1, 2, 0)][0][1]
+    top.chunk(rec.frames[:, :15], None, 0, 2, levels=2, finest=0)  # another view of the same memory
+    assert top._store[(1, 2, 0)][0][1] is stored  # from the store, not built again
+    other = top.chunk(rec.frames[:, 15:], None, 0, 2, levels=2, finest=0)  # other rows: built afresh
+    np.testing.assert_array_equal(other[0][1], _pyramid_down(rec.frames[0:3, 15:]))

@@ -33,7 +33,7 @@ def _coarse(
     Returns [(score, map, offset)] sorted best first, and the offsets tried."""
     n = math.floor(max_offset_s / step_s)
     offsets = step_s * np.arange(-n, n + 1)
-    m = d.rot.mean(axis=1)  # (P, 3) band means (NaN for pairs that are not good, never used)
+    m = d.combined()[0]  # (P, 3) one rotation a pair (NaN for pairs that are not good, never used)
     scores = np.full((len(maps), offsets.size), -np.inf)
     Ms = np.stack([axis_map_matrix(s) for s in maps])  # (K, 3, 3)
     wrow = d.weights.mean(axis=(1, 2))  # (P, H): one row weighting for every axis and band
@@ -75,6 +75,30 @@ def _whiteners(cov: FloatArray, model_var: FloatArray) -> FloatArray:
     return out
 
 
+def _block_whiteners(d: _Data, model_var: FloatArray) -> FloatArray:
+    """:func:`_whiteners` of ``d``'s covariance; measured by regions (block-diagonal), one block
+    at a time, so that a pair's missing strip has zero weight and the others keep theirs."""
+    if d.row_region is None:
+        return _whiteners(np.nan_to_num(d.cov), model_var)
+    W = np.zeros_like(d.cov)
+    for b in range(d.rot.shape[1]):
+        k = slice(3 * b, 3 * b + 3)
+        W[:, k, k] = _whiteners(d.cov[:, k, k], model_var[k])
+    return W
+
+
+def _variance(e: FloatArray, have: NDArray[np.bool_]) -> FloatArray:
+    """Per column, the variance of the entries of ``e`` that ``have`` marks (0 where none)."""
+    n = np.maximum(have.sum(axis=0), 1)
+    mean = np.where(have, e, 0.0).sum(axis=0) / n
+    return np.asarray(np.where(have, (e - mean) ** 2, 0.0).sum(axis=0) / n)
+
+
+def _median(v: FloatArray, have: NDArray[np.bool_]) -> FloatArray:
+    """Per column, the median of the entries of ``v`` that ``have`` marks (0 where none)."""
+    return np.array([float(np.median(v[have[:, j], j])) if have[:, j].any() else 0.0 for j in range(v.shape[1])])
+
+
 @dataclass
 class _Fit:
     offset: float
@@ -83,10 +107,11 @@ class _Fit:
     gain: FloatArray
     foe: FloatArray
     se: dict[str, Any]
-    resid: FloatArray  # (P, B, 3) measured - predicted, raw units
+    resid: FloatArray  # (P, B, 3) measured - predicted, raw units (NaN: a strip not measured)
     used: NDArray[np.bool_]
     cost: float
     nfev: int
+    have: NDArray[np.bool_] | None = None  # (P, B, 3): measured by regions, the strips each pair has
 
 
 def _fine(
@@ -109,7 +134,8 @@ def _fine(
     # speed is steady. Removing the expansion's mean here would hand that shift to the bias; kept,
     # the bias and the heading share it as the data allow (on the phone recording in a car the
     # global motion left after derotation fell from 0.185 to 0.128 px/frame).
-    expansion = np.where(good, np.nan_to_num(d.expansion), 0.0)
+    expansion = np.nan_to_num(d.expansion).reshape(d.rot.shape[0], -1)  # (P, 1) or one per region (P, B)
+    expansion = np.where(good[:, None], expansion, 0.0)
     fit_foe = np.array([False, True, True]) & bool(np.std(expansion[good]) > 0)
     names += [f"foe_{AXES[j]}" for j in range(3) if fit_foe[j]]
     x0 = np.array(
@@ -141,9 +167,13 @@ def _fine(
     def predict(x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         off, ro, bias, gain, foe = unpack(x)
         rot, covered = _gyro_rotation(d, off, ro, M, bias)
-        return gain * rot + foe * expansion[:, None, None] + second, covered
+        return gain * rot + foe * expansion[:, :, None] + second, covered
 
     meas = d.rot.reshape(d.rot.shape[0], -1)
+    # measured by regions, a pair may lack one strip's estimate (too little texture, or a motion
+    # that strip's fit could not follow): that strip's part of the pair counts for nothing
+    have = np.isfinite(meas) & np.isfinite(np.diagonal(d.cov, axis1=1, axis2=2))
+    meas = np.where(have, meas, 0.0)
     model_var = np.zeros(3 * B)
     used = good.copy()
     lo = np.full(x0.size, -np.inf)
@@ -157,13 +187,13 @@ def _fine(
     x = x0.copy()
     res = None
     for _round in range(2):
-        W = _whiteners(np.nan_to_num(d.cov), model_var)
+        W = _block_whiteners(d, model_var)
         sel = used.copy()
 
         def residuals(xx: FloatArray, sel: NDArray[np.bool_] = sel, W: FloatArray = W) -> FloatArray:
             pred, covered = predict(xx)
             e = meas - pred.reshape(meas.shape)
-            e = np.where((sel & covered)[:, None], e, 0.0)
+            e = np.where((sel & covered)[:, None] & have, e, 0.0)
             r = np.einsum("pij,pj->pi", W, e).ravel()
             if still is not None:
                 bias = unpack(xx)[2]
@@ -177,7 +207,7 @@ def _fine(
         sel = used & covered
         # model error per component: what the residuals hold beyond the image noise. No pair is
         # dropped for a large residual: the fastest turns are the most informative ones (a pan).
-        var = np.nanvar(e[sel], axis=0) - np.nanmedian(np.diagonal(d.cov[sel], axis1=1, axis2=2), axis=0)
+        var = _variance(e[sel], have[sel]) - _median(np.diagonal(d.cov[sel], axis1=1, axis2=2), have[sel])
         new_var = np.maximum(var, 1e-12)
         model_var = new_var
         used = good & covered
@@ -187,7 +217,7 @@ def _fine(
     off, ro, bias, gain, foe = unpack(x)
     J = res.jac
     r = res.fun
-    n_res = int((used & covered).sum()) * meas.shape[1] + (int(fit_bias.sum()) if still is not None else 0)
+    n_res = int(have[used & covered].sum()) + (int(fit_bias.sum()) if still is not None else 0)
     dof = max(n_res - x.size, 1)  # the zeroed residuals of unused pairs are not data
     s2 = float(r @ r) / dof
     try:
@@ -196,8 +226,10 @@ def _fine(
         cov_x = np.full((x.size, x.size), np.inf)
     # serial correlation of the residuals (pairs in time order): inflate the variance
     pred, covered = predict(x)
-    e = (meas - pred.reshape(meas.shape)).reshape(d.rot.shape)
-    z = np.where(used[:, None, None], e, np.nan).mean(axis=1)  # (P, 3)
+    e = np.where(have, meas - pred.reshape(meas.shape), np.nan).reshape(d.rot.shape)
+    h3 = have.reshape(d.rot.shape) & used[:, None, None]
+    n3 = h3.sum(axis=1)
+    z = np.where(n3 > 0, np.where(h3, e, 0.0).sum(axis=1) / np.maximum(n3, 1), np.nan)  # (P, 3)
     infl = np.ones(3)
     for j in range(3):
         zj = z[:, j]
@@ -212,14 +244,16 @@ def _fine(
     for k, name in enumerate(names):
         f = float(np.max(infl)) if name in ("offset", "readout") else float(infl[AXES.index(name[-1])])
         se[name] = float(se_x[k] * math.sqrt(f))
-    return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev))
+    strips = None if d.row_region is None else have.reshape(d.rot.shape)
+    return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev), strips)
 
 
 def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _GyroPrior:
     """A fit's prediction of every row's orientation in both frames of each pair (exact), to
     re-measure the images on top of."""
-    e = np.nan_to_num(d.expansion)
-    return _pose_prior(d, fit.offset, fit.readout, M, fit.bias, fit.gain, fit.foe[None, :] * e[:, None])
+    e = np.nan_to_num(d.expansion).reshape(d.rot.shape[0], -1)
+    rows = np.zeros(d.t0.shape[1], np.intp) if d.row_region is None else d.row_region
+    return _pose_prior(d, fit.offset, fit.readout, M, fit.bias, fit.gain, fit.foe * e[:, rows, None])
 
 
 def _jackknife(

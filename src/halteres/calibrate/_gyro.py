@@ -49,7 +49,7 @@ AXIS_MAPS: tuple[str, ...] = _axis_maps()  # the 24 proper signed permutations, 
 class _Data:
     rot: FloatArray  # (P, B, 3) measured
     cov: FloatArray  # (P, 3B, 3B)
-    expansion: FloatArray  # (P,) measured expansion (looming)
+    expansion: FloatArray  # (P,) measured expansion (looming), or (P, B): one per region
     weights: FloatArray  # (P, B, 3, H): each row's share of each estimate
     t0: FloatArray  # (P, H) row times of the first frame of each pair (camera clock, as recorded)
     t1: FloatArray  # (P, H)
@@ -65,6 +65,22 @@ class _Data:
     # parameters and held fixed while the fit moves them (its dependence on them is second order).
     second_order: FloatArray | None = None
     one_time: bool = False  # every row of every frame captured at its frame's one time (global shutter)
+    row_region: NDArray[np.intp] | None = None  # (H,) each row's region (estimate), when measured by regions
+
+    @property
+    def regions(self) -> int:
+        """How many strips of rows the images were measured in (1: the whole image)."""
+        return 1 if self.row_region is None else int(self.row_region.max()) + 1
+
+    def combined(self) -> tuple[FloatArray, FloatArray]:
+        """Each pair's one rotation (P, 3) and its variance (P, 3): the band mean (the bands share
+        the image), or the regions' inverse-variance mean (they measure disjoint pixels)."""
+        P, B = self.rot.shape[:2]
+        var = np.diagonal(self.cov, axis1=1, axis2=2).reshape(P, B, 3)
+        if self.row_region is None:
+            return np.asarray(self.rot.mean(axis=1)), np.asarray(var.mean(axis=1))
+        w = 1.0 / var
+        return np.asarray((w * self.rot).sum(axis=1) / w.sum(axis=1)), np.asarray(1.0 / w.sum(axis=1))
 
     @functools.cached_property
     def weight_sum(self) -> FloatArray:
@@ -72,25 +88,42 @@ class _Data:
         return np.asarray(self.weights.sum(axis=-1))
 
 
-def _pyramid(rec: Recording, levels: int) -> tuple[int, int]:
-    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels, with two coarser levels."""
-    H, W = rec.camera.height, rec.camera.width
-    finest = max(0, math.ceil(math.log2(math.sqrt(H * W / _WORK_PIXELS))))
+def _pyramid(rec: Recording, levels: int, regions: int = 1) -> tuple[int, int]:
+    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels (the whole image's), with
+    two coarser levels, as far as each of ``regions`` strips of rows allows."""
+    H, W = rec.camera.height // regions, rec.camera.width
+    finest = max(0, math.ceil(math.log2(math.sqrt(rec.camera.height * W / _WORK_PIXELS))))
     most = max(1, math.floor(math.log2(min(H, W) / 4)) + 1)  # what the image size allows
     finest = min(finest, most - 1)
     return min(max(levels, finest + 2), most), finest
 
 
 def _measure(
-    rec: Recording, bands: int, levels: int, prior: _GyroPrior | None = None, pyramids: Pyramids | None = None
+    rec: Recording,
+    bands: int,
+    levels: int,
+    prior: _GyroPrior | None = None,
+    pyramids: Pyramids | None = None,
+    regions: int = 1,
 ) -> _Data:
-    """Measure the images' rotations; with a ``prior``, what the images show on top of it (each
-    pixel looked for with the orientation of the row it lands on), returned with the prior's
-    same-row rotation added back (as weighed by each estimate)."""
-    lv, finest = _pyramid(rec, levels)
+    """Measure the images' rotations (in ``bands``, or in ``regions`` strips of rows measured on
+    their own); with a ``prior``, what the images show on top of it (each pixel looked for with
+    the orientation of the row it lands on), returned with the prior's same-row rotation added
+    back (as weighed by each estimate)."""
+    lv, finest = _pyramid(rec, levels, regions)
     rot, cov, weights, expansion = rotation_flow(
-        rec, bands=bands, levels=lv, prior=None if prior is None else prior.pose, finest_level=finest, pyramids=pyramids
+        rec,
+        bands=bands,
+        regions=regions,
+        levels=lv,
+        prior=None if prior is None else prior.pose,
+        finest_level=finest,
+        pyramids=pyramids,
     )
+    row_region = None
+    if regions > 1:
+        edges = np.linspace(0, rec.camera.height, regions + 1).round().astype(int)
+        row_region = np.repeat(np.arange(regions), np.diff(edges)).astype(np.intp)
     s = rec.camera.sensor_rows
     if bands > 1:
         # each band's estimate is the rotation at its centre row (linear in between): weigh that row
@@ -119,6 +152,7 @@ def _measure(
         gyro_rad_s=np.asarray(rec.gyro_rad_s, float),
         second_order=second,
         one_time=bool(np.all(rec.row_time_s == rec.row_time_s[:, :1])),
+        row_region=row_region,
     )
 
 
@@ -145,8 +179,10 @@ def _pose_prior(
 ) -> _GyroPrior:
     """The exact (4th-order Magnus) orientations the gyro gives for a fit's parameters.
 
-    ``gain`` scales each camera axis's rotation (the image's gain), ``extra`` (P, 3) is a turn of
-    each pair's second frame on top (the fit's expansion term)."""
+    ``gain`` scales each camera axis's rotation (the image's gain), ``extra`` (P, 3), or (P, H, 3)
+    row by row, is a turn of each pair's second frame on top (the fit's expansion term)."""
+    if extra.ndim == 2:
+        extra = extra[:, None, :]
     t0, t1 = d.t0, d.t1
     if readout_s is not None:
         shift = (readout_s - d.readout0) * d.frac[None, :]
@@ -156,10 +192,10 @@ def _pose_prior(
     a, b = np.clip(t0 + offset, lo, hi), np.clip(t1 + offset, lo, hi)
     ref = traj.at(np.repeat(a[:, :1], a.shape[1], axis=1))  # each pair's frame of reference: its first row
     A = (ref.inv() * traj.at(a)).as_rotvec().reshape(*a.shape, 3) * gain
-    B = (ref.inv() * traj.at(b)).as_rotvec().reshape(*b.shape, 3) * gain + extra[:, None, :]
+    B = (ref.inv() * traj.at(b)).as_rotvec().reshape(*b.shape, 3) * gain + extra
     same = (Rotation.from_rotvec(A.reshape(-1, 3)).inv() * Rotation.from_rotvec(B.reshape(-1, 3))).as_rotvec()
     dA, dt, _covered = _row_rotation(d, offset, readout_s)
-    first = gain * (dA @ M.T - bias * dt[..., None]) + extra[:, None, :]
+    first = gain * (dA @ M.T - bias * dt[..., None]) + extra
     return _GyroPrior(np.stack([A, B], axis=1), same.reshape(*a.shape, 3), np.asarray(first))
 
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ..camera import Camera, Projection
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
-from ._fit import _fine, _Fit, _prior
+from ._fit import _GAIN_RANGE, _fine, _Fit, _prior
 from ._gyro import _Data, _measure
 
 FloatArray = NDArray[np.float64]
@@ -22,6 +22,12 @@ FloatArray = NDArray[np.float64]
 #: point: the refinement stops there and keeps the best round (converging rounds lower it or leave
 #: it within a few percent)
 DIVERGED = 1.25
+
+#: the rounds go on measuring strips of rows when one strip's residual RMS against the gyro is this
+#: many times another's on some axis; below it the strips agree and the whole image is measured (on
+#: the thesis's 2-D bar, 1.0 to 1.3; on 3 s of simulated walking, where the floor fills the lower
+#: half, 3.4 to 45)
+REGIONS_DIFFER = 2.0
 
 
 @dataclasses.dataclass
@@ -33,11 +39,13 @@ class _Refined:
     fit: _Fit
     good: NDArray[np.bool_]
     stopped: str | None = None
+    regions_note: str | None = None  # why the rounds measured the whole image, not strips
+    runaway: bool = False  # the field of view left the fit's range (``stopped`` says so)
 
 
 def _residual(fit: _Fit) -> float:
     """The fit's residual RMS over the pairs it used and every axis, rad."""
-    r = fit.resid[fit.used]
+    r = fit.resid[fit.used] if fit.have is None else fit.resid[fit.used][fit.have[fit.used]]
     return math.sqrt(float(np.mean(r**2))) if r.size else math.inf
 
 
@@ -52,27 +60,65 @@ def _refine(
     max_offset_s: float,
     outer: int,
     pyramids: Pyramids | None = None,
+    regions: int = 1,
 ) -> _Refined:
     """The outer rounds of :func:`calibrate` under ``st.camera``'s projection; the round with the
-    smallest residual is kept when the residual runs away (``stopped`` says so)."""
+    smallest residual is kept when the residual runs away (``stopped`` says so).
+
+    With ``regions`` above 1 the first round measures the images in that many strips of rows, each
+    its own estimate that the fit weighs by its own model error. The rounds go on so when the
+    strips' residuals against the gyro differ by more than :data:`REGIONS_DIFFER` on some axis
+    (part of the view holds motion the gyro does not explain: the near floor under a walking
+    robot), judged on the first round and on the axes the motion excites; when they agree, or a strip lacks the texture to measure half of the pairs the whole
+    image does, the rounds measure the whole image, whose rotations are better conditioned
+    (``regions_note`` says why).
+    """
     cur = st
+    note = None
     # rounds are judged against each other, not against the starting measurement (made without a
     # prior and with more pyramid levels, its residual is not comparable)
     best, best_res = cur, math.inf
     for it in range(outer):
         fit = cur.fit
         gain_z, gain_y = (fit.gain[2] if excited[2] else 1.0), (fit.gain[1] if excited[1] else 1.0)
-        cam = dataclasses.replace(
-            cur.camera, ifov_x_rad=cur.camera.ifov_x_rad / gain_z, ifov_y_rad=cur.camera.ifov_y_rad / gain_y
-        )
+        ifov = {"ifov_x_rad": cur.camera.ifov_x_rad / gain_z, "ifov_y_rad": cur.camera.ifov_y_rad / gain_y}
+        far = _out_of_range(ifov, st.camera)
+        if far:
+            best.stopped = (
+                f"the field of view ran away under the {st.camera.projection} model at round {it + 1} ({far}): "
+                "the best round before it is kept"
+            )
+            best.runaway = True
+            return best
+        cam = dataclasses.replace(cur.camera, ifov_x_rad=ifov["ifov_x_rad"], ifov_y_rad=ifov["ifov_y_rad"])
         fit = dataclasses.replace(fit, gain=np.array([fit.gain[0], 1.0, 1.0]))  # relative to the new camera
-        dk = _measure(
-            rec.replace(camera=cam), nb, 2 if it == 0 else 1, prior=_prior(cur.data, fit, M), pyramids=pyramids
-        )  # few levels: the prior is close
-        good_k = np.asarray(cur.good & np.isfinite(dk.rot).all(axis=(1, 2)) & np.isfinite(dk.cov).all(axis=(1, 2)))
+        prior = _prior(cur.data, fit, M)
+        shot = (rec.replace(camera=cam), nb, 2 if it == 0 else 1, prior, pyramids)  # few levels: the prior is close
+        dk = _measure(*shot, regions=regions)
+        good_k = _good(cur.good, dk)
+        new = None
+        if regions > 1:
+            if good_k.sum() < 0.5 * cur.good.sum():
+                note = (
+                    f"a strip of the {regions} measured only {int(good_k.sum())} of the {int(cur.good.sum())} "
+                    "pairs the whole image does (too little texture): the whole image was measured"
+                )
+            elif it == 0:  # the layout is chosen once, on the first round
+                new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
+                ratio = _strip_ratio(new, excited)
+                if not ratio > REGIONS_DIFFER:
+                    note = (
+                        f"the {regions} strips' residuals against the gyro agree (within {ratio:.2f}x): "
+                        "the whole image was measured"
+                    )
+            if note is not None:
+                regions, new, best, best_res = 1, None, cur, math.inf  # rounds of another layout do not compare
+                dk = _measure(*shot)
+                good_k = _good(cur.good, dk)
         if good_k.sum() < 8:
             break
-        new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
+        if new is None:
+            new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
         res = _residual(new)
         if res > DIVERGED * best_res:
             best.stopped = (
@@ -81,12 +127,43 @@ def _refine(
             )
             return best
         done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain[1:], 1.0, rtol=0, atol=2e-4)
-        cur = _Refined(cam, dk, new, good_k)
+        cur = _Refined(cam, dk, new, good_k, regions_note=note)
         if res <= best_res:
             best, best_res = cur, res
         if done:
             break
     return cur
+
+
+def _out_of_range(ifov: dict[str, float], nominal: Camera) -> str:
+    """Why a field of view (``ifov_x_rad``, ``ifov_y_rad``) is out of the fit's range of
+    ``nominal``'s ('' when it is not)."""
+    for name, new in ifov.items():
+        nom = getattr(nominal, name)
+        if not (nom / _GAIN_RANGE <= new <= nom * _GAIN_RANGE and new < 1.0):
+            return f"{name} {new:.3g} rad against the nominal {nom:.3g}, beyond {_GAIN_RANGE:g}x"
+    return ""
+
+
+def _strip_ratio(fit: _Fit, axes: NDArray[np.bool_]) -> float:
+    """The largest ratio, over ``axes``, of the strips' residual RMS against the gyro (largest over
+    smallest): 1 where every strip agrees with it equally."""
+    r = fit.resid[fit.used]  # (n, strips, 3)
+    have: NDArray[np.bool_] = np.ones(r.shape, bool) if fit.have is None else fit.have[fit.used]
+    if r.shape[0] == 0 or not axes.any() or not np.any(have, axis=0)[:, axes].all():
+        return math.nan
+    rms = np.sqrt((np.where(have, r, 0.0) ** 2).sum(axis=0) / have.sum(axis=0))[:, axes]
+    return float(np.max(rms.max(axis=0) / np.maximum(rms.min(axis=0), 1e-300)))
+
+
+def _good(before: NDArray[np.bool_], d: _Data) -> NDArray[np.bool_]:
+    """The pairs of ``before`` whose every estimate in ``d`` is finite; measured by regions, those
+    with at least one strip's (the fit leaves a missing strip out)."""
+    if d.row_region is None:
+        return np.asarray(before & np.isfinite(d.rot).all(axis=(1, 2)) & np.isfinite(d.cov).all(axis=(1, 2)))
+    var = np.diagonal(d.cov, axis1=1, axis2=2).reshape(d.rot.shape)
+    strip: NDArray[np.bool_] = np.asarray((np.isfinite(d.rot) & np.isfinite(var)).all(axis=2))
+    return np.asarray(before & np.any(strip, axis=1))
 
 
 def _refine_model(
@@ -95,7 +172,7 @@ def _refine_model(
     d: _Data,
     fit: _Fit,
     good: NDArray[np.bool_],
-    sizes: tuple[int, int, int],
+    sizes: tuple[int, int, int, int],
     M: FloatArray,
     offset: float,
     readout_start: float | None,
@@ -107,23 +184,40 @@ def _refine_model(
 ) -> _Refined:
     """:func:`_refine` under ``projection``, from the starting measurement ``d`` and ``fit`` when it
     is the recording's own model, else from a fresh one under that model with the nominal field
-    of view (``sizes``: bands, pyramid levels, outer rounds)."""
-    nb, levels, outer = sizes
+    of view (``sizes``: bands, pyramid levels, outer rounds, regions of the rounds)."""
+    nb, levels, outer, regions = sizes
     state = _Refined(rec.camera, d, fit, good)
     if projection != rec.camera.projection:
         cam = dataclasses.replace(rec.camera, projection=projection)
         d_p = _measure(rec.replace(camera=cam), nb, levels, pyramids=pyramids)
-        good_p = np.asarray(good & np.isfinite(d_p.rot).all(axis=(1, 2)) & np.isfinite(d_p.cov).all(axis=(1, 2)))
+        good_p = _good(good, d_p)
         fit_p = _fine(d_p, M, offset, readout_start, excited, measured, good_p, still, max_offset_s)
         state = _Refined(cam, d_p, fit_p, good_p)
-    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer, pyramids)
+    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer, pyramids, regions)
 
 
-def _score(resid: FloatArray, axes: list[int]) -> float:
-    """Mean squared residual summed over ``axes``; infinite with no pair or a non-finite residual."""
+def _score(resid: FloatArray, have: NDArray[np.bool_] | None, axes: list[int]) -> float:
+    """Mean squared residual summed over ``axes``; infinite with no pair or a non-finite residual.
+
+    Measured by regions (``have``: the strips each pair has), each strip's score is its own and
+    they combine as the fit weighs them, by their inverse (a harmonic mean): a strip the gyro
+    explains badly (the near floor) then says little about the lens, as it says little in the fit.
+    """
     if resid.shape[0] == 0:
         return math.inf
-    value = float(sum(np.mean(resid[..., j] ** 2) for j in axes))
+    if have is None:
+        return _strip_score(resid, np.ones(resid.shape, bool), axes)
+    strips = [_strip_score(resid[:, b], have[:, b], axes) for b in range(resid.shape[1])]
+    if not all(math.isfinite(v) for v in strips):
+        return math.inf
+    return len(strips) / sum(1.0 / max(v, 1e-300) for v in strips)
+
+
+def _strip_score(resid: FloatArray, have: NDArray[np.bool_], axes: list[int]) -> float:
+    parts = [resid[..., j][have[..., j]] for j in axes]
+    if any(p.size == 0 for p in parts):
+        return math.inf
+    value = float(sum(np.mean(p**2) for p in parts))
     return value if math.isfinite(value) else math.inf
 
 
@@ -139,9 +233,18 @@ def _choose_projection(
     names = list(refined)
     if len(names) == 1:
         return names[0], {}
+    ran = [k for k in names if refined[k].runaway]
+    if ran and len(ran) < len(names):  # a model whose field of view ran away is not a fit
+        names = [k for k in names if k not in ran]
+        if len(names) == 1:
+            return names[0], {f"projection_runaway_{k}": 1.0 for k in ran}
+        refined = {k: refined[k] for k in names}
     axes = [j for j in (1, 2) if excited[j]]  # calibrate searches only when there is one
     both = np.logical_and.reduce([r.fit.used for r in refined.values()])
-    score = {k: _score(r.fit.resid[both if both.any() else r.fit.used], axes) for k, r in refined.items()}
+    score = {}
+    for k, r in refined.items():
+        sel = both if both.any() else r.fit.used
+        score[k] = _score(r.fit.resid[sel], None if r.fit.have is None else r.fit.have[sel], axes)
     order = sorted(names, key=lambda k: score[k])
     diag = {f"projection_residual_{k}_rad": math.sqrt(v) for k, v in score.items()}
     diag.update({f"projection_diverged_{k}": float(r.stopped is not None) for k, r in refined.items()})

@@ -62,8 +62,7 @@ def detect_still(
     P = d.rot.shape[0]
     if P < 2:
         return [], None
-    rot = d.rot.mean(axis=1)  # (P, 3)
-    var = np.diagonal(d.cov, axis1=1, axis2=2).reshape(P, -1, 3).mean(axis=1)  # (P, 3)
+    rot, var = d.combined()  # (P, 3) each
     var = np.maximum(var, (_FLOOR_PX * pixel_rad) ** 2)
     t_mid = 0.5 * (d.t0.mean(axis=1) + d.t1.mean(axis=1))
     frame_dt = float(np.median(np.diff(t_mid)))

@@ -46,7 +46,7 @@ from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..flow.emd import emd_integrated
 from ..recording import Recording
-from ._fit import _coarse, _fine, _jackknife
+from ._fit import _GAIN_RANGE, _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _refine_model
 from ._still import detect_still
@@ -69,6 +69,7 @@ def calibrate(
     projection: str | None = None,
     estimate_readout: bool | None = None,
     bands: int | None = None,
+    regions: int | None = None,
     max_offset_s: float = 0.2,
     levels: int = 3,
     min_excitation: float = 4.0,
@@ -168,6 +169,9 @@ def calibrate(
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
     if fit_readout and nb < 2:
         raise MethodError(f"estimating the readout needs bands >= 2; got {nb}")
+    n_regions = (2 if nb == 1 and rec.camera.height >= 16 else 1) if regions is None else int(regions)
+    if n_regions > 1 and nb > 1:
+        raise MethodError(f"regions and bands do not combine: regions={n_regions} needs bands=1; got {nb}")
     pyramids = Pyramids()  # every measurement below reads these frames: each frame's pyramid is built once
     d = _measure(rec, nb, levels, pyramids=pyramids)
     good: NDArray[np.bool_] = np.asarray(np.isfinite(d.rot).all(axis=(1, 2)) & np.isfinite(d.cov).all(axis=(1, 2)))
@@ -189,7 +193,7 @@ def calibrate(
     # excitation per camera axis: the gyro's rotation per frame against the image's noise
     rot0, covered = _gyro_rotation(d, off0, readout_start, M)
     gyro_rot = rot0[good & covered].mean(axis=1)
-    noise = np.sqrt(np.nanmedian(np.diagonal(d.cov[good], axis1=1, axis2=2).reshape(-1, nb, 3).mean(axis=1), axis=0))
+    noise = np.sqrt(np.nanmedian(d.combined()[1][good], axis=0))
     snr = gyro_rot.std(axis=0) / np.maximum(noise, 1e-15)
     excited = snr >= min_excitation
     if not excited.any():
@@ -243,11 +247,14 @@ def calibrate(
         search_projection = False
     candidates = PROJECTIONS if search_projection else (rec.camera.projection,)
     shared = (M, off0, readout_start, excited, measured, still, max_offset_s, pyramids)
-    refined = {proj: _refine_model(rec, proj, d, fit, good, (nb, levels, outer), *shared) for proj in candidates}
+    sizes = (nb, levels, outer, n_regions)
+    refined = {proj: _refine_model(rec, proj, d, fit, good, sizes, *shared) for proj in candidates}
     chosen, projection_diag = _choose_projection(refined, excited)
     cam, d, fit, good = refined[chosen].camera, refined[chosen].data, refined[chosen].fit, refined[chosen].good
     if refined[chosen].stopped:
         warnings.warn(str(refined[chosen].stopped), RuntimeWarning, stacklevel=2)
+    if refined[chosen].regions_note and regions is not None and regions > 1:
+        warnings.warn(str(refined[chosen].regions_note), RuntimeWarning, stacklevel=2)
     fit = _jackknife(d, M, fit, excited, measured, good, still, max_offset_s)
     if abs(fit.offset - off0) > 0.04:
         warnings.warn(
@@ -273,7 +280,13 @@ def calibrate(
     ifov_se = [float("nan"), float("nan")]
     for k, j in enumerate((2, 1)):
         name = ("ifov_x_rad", "ifov_y_rad")[k]
-        if excited[j]:
+        nominal, fitted = getattr(rec.camera, name), ifov[k] / fit.gain[j]
+        if excited[j] and not (nominal / _GAIN_RANGE <= fitted <= nominal * _GAIN_RANGE and fitted < 1.0):
+            reasons[name] = (
+                f"the fit ran out of range ({fitted:.3g} rad against the nominal {nominal:.3g}, "
+                f"beyond {_GAIN_RANGE:g}x): the refinement's last camera is kept"
+            )
+        elif excited[j]:
             g = fit.gain[j]
             ifov[k] = ifov[k] / g
             ifov_se[k] = ifov[k] * fit.se[f"gain_{AXES[j]}"] / g
@@ -298,6 +311,7 @@ def calibrate(
         "pairs_used": float(fit.used.sum()),
         "pairs": float(good.size),
         "bands": float(nb),
+        "regions": float(d.regions),
         "fit_evaluations": float(fit.nfev),
         "still_s": float(still_total if still_s is None else still_s[1] - still_s[0]),
     }

@@ -22,15 +22,24 @@ Levels = tuple[list[NDArray[np.float32] | None], list[NDArray[np.bool_] | None]]
 class Pyramids:
     """Frame pyramids (levels ``finest`` and up) and their validity, by frame index.
 
-    Bound to one frames array and mask (by identity): given other ones, it starts afresh, so a
-    stale pyramid is never returned for new frames. It keeps the frames' coarse levels (about a
-    third of the frames' memory with ``finest = 0``, a sixteenth with ``finest = 2``).
+    Bound to one frames array and mask (the same memory, held here so that it cannot be reused:
+    a view taken again of the same rows counts as the same): given other ones, it starts afresh,
+    so a stale pyramid is never returned for new frames. It keeps the frames' coarse levels (about
+    a third of the frames' memory with ``finest = 0``, a sixteenth with ``finest = 2``).
+    :meth:`part` keeps another one for a part of the frames (a strip of rows).
     """
 
     def __init__(self) -> None:
         self._frames: NDArray[np.float32] | None = None
         self._mask: NDArray[np.bool_] | None = None
         self._store: dict[tuple[int, int, int], Levels] = {}
+        self._parts: dict[object, Pyramids] = {}
+
+    def part(self, key: object) -> Pyramids:
+        """The pyramids of a part of the frames (``key`` names it, e.g. a strip's rows), kept here."""
+        if key not in self._parts:
+            self._parts[key] = Pyramids()
+        return self._parts[key]
 
     def chunk(
         self,
@@ -45,7 +54,7 @@ class Pyramids:
         """Levels of frames ``first .. last`` (inclusive), stacked: lists indexed by level, None below
         ``finest``. Frames before ``keep_from`` are dropped from the store (a one-call store keeps
         only what the next chunk shares)."""
-        if frames is not self._frames or mask is not self._mask:
+        if not (_same(frames, self._frames) and _same(mask, self._mask)):
             self._frames, self._mask, self._store = frames, mask, {}
         for key in [k for k in self._store if k[0] < keep_from]:
             del self._store[key]
@@ -79,3 +88,17 @@ class Pyramids:
                 f[lv], m[lv] = None, None
             self._store[key] = (f, m)
         return self._store[key]
+
+
+def _same(a: NDArray[np.generic] | None, b: NDArray[np.generic] | None) -> bool:
+    """Whether two arrays are the same memory seen the same way (a new view of the same rows is)."""
+    if a is b:
+        return True
+    if a is None or b is None:
+        return False
+    return bool(
+        a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
+        and a.shape == b.shape
+        and a.strides == b.strides
+        and a.dtype == b.dtype
+    )

@@ -165,7 +165,11 @@ def _fit_model(
     initial: FloatArray | None = None,
     finest: int = 0,
     pyramids: Pyramids | None = None,
+    reach_px: float | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fit the model ``basis`` to every pair of ``frames``, coarse to fine: (parameters (T - 1, n),
+    covariances (T - 1, n, n), rows' shares (T - 1, n, H)). A fit that moves a pixel further than
+    ``reach_px`` (default: half the frames' smaller side) has diverged and gives NaN."""
     T, H, W = frames.shape
     if T < 2:
         raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
@@ -194,7 +198,7 @@ def _fit_model(
             r = full
         # a fit that moves the image by more than half its size has diverged: no estimate
         reach = np.abs(p) @ np.abs(B).reshape(B.shape[0], -1).max(axis=1) * 2**finest
-        lost = ~(reach <= 0.5 * min(H, W))
+        lost = ~(reach <= (0.5 * min(H, W) if reach_px is None else reach_px))
         p[lost] = np.nan
         r[lost] = np.nan
         c[lost] = np.nan

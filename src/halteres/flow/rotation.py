@@ -9,6 +9,7 @@ shutter), and an expansion field (looming) is fitted as a nuisance.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -16,7 +17,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from .._validate import as_array, check_finite, check_int, check_shape
-from ..errors import MethodError, ShapeError
+from ..errors import MethodError, RangeError, ShapeError
 from ..recording import Camera, Recording
 from ._frames import _frames_and_mask
 from ._pyramid import Pyramids
@@ -181,6 +182,7 @@ def rotation_flow(
     camera: Camera | None = None,
     *,
     bands: int = 1,
+    regions: int = 1,
     levels: int = 3,
     mask: NDArray[np.bool_] | None = None,
     iterations: int = 10,
@@ -201,6 +203,13 @@ def rotation_flow(
     bands : int, keyword-only
         The rotation varies linearly down the image between ``bands`` equally spaced rows
         (:func:`band_rows`); use more than 1 for a rolling shutter.
+    regions : int, keyword-only
+        Measure the rotation (and the expansion) on its own in each of ``regions`` equal strips of
+        rows, top to bottom, instead of over the whole image (with ``bands`` 1): where part of the
+        view is near (the floor under a walking robot), its translation flow then stays in its own
+        strip's estimate instead of pulling the whole image's, and a caller can weigh each strip by
+        how well a gyro explains it (:func:`halteres.calibrate` does). Each strip must hold the
+        pyramid's ``levels``.
     levels, mask, iterations, min_valid
         As :func:`metric_flow`.
     expansion : bool, keyword-only
@@ -228,15 +237,17 @@ def rotation_flow(
     Returns
     -------
     RotationFlow
-        ``rotation`` (T - 1, bands, 3): about x (roll), y (pitch), z (yaw), in rad with the
-        camera's field of view: frame ``k + 1`` was captured with the camera turned by this much
-        from frame ``k`` (in each band's rows), NaN for a pair without texture. ``covariance``
-        (T - 1, 3 bands, 3 bands), band-major: from the fit's residual and normal matrix, pixel
-        noise only, not the model's errors (translation flow, lens distortion). ``row_weights``
-        (T - 1, bands, 3, H): each kept row's share (summing to 1) of the information behind each
-        estimate; a rotation that varies down the image (rolling shutter) is measured as this
-        weighted mean. ``expansion`` (T - 1,): the fitted expansion about the principal point
-        (relative scale change across the image width; NaN without ``expansion``).
+        ``rotation`` (T - 1, bands, 3), or (T - 1, regions, 3): about x (roll), y (pitch), z
+        (yaw), in rad with the camera's field of view: frame ``k + 1`` was captured with the
+        camera turned by this much from frame ``k`` (in each band's rows), NaN for a pair without
+        texture. ``covariance`` (T - 1, 3 bands, 3 bands), band-major (block-diagonal over
+        regions): from the fit's residual and normal matrix, pixel noise only, not the model's
+        errors (translation flow, lens distortion). ``row_weights`` (T - 1, bands, 3, H): each
+        kept row's share (summing to 1) of the information behind each estimate; a rotation that
+        varies down the image (rolling shutter) is measured as this weighted mean (a region's
+        rows only). ``expansion`` (T - 1,), or (T - 1, regions): the fitted expansion about the
+        principal point (relative scale change across the image width; NaN without
+        ``expansion``).
     """
     if camera is None:
         if not isinstance(frames, Recording):
@@ -248,6 +259,38 @@ def rotation_flow(
     if arr.shape[1:] != (camera.height, camera.width):
         raise ShapeError(f"frames are {arr.shape[1:]} pixels but the camera is {(camera.height, camera.width)}")
     bands = check_int(f"bands (camera height {camera.height})", bands, lo=1, hi=camera.height // 2)
+    regions = check_int(f"regions (camera height {camera.height})", regions, lo=1, hi=camera.height)
+    kw: dict[str, Any] = {
+        "levels": levels,
+        "iterations": iterations,
+        "min_valid": min_valid,
+        "expansion": expansion,
+        "finest_level": finest_level,
+    }
+    if regions > 1:
+        if bands != 1:
+            raise MethodError(f"regions and bands do not combine: regions={regions} needs bands=1; got {bands}")
+        return _by_regions(arr, m, camera, regions, prior=prior, initial=initial, pyramids=pyramids, **kw)
+    return _fit_rotation(arr, m, camera, bands, initial=initial, prior=prior, pyramids=pyramids, **kw)
+
+
+def _fit_rotation(
+    arr: NDArray[np.float32],
+    m: NDArray[np.bool_] | None,
+    camera: Camera,
+    bands: int,
+    *,
+    levels: int,
+    iterations: int,
+    min_valid: int,
+    expansion: bool,
+    initial: FloatArray | None,
+    prior: FloatArray | None,
+    finest_level: int,
+    pyramids: Pyramids | None,
+    reach_px: float | None = None,
+) -> RotationFlow:
+    """The body of :func:`rotation_flow` on checked frames (``reach_px``: see :func:`_fit_model`)."""
     full = rotation_basis(camera)
     hats = _hats(camera.sensor_rows, bands)
     basis_full = (hats[:, None, :, None, None] * full[None]).reshape(-1, camera.height, camera.width, 2)
@@ -325,10 +368,66 @@ def rotation_flow(
         initial=start,
         finest=finest_level,
         pyramids=pyramids,
+        reach_px=reach_px,
     )
     return RotationFlow(
         rotation=p[:, :k].reshape(-1, bands, 3),
         covariance=cov[:, :k, :k],
         row_weights=rows[:, :k].reshape(-1, bands, 3, camera.height),
         expansion=p[:, k] if expansion else np.full(p.shape[0], np.nan),
+    )
+
+
+def _by_regions(
+    arr: NDArray[np.float32],
+    mask: NDArray[np.bool_] | None,
+    camera: Camera,
+    regions: int,
+    *,
+    prior: FloatArray | None,
+    initial: FloatArray | None,
+    pyramids: Pyramids | None,
+    **kw: Any,
+) -> RotationFlow:
+    """:func:`rotation_flow` in each of ``regions`` strips of rows, stitched (see ``regions`` there)."""
+    H = camera.height
+    edges = np.linspace(0, H, regions + 1).round().astype(int)
+    need = 4 * 2 ** (int(kw["levels"]) - 1)
+    if int(np.diff(edges).min()) < need:
+        raise RangeError(
+            f"regions={regions} leaves strips of {int(np.diff(edges).min())} rows of the {H}; "
+            f"levels={kw['levels']} needs at least {need}"
+        )
+    if initial is not None:
+        initial = as_array("initial", initial, ndim=3)
+        check_shape("initial", initial, (arr.shape[0] - 1, regions, 3))
+    pri = None if prior is None else as_array("prior", prior, ndim=4 if np.ndim(prior) == 4 else 3)
+    parts = []
+    for r in range(regions):
+        r0, r1 = int(edges[r]), int(edges[r + 1])
+        cam = dataclasses.replace(camera, height=r1 - r0, sensor_rows=camera.sensor_rows[r0:r1])
+        parts.append(
+            _fit_rotation(
+                arr[:, r0:r1],
+                None if mask is None else mask[:, r0:r1],
+                cam,
+                1,
+                prior=None if pri is None else (pri[:, :, r0:r1] if pri.ndim == 4 else pri[:, r0:r1]),
+                initial=None if initial is None else initial[:, r : r + 1],
+                pyramids=None if pyramids is None else pyramids.part(("rows", r0, r1)),
+                reach_px=0.5 * min(H, camera.width),  # a strip's pixels may move as far as the image's
+                **kw,
+            )
+        )
+    P = arr.shape[0] - 1
+    cov = np.zeros((P, 3 * regions, 3 * regions))
+    weights = np.zeros((P, regions, 3, H))
+    for r, part in enumerate(parts):
+        cov[:, 3 * r : 3 * r + 3, 3 * r : 3 * r + 3] = part.covariance
+        weights[:, r, :, edges[r] : edges[r + 1]] = part.row_weights[:, 0]
+    return RotationFlow(
+        rotation=np.concatenate([q.rotation for q in parts], axis=1),
+        covariance=cov,
+        row_weights=weights,
+        expansion=np.stack([q.expansion for q in parts], axis=1),
     )
