@@ -206,7 +206,7 @@ def test_an_emd_field_without_a_valid_pixel_is_refused_not_fitted_as_no_motion()
     # A field with no valid pixel integrates to NaN (halteres.flow.integrate); calibrate must refuse it
     # rather than fit a scale to it. An all-False mask is already refused by the texture check; the
     # refusal of the EMD stage itself is checked on the real EMD of that recording and on a given flow.
-    from halteres.calibrate.selfcal import _require_valid_flow
+    from halteres.calibrate.scale import _require_valid_flow
     from halteres.flow.emd import emd_integrated
 
     rec = ht.sim.bar2d(duration_s=1.0)

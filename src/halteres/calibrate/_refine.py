@@ -67,11 +67,11 @@ def _refine(
 
     With ``regions`` above 1 the first round measures the images in that many strips of rows, each
     its own estimate that the fit weighs by its own model error. The rounds go on so when the
-    strips' residuals against the gyro differ by more than :data:`REGIONS_DIFFER` on some axis
-    (part of the view holds motion the gyro does not explain: the near floor under a walking
-    robot), judged on the first round and on the axes the motion excites; when they agree, or a strip lacks the texture to measure half of the pairs the whole
-    image does, the rounds measure the whole image, whose rotations are better conditioned
-    (``regions_note`` says why).
+    strips' residuals against the gyro differ by more than :data:`REGIONS_DIFFER` on some axis the
+    motion excites (part of the view holds motion the gyro does not explain: the near floor under
+    a walking robot). When they agree, or a strip lacks the texture to measure half of the pairs
+    the whole image does, the rounds measure the whole image, whose rotations are better
+    conditioned (``regions_note`` says why).
     """
     cur = st
     note = None

@@ -20,7 +20,9 @@ and readout together:
 2. **fine**: nonlinear least squares (:func:`scipy.optimize.least_squares`) of every parameter
    together, each pair's residual whitened by the image measurement's covariance plus a model
    error per axis estimated from the residuals of a first fit; then, a few
-   rounds of re-measuring the images warped by the fit (see ``outer``).
+   rounds of re-measuring the images warped by the fit (see ``outer``), in two strips of rows
+   (upper, lower) each with its own model error, so that a near floor's translation flow, which
+   looks like pitch, weighs little (see ``regions``).
 
 Standard errors come from the fit's Jacobian, scaled by the residual variance and inflated for the
 residuals' serial correlation (an AR(1) effective sample size), so that they stay honest when the
@@ -40,18 +42,17 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 
-from ..analysis import gyro_targets
 from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
-from ..flow.emd import emd_integrated
 from ..recording import Recording
 from ._fit import _GAIN_RANGE, _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _refine_model
+from ._scales import _emd_scales
 from ._still import detect_still
 from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
-from .scale import SCALE_METHODS, ScaleFit, ScaleMethod, _require_valid_flow, fit_scale
+from .scale import SCALE_METHODS, ScaleMethod
 
 __all__ = ["AXIS_MAPS", "calibrate"]
 
@@ -366,26 +367,8 @@ def calibrate(
         estimated=tuple(estimated),
     )
     onclock = partial.apply(rec)
-    u_int, v_int = emd_integrated(rec) if flow is None else flow
-    _require_valid_flow(rec, u_int, v_int, given=flow is not None)
-    ug, wz, vg, mwy = gyro_targets(onclock, np.asarray(u_int, float), np.asarray(v_int, float))
-    fits: dict[str, ScaleFit] = {}
-    scales = {"scale_u": float("nan"), "scale_v": float("nan")}
-    scale_se = {"scale_u": float("nan"), "scale_v": float("nan")}
-    evaluations: dict[str, int] = {}
-    for key, axis, j, fl, target in (("scale_u", "u", 2, ug, wz), ("scale_v", "v", 1, vg, mwy)):
-        if snr[j] < min_excitation:
-            reasons[key] = f"{AXIS_NAMES[j]} is not excited (rotation per frame {snr[j]:.2g} x the image noise)"
-            continue
-        try:
-            f = fit_scale(fl, target, method=method, effective_n=rec.n_frames - 1)
-        except EmptyRecordingError as exc:
-            reasons[key] = str(exc)
-            continue
-        fits[axis] = f
-        scales[key], scale_se[key] = f.scale, f.stderr
-        evaluations[key] = f.evaluations
-        estimated.append(key)
+    fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)
+    estimated += list(evaluations)
     stderr = CalibrationStderr(
         time_offset_s=fit.se["offset"],
         bias_rad_s=se_bias,
