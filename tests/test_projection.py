@@ -241,4 +241,5 @@ def test_a_field_of_view_that_runs_away_stops_the_refinement_and_loses_the_choic
     chosen, diag = _choose_projection(
         {"pinhole": state(0.01, True), "equidistant": state(0.2, False)}, np.ones(3, bool)
     )
-    assert chosen == "equidistant" and diag == {"projection_runaway_pinhole": 1.0}
+    assert chosen == "equidistant" and diag["projection_runaway_pinhole"] == 1.0
+    assert diag["projection_residual_equidistant_rad"] == pytest.approx(0.2 * np.sqrt(2))  # pitch and yaw

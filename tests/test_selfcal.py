@@ -100,7 +100,7 @@ def test_strips_of_rows_keep_the_floor_out_of_a_walk_bias(walking):
     # far worse than the upper one and counts for little. Expected values: the simulator's bias
     # (its mean over the run); the bound is a third of the whole image's error.
     cal = ht.calibrate(walking)
-    assert cal.diagnostics["regions"] == 2
+    assert cal.diagnostics["regions"] == 2 and cal.diagnostics["region_residual_ratio"] > 2
     err = np.rad2deg(cal.bias_rad_s - walking.truth.bias_mean_rad_s)
     assert abs(err[1]) < 0.45, err
     assert np.all(np.abs(err) <= 2.5 * np.rad2deg(cal.stderr.bias_rad_s)), (err, cal.stderr.bias_rad_s)
@@ -198,7 +198,7 @@ def test_an_unknown_lens_gets_its_field_of_view_fitted_or_a_warning():
     assert cal.ifov_x_rad == pytest.approx(cam.ifov_x_rad, rel=0.02)
     # the bar fills the middle rows: measured in two strips each would see half of it, and they
     # agree with the gyro equally, so the whole image (better conditioned) is measured
-    assert cal.diagnostics["regions"] == 1
+    assert cal.diagnostics["regions"] == 1 and cal.diagnostics["region_residual_ratio"] < 2
     assert "placeholder" in cal.reasons["ifov_y_rad"] and cal.ifov_y_rad == placeholder.ifov_y_rad
 
 

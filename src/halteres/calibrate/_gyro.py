@@ -79,8 +79,12 @@ class _Data:
         var = np.diagonal(self.cov, axis1=1, axis2=2).reshape(P, B, 3)
         if self.row_region is None:
             return np.asarray(self.rot.mean(axis=1)), np.asarray(var.mean(axis=1))
-        w = 1.0 / var
-        return np.asarray((w * self.rot).sum(axis=1) / w.sum(axis=1)), np.asarray(1.0 / w.sum(axis=1))
+        ok = np.isfinite(var) & (var > 0) & np.isfinite(self.rot)  # a strip a pair lacks counts for nothing
+        w = np.where(ok, 1.0 / np.where(ok, var, 1.0), 0.0)
+        total = w.sum(axis=1)
+        some = total > 0
+        mean = np.where(some, (w * np.where(ok, self.rot, 0.0)).sum(axis=1) / np.where(some, total, 1.0), np.nan)
+        return np.asarray(mean), np.asarray(np.where(some, 1.0 / np.where(some, total, 1.0), np.nan))
 
     @functools.cached_property
     def weight_sum(self) -> FloatArray:

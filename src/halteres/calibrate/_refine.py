@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +42,7 @@ class _Refined:
     stopped: str | None = None
     regions_note: str | None = None  # why the rounds measured the whole image, not strips
     runaway: bool = False  # the field of view left the fit's range (``stopped`` says so)
+    strip_ratio: float = math.nan  # the strips' residual ratio the layout was chosen by (NaN: not compared)
 
 
 def _residual(fit: _Fit) -> float:
@@ -61,6 +63,7 @@ def _refine(
     outer: int,
     pyramids: Pyramids | None = None,
     regions: int = 1,
+    choose: bool = True,
 ) -> _Refined:
     """The outer rounds of :func:`calibrate` under ``st.camera``'s projection; the round with the
     smallest residual is kept when the residual runs away (``stopped`` says so).
@@ -69,12 +72,15 @@ def _refine(
     its own estimate that the fit weighs by its own model error. The rounds go on so when the
     strips' residuals against the gyro differ by more than :data:`REGIONS_DIFFER` on some axis the
     motion excites (part of the view holds motion the gyro does not explain: the near floor under
-    a walking robot). When they agree, or a strip lacks the texture to measure half of the pairs
-    the whole image does, the rounds measure the whole image, whose rotations are better
-    conditioned (``regions_note`` says why).
+    a walking robot). When they agree, or a strip measures fewer than 8 pairs (too little texture),
+    or the strips together fewer than half the pairs, the rounds measure the whole image, whose
+    rotations are better conditioned (``regions_note`` says why). A pair one strip misses counts
+    with the other's. With ``choose`` False the layout ``regions`` is kept as given (unless a
+    strip lacks texture).
     """
     cur = st
     note = None
+    ratio = math.nan
     # rounds are judged against each other, not against the starting measurement (made without a
     # prior and with more pyramid levels, its residual is not comparable)
     best, best_res = cur, math.inf
@@ -98,15 +104,20 @@ def _refine(
         good_k = _good(cur.good, dk)
         new = None
         if regions > 1:
-            if good_k.sum() < 0.5 * cur.good.sum():
+            counts = _strip_pairs(dk)[cur.good].sum(axis=0)
+            # a strip may miss pairs whose motion its fit could not follow (the near floor), but one
+            # with fewer than 8 pairs cannot be compared, and all of them together must hold half
+            if counts.min() < 8 or good_k.sum() < 0.5 * cur.good.sum():
                 note = (
-                    f"a strip of the {regions} measured only {int(good_k.sum())} of the {int(cur.good.sum())} "
-                    "pairs the whole image does (too little texture): the whole image was measured"
+                    f"the {regions} strips measured {', '.join(str(int(c)) for c in counts)} of the "
+                    f"{int(cur.good.sum())} pairs (too little texture): the whole image was measured"
                 )
-            elif it == 0:  # the layout is chosen once, on the first round
+            elif choose and it == 0 and good_k.sum() >= 8:  # the layout is chosen once, on the first round
                 new = _fine(dk, M, fit.offset, fit.readout, excited, measured, good_k, still, max_offset_s, x_start=fit)
                 ratio = _strip_ratio(new, excited)
-                if not ratio > REGIONS_DIFFER:
+                if math.isnan(ratio):
+                    note = "the strips' residuals against the gyro cannot be compared: the whole image was measured"
+                elif not ratio > REGIONS_DIFFER:
                     note = (
                         f"the {regions} strips' residuals against the gyro agree (within {ratio:.2f}x): "
                         "the whole image was measured"
@@ -127,12 +138,32 @@ def _refine(
             )
             return best
         done = abs(new.offset - fit.offset) < 2e-5 and np.allclose(new.gain[1:], 1.0, rtol=0, atol=2e-4)
-        cur = _Refined(cam, dk, new, good_k, regions_note=note)
+        cur = _Refined(cam, dk, new, good_k, regions_note=note, strip_ratio=ratio)
         if res <= best_res:
             best, best_res = cur, res
         if done:
             break
+    if note is not None and cur.regions_note is None:
+        cur = dataclasses.replace(cur, regions_note=note)
+    g = cur.fit.gain
+    far = _out_of_range(
+        {
+            "ifov_x_rad": cur.camera.ifov_x_rad / (g[2] if excited[2] else 1.0),
+            "ifov_y_rad": cur.camera.ifov_y_rad / (g[1] if excited[1] else 1.0),
+        },
+        st.camera,
+    )
+    if far:  # the last round's fit left the range
+        cur = dataclasses.replace(
+            cur, runaway=True, stopped=f"the field of view ran away under the {st.camera.projection} model ({far})"
+        )
     return cur
+
+
+def _strip_pairs(d: _Data) -> NDArray[np.bool_]:
+    """(P, strips): which pairs each strip measured (a finite rotation and variance)."""
+    var = np.diagonal(d.cov, axis1=1, axis2=2).reshape(d.rot.shape)
+    return np.asarray((np.isfinite(d.rot) & np.isfinite(var)).all(axis=2))
 
 
 def _out_of_range(ifov: dict[str, float], nominal: Camera) -> str:
@@ -152,7 +183,8 @@ def _strip_ratio(fit: _Fit, axes: NDArray[np.bool_]) -> float:
     have: NDArray[np.bool_] = np.ones(r.shape, bool) if fit.have is None else fit.have[fit.used]
     if r.shape[0] == 0 or not axes.any() or not np.any(have, axis=0)[:, axes].all():
         return math.nan
-    rms = np.sqrt((np.where(have, r, 0.0) ** 2).sum(axis=0) / have.sum(axis=0))[:, axes]
+    sq, n = (np.where(have, r, 0.0) ** 2).sum(axis=0)[:, axes], have.sum(axis=0)[:, axes]
+    rms = np.sqrt(sq / n)  # every strip has a pair on these axes (above)
     return float(np.max(rms.max(axis=0) / np.maximum(rms.min(axis=0), 1e-300)))
 
 
@@ -161,9 +193,7 @@ def _good(before: NDArray[np.bool_], d: _Data) -> NDArray[np.bool_]:
     with at least one strip's (the fit leaves a missing strip out)."""
     if d.row_region is None:
         return np.asarray(before & np.isfinite(d.rot).all(axis=(1, 2)) & np.isfinite(d.cov).all(axis=(1, 2)))
-    var = np.diagonal(d.cov, axis1=1, axis2=2).reshape(d.rot.shape)
-    strip: NDArray[np.bool_] = np.asarray((np.isfinite(d.rot) & np.isfinite(var)).all(axis=2))
-    return np.asarray(before & np.any(strip, axis=1))
+    return np.asarray(before & np.any(_strip_pairs(d), axis=1))
 
 
 def _refine_model(
@@ -172,7 +202,7 @@ def _refine_model(
     d: _Data,
     fit: _Fit,
     good: NDArray[np.bool_],
-    sizes: tuple[int, int, int, int],
+    sizes: tuple[int, int, int, int, bool],
     M: FloatArray,
     offset: float,
     readout_start: float | None,
@@ -184,8 +214,9 @@ def _refine_model(
 ) -> _Refined:
     """:func:`_refine` under ``projection``, from the starting measurement ``d`` and ``fit`` when it
     is the recording's own model, else from a fresh one under that model with the nominal field
-    of view (``sizes``: bands, pyramid levels, outer rounds, regions of the rounds)."""
-    nb, levels, outer, regions = sizes
+    of view (``sizes``: bands, pyramid levels, outer rounds, regions of the rounds and whether the
+    rounds choose them)."""
+    nb, levels, outer, regions, choose = sizes
     state = _Refined(rec.camera, d, fit, good)
     if projection != rec.camera.projection:
         cam = dataclasses.replace(rec.camera, projection=projection)
@@ -193,7 +224,29 @@ def _refine_model(
         good_p = _good(good, d_p)
         fit_p = _fine(d_p, M, offset, readout_start, excited, measured, good_p, still, max_offset_s)
         state = _Refined(cam, d_p, fit_p, good_p)
-    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer, pyramids, regions)
+    return _refine(rec, state, nb, M, excited, measured, still, max_offset_s, outer, pyramids, regions, choose)
+
+
+def _refine_models(
+    rec: Recording,
+    candidates: tuple[Projection, ...],
+    d: _Data,
+    fit: _Fit,
+    good: NDArray[np.bool_],
+    sizes: tuple[int, int, int, int],
+    shared: tuple[Any, ...],
+) -> dict[Projection, _Refined]:
+    """:func:`_refine_model` under each lens model of ``candidates`` (``sizes``: bands, pyramid
+    levels, outer rounds, regions; ``shared``: the rest of its arguments). When the models chose
+    different layouts, those that measured strips are measured again whole: where one model
+    explains the gyro alike in every strip the scene is consistent, and their residuals then
+    compare."""
+    nb, levels, outer, regions = sizes
+    refined = {p: _refine_model(rec, p, d, fit, good, (nb, levels, outer, regions, True), *shared) for p in candidates}
+    if len({r.data.regions for r in refined.values()}) > 1:
+        for p in [p for p, r in refined.items() if r.data.regions > 1]:
+            refined[p] = _refine_model(rec, p, d, fit, good, (nb, levels, outer, 1, False), *shared)
+    return refined
 
 
 def _score(resid: FloatArray, have: NDArray[np.bool_] | None, axes: list[int]) -> float:
@@ -236,8 +289,14 @@ def _choose_projection(
     ran = [k for k in names if refined[k].runaway]
     if ran and len(ran) < len(names):  # a model whose field of view ran away is not a fit
         names = [k for k in names if k not in ran]
+        runaway = {f"projection_runaway_{k}": 1.0 for k in ran}
         if len(names) == 1:
-            return names[0], {f"projection_runaway_{k}": 1.0 for k in ran}
+            kept = refined[names[0]].fit
+            have = None if kept.have is None else kept.have[kept.used]
+            runaway[f"projection_residual_{names[0]}_rad"] = math.sqrt(
+                _score(kept.resid[kept.used], have, [j for j in (1, 2) if excited[j]])
+            )
+            return names[0], runaway
         refined = {k: refined[k] for k in names}
     axes = [j for j in (1, 2) if excited[j]]  # calibrate searches only when there is one
     both = np.logical_and.reduce([r.fit.used for r in refined.values()])

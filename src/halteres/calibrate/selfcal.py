@@ -21,8 +21,7 @@ and readout together:
    together, each pair's residual whitened by the image measurement's covariance plus a model
    error per axis estimated from the residuals of a first fit; then, a few
    rounds of re-measuring the images warped by the fit (see ``outer``), in two strips of rows
-   (upper, lower) each with its own model error, so that a near floor's translation flow, which
-   looks like pitch, weighs little (see ``regions``).
+   each with its own model error, so that a near floor's flow weighs little (``regions``).
 
 Standard errors come from the fit's Jacobian, scaled by the residual variance and inflated for the
 residuals' serial correlation (an AR(1) effective sample size), so that they stay honest when the
@@ -42,13 +41,14 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_int
 from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
 from ._fit import _GAIN_RANGE, _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
-from ._refine import _choose_projection, _refine_model
+from ._refine import _choose_projection, _refine_models
 from ._scales import _emd_scales
 from ._still import detect_still
 from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
@@ -123,6 +123,12 @@ def calibrate(
     bands : int, optional, keyword-only
         Rows down the image in which the rotation is measured (default 2 when the readout is
         fitted, else 1: the rows' own capture times carry a rolling shutter either way).
+    regions : int, optional, keyword-only
+        Strips of rows (top to bottom) in which the refinement rounds measure the rotation, each
+        weighed by its own model error (default 2 with one band and 16 rows or more, else 1): a
+        near floor's translation flow looks like pitch, and its strip then counts for little.
+        Where the strips explain the gyro alike (within 2x) or one lacks texture, the whole image
+        is measured (:func:`halteres.calibrate._refine._refine`); ``diagnostics["regions"]``.
     max_offset_s : float, keyword-only
         The coarse search's range of time offsets, +-.
     levels : int, keyword-only
@@ -170,7 +176,10 @@ def calibrate(
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
     if fit_readout and nb < 2:
         raise MethodError(f"estimating the readout needs bands >= 2; got {nb}")
-    n_regions = (2 if nb == 1 and rec.camera.height >= 16 else 1) if regions is None else int(regions)
+    if regions is None:
+        n_regions = 2 if nb == 1 and rec.camera.height >= 16 else 1
+    else:
+        n_regions = check_int(f"regions (camera height {rec.camera.height})", regions, lo=1, hi=rec.camera.height // 4)
     if n_regions > 1 and nb > 1:
         raise MethodError(f"regions and bands do not combine: regions={n_regions} needs bands=1; got {nb}")
     pyramids = Pyramids()  # every measurement below reads these frames: each frame's pyramid is built once
@@ -248,8 +257,7 @@ def calibrate(
         search_projection = False
     candidates = PROJECTIONS if search_projection else (rec.camera.projection,)
     shared = (M, off0, readout_start, excited, measured, still, max_offset_s, pyramids)
-    sizes = (nb, levels, outer, n_regions)
-    refined = {proj: _refine_model(rec, proj, d, fit, good, sizes, *shared) for proj in candidates}
+    refined = _refine_models(rec, candidates, d, fit, good, (nb, levels, outer, n_regions), shared)
     chosen, projection_diag = _choose_projection(refined, excited)
     cam, d, fit, good = refined[chosen].camera, refined[chosen].data, refined[chosen].fit, refined[chosen].good
     if refined[chosen].stopped:
@@ -313,6 +321,7 @@ def calibrate(
         "pairs": float(good.size),
         "bands": float(nb),
         "regions": float(d.regions),
+        "region_residual_ratio": refined[chosen].strip_ratio,
         "fit_evaluations": float(fit.nfev),
         "still_s": float(still_total if still_s is None else still_s[1] - still_s[0]),
     }

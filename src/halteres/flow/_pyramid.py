@@ -24,7 +24,8 @@ class Pyramids:
 
     Bound to one frames array and mask (the same memory, held here so that it cannot be reused:
     a view taken again of the same rows counts as the same): given other ones, it starts afresh,
-    so a stale pyramid is never returned for new frames. It keeps the frames' coarse levels (about
+    so a stale pyramid is never returned for new frames (frames rewritten in place are not new
+    frames: keep a store only while its frames stay as they are). It keeps the frames' coarse levels (about
     a third of the frames' memory with ``finest = 0``, a sixteenth with ``finest = 2``).
     :meth:`part` keeps another one for a part of the frames (a strip of rows).
     """
@@ -55,7 +56,7 @@ class Pyramids:
         ``finest``. Frames before ``keep_from`` are dropped from the store (a one-call store keeps
         only what the next chunk shares)."""
         if not (_same(frames, self._frames) and _same(mask, self._mask)):
-            self._frames, self._mask, self._store = frames, mask, {}
+            self._frames, self._mask, self._store, self._parts = frames, mask, {}, {}
         for key in [k for k in self._store if k[0] < keep_from]:
             del self._store[key]
         per = [self._frame(k, levels, finest) for k in range(first, last + 1)]

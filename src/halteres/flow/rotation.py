@@ -143,7 +143,7 @@ def rotation_flow(
     expansion : bool, keyword-only
         Also fit an expansion about the principal point (looming), so that it does not leak into
         the rotation.
-    initial : ndarray, shape (T - 1, bands, 3), optional, keyword-only
+    initial : ndarray, shape (T - 1, bands, 3) or (T - 1, regions, 3), optional, keyword-only
         A first guess (for example the gyro's rotation): the fit starts there, so that large
         rotations stay within the pyramid's range. The result is still the images' own estimate.
     prior : ndarray, shape (T - 1, H, 3) or (T - 1, 2, H, 3), optional, keyword-only
@@ -168,14 +168,14 @@ def rotation_flow(
         ``rotation`` (T - 1, bands, 3), or (T - 1, regions, 3): about x (roll), y (pitch), z
         (yaw), in rad with the camera's field of view: frame ``k + 1`` was captured with the
         camera turned by this much from frame ``k`` (in each band's rows), NaN for a pair without
-        texture. ``covariance`` (T - 1, 3 bands, 3 bands), band-major (block-diagonal over
-        regions): from the fit's residual and normal matrix, pixel noise only, not the model's
-        errors (translation flow, lens distortion). ``row_weights`` (T - 1, bands, 3, H): each
-        kept row's share (summing to 1) of the information behind each estimate; a rotation that
-        varies down the image (rolling shutter) is measured as this weighted mean (a region's
-        rows only). ``expansion`` (T - 1,), or (T - 1, regions): the fitted expansion about the
-        principal point (relative scale change across the image width; NaN without
-        ``expansion``).
+        texture. ``covariance`` (T - 1, 3 bands, 3 bands), band-major, or (T - 1, 3 regions,
+        3 regions), block-diagonal: from the fit's residual and normal matrix, pixel noise only,
+        not the model's errors (translation flow, lens distortion). ``row_weights`` (T - 1,
+        bands, 3, H), or (T - 1, regions, 3, H): each kept row's share (summing to 1) of the
+        information behind each estimate (a region's rows only); a rotation that varies down the
+        image (rolling shutter) is measured as this weighted mean. ``expansion`` (T - 1,), or
+        (T - 1, regions): the fitted expansion about the principal point (relative scale change
+        across the image width; NaN without ``expansion``).
     """
     if camera is None:
         if not isinstance(frames, Recording):
@@ -320,7 +320,8 @@ def _by_regions(
     """:func:`rotation_flow` in each of ``regions`` strips of rows, stitched (see ``regions`` there)."""
     H = camera.height
     edges = np.linspace(0, H, regions + 1).round().astype(int)
-    need = 4 * 2 ** (int(kw["levels"]) - 1)
+    levels = check_int("levels", kw["levels"], lo=1)
+    need = 4 * 2 ** (levels - 1)
     if int(np.diff(edges).min()) < need:
         raise RangeError(
             f"regions={regions} leaves strips of {int(np.diff(edges).min())} rows of the {H}; "
@@ -329,7 +330,11 @@ def _by_regions(
     if initial is not None:
         initial = as_array("initial", initial, ndim=3)
         check_shape("initial", initial, (arr.shape[0] - 1, regions, 3))
-    pri = None if prior is None else as_array("prior", prior, ndim=4 if np.ndim(prior) == 4 else 3)
+    pri = None
+    if prior is not None:  # checked whole, before each strip takes its rows
+        pri = as_array("prior", prior, ndim=4 if np.ndim(prior) == 4 else 3)
+        check_shape("prior", pri, (arr.shape[0] - 1, 2, H, 3) if pri.ndim == 4 else (arr.shape[0] - 1, H, 3))
+        check_finite("prior", pri)
     parts = []
     for r in range(regions):
         r0, r1 = int(edges[r]), int(edges[r + 1])
