@@ -124,6 +124,15 @@ def test_rotation_flow_by_regions_measures_each_strip_on_its_own():
         assert got.rotation[0, r, 2] == pytest.approx(whole.rotation[0, 0, 2], rel=0.03)
     # a uniform shift is a yaw of about shift x ifov (less towards the pinhole's edges)
     assert abs(whole.rotation[0, 0, 2]) == pytest.approx(shift * cam.ifov_x_rad, rel=0.05)
+    # a prior (each row's known turn) is sliced to each strip: with the roll given, what is left is
+    # the yaw alone, and the prior's turn is not added back (the fit measures on top of it)
+    roll = np.zeros((1, H, 3))
+    roll[..., 0] = angle
+    left = ht.rotation_flow(frames, cam, levels=2, regions=2, prior=roll)
+    np.testing.assert_allclose(left.rotation[0, :, 0], 0.0, atol=0.05 * angle)
+    np.testing.assert_allclose(left.rotation[0, :, 2], got.rotation[0, :, 2], rtol=0.03)
+    with pytest.raises(ShapeError, match=r"prior must have shape \(1, 40, 3\)"):
+        ht.rotation_flow(frames, cam, regions=2, prior=np.zeros((1, 44, 3)))
     with pytest.raises(MethodError, match="regions and bands"):
         ht.rotation_flow(frames, cam, regions=2, bands=2)
     with pytest.raises(RangeError, match="regions=4 leaves strips of 10 rows"):
