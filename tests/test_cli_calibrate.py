@@ -80,6 +80,10 @@ def test_calibrate_prints_every_field_and_writes_json(calibrated, runs):
     assert "(thesis)" in out
     assert cal.reasons["lever_arm_m"] in out  # what was not estimated says why
     assert f"wrote {path}" in out
+    if cal.diagnostics["regions"] > 1:  # how the images were measured (the floor fills the lower half)
+        assert f"measured in {cal.diagnostics['regions']:.0f} strips of rows" in out
+    else:
+        assert "strips" not in out
 
 
 def test_calibrate_says_why_an_axis_is_not_estimated_and_searches_the_map(runs, tmp_path, capsys):

@@ -130,10 +130,11 @@ def fit_table(cal: Calibration) -> Table | None:
     d = cal.diagnostics
     if not d:
         return None
-    table = Table(
-        title=f"fit: {d.get('pairs_used', np.nan):.0f} of {d.get('pairs', np.nan):.0f} frame pairs used",
-        box=box.SIMPLE_HEAD,
-    )
+    title = f"fit: {d.get('pairs_used', np.nan):.0f} of {d.get('pairs', np.nan):.0f} frame pairs used"
+    if d.get("regions", 1.0) > 1:  # each strip its own estimate (halteres.calibrate's ``regions``)
+        ratio = d.get("region_residual_ratio", np.nan)
+        title += f", measured in {d['regions']:.0f} strips of rows (residuals {ratio:.2g}x apart)"
+    table = Table(title=title, box=box.SIMPLE_HEAD)
     for c in ("axis", "excitation (x noise)", "rotation RMS (mrad/frame)", "residual RMS (mrad/frame)", "ratio"):
         table.add_column(c, justify="left" if c == "axis" else "right")
     for a, label in (("x", "roll (x)"), ("y", "pitch (y)"), ("z", "yaw (z)")):
