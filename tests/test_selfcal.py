@@ -17,7 +17,7 @@ import pytest
 import halteres as ht
 from halteres.calibrate import AXIS_MAPS
 from halteres.calibrate.model import axis_map_matrix
-from halteres.errors import EmptyRecordingError, FormatError, MethodError
+from halteres.errors import EmptyRecordingError, FormatError, MethodError, RangeError
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +104,19 @@ def test_strips_of_rows_keep_the_floor_out_of_a_walk_bias(walking):
     err = np.rad2deg(cal.bias_rad_s - walking.truth.bias_mean_rad_s)
     assert abs(err[1]) < 0.45, err
     assert np.all(np.abs(err) <= 2.5 * np.rad2deg(cal.stderr.bias_rad_s)), (err, cal.stderr.bias_rad_s)
+
+
+def test_a_strip_without_texture_makes_the_rounds_measure_the_whole_image():
+    # an upper half as blank as a clear sky: its strip measures no pair, and the rounds measure
+    # the whole image instead, said in a warning when strips were asked for
+    rec = ht.sim.translation(duration_s=1.0, supersample=1)
+    frames = rec.frames.copy()
+    frames[:, : rec.camera.height // 2] = 100.0
+    with pytest.warns(RuntimeWarning, match=r"the 2 strips measured 0, \d+ of the \d+ pairs \(too little texture\)"):
+        cal = ht.calibrate(rec.replace(frames=frames), regions=2)
+    assert cal.diagnostics["regions"] == 1 and "time_offset_s" in cal.estimated
+    with pytest.raises(RangeError, match="regions"):
+        ht.calibrate(rec, regions=0)
 
 
 @pytest.mark.parametrize("k", [0, 1])
