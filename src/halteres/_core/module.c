@@ -120,6 +120,46 @@ static int optional(bufset *s, PyObject *o, const char *name, const char *fmts, 
     return 1;
 }
 
+/* What both kernels take: frames (T, H, W) float32, covered (T,), row_time_s (T, H), sensor_rows (H,),
+ * the camera's geometry (cx, cy, ifov_x, ifov_y), the trajectory (knots, quat, rate_c, angle_c), refs (T, 9)
+ * or None and rays (H, W, 3) float32 or None (an equidistant camera). */
+typedef struct {
+    Py_buffer *frames, *covered, *row_time;
+    Py_ssize_t T, H, W;
+    ht_trajectory tr;
+    ht_camera cam;
+    const void *refs;
+} scene;
+
+/* 1 with *sc filled, 0 on error (exception set). */
+static int take_scene(bufset *s, PyObject *of, PyObject *oc, PyObject *ort, PyObject *osr, const double geom[4],
+                      PyObject *const traj[4], PyObject *oref, PyObject *orays, scene *sc) {
+    Py_buffer *bf = take(s, of, "frames", "f", 3, 0);
+    if (!bf) return 0;
+    Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
+    if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); return 0; }
+    if (H > INT_MAX / W) { /* the warps index a frame's pixels in int */
+        PyErr_Format(PyExc_ValueError, "frames of %zd x %zd pixels are too large (at most %d pixels)", H, W, INT_MAX);
+        return 0;
+    }
+    Py_buffer *bc = take(s, oc, "covered", "?B", 1, 0);
+    if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) return 0;
+    Py_buffer *brt = take(s, ort, "row_time_s", "d", 2, 0);
+    if (!brt || !shape_is(brt, "row_time_s", T, H, 0, 0)) return 0;
+    Py_buffer *bsr = take(s, osr, "sensor_rows", "d", 1, 0);
+    if (!bsr || !shape_is(bsr, "sensor_rows", H, 0, 0, 0)) return 0;
+    if (!fill_traj(s, traj[0], traj[1], traj[2], traj[3], &sc->tr)) return 0;
+    const void *rays;
+    if (!optional(s, oref, "refs", "d", 2, T, 9, 0, &sc->refs) || !optional(s, orays, "rays", "f", 3, H, W, 3, &rays))
+        return 0;
+    ht_camera cam = {(size_t)W, (size_t)H, geom[0], geom[1], geom[2], geom[3], bsr->buf,
+                     rays ? HT_EQUIDISTANT : HT_PINHOLE, rays};
+    sc->cam = cam;
+    sc->frames = bf, sc->covered = bc, sc->row_time = brt;
+    sc->T = T, sc->H = H, sc->W = W;
+    return 1;
+}
+
 /* derot_pairs(frames, mask|None, covered, row_time_s, sensor_rows, cx, cy, ifov_x, ifov_y,
  *             knots, quat, rate_c, angle_c, method, normalize, p0, p1, u_int, v_int, field|None,
  *             halves|None, refs|None, rays|None): rays (H, W, 3) float32 for an equidistant camera */
@@ -135,28 +175,17 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
-    ht_trajectory tr;
-    Py_buffer *bf = take(&s, of, "frames", "f", 3, 0);
-    if (!bf) goto done;
-    Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
-    if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
-    if (H > INT_MAX / W) { /* the warps index a frame's pixels in int */
-        PyErr_Format(PyExc_ValueError, "frames of %zd x %zd pixels are too large (at most %d pixels)", H, W, INT_MAX);
-        goto done;
-    }
+    scene sc;
+    const double geom[4] = {cx, cy, ifx, ify};
+    PyObject *const traj[4] = {ok, oq, orc, oac};
+    if (!take_scene(&s, of, oc, ort, osr, geom, traj, oref, orays, &sc)) goto done;
+    Py_ssize_t T = sc.T, H = sc.H, W = sc.W;
     const unsigned char *mask = NULL;
     if (om != Py_None) {
         Py_buffer *bm = take(&s, om, "mask", "?B", 3, 0);
         if (!bm || !shape_is(bm, "mask", T, H, W, 0)) goto done;
         mask = bm->buf;
     }
-    Py_buffer *bc = take(&s, oc, "covered", "?B", 1, 0);
-    if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) goto done;
-    Py_buffer *brt = take(&s, ort, "row_time_s", "d", 2, 0);
-    if (!brt || !shape_is(brt, "row_time_s", T, H, 0, 0)) goto done;
-    Py_buffer *bsr = take(&s, osr, "sensor_rows", "d", 1, 0);
-    if (!bsr || !shape_is(bsr, "sensor_rows", H, 0, 0, 0)) goto done;
-    if (!fill_traj(&s, ok, oq, orc, oac, &tr)) goto done;
     if (p0 < 0 || p1 < p0 || p1 > T - 1) {
         PyErr_Format(PyExc_ValueError, "pairs [%zd, %zd) do not lie in [0, %zd)", p0, p1, T - 1);
         goto done;
@@ -178,16 +207,12 @@ static PyObject *py_derot_pairs(PyObject *self, PyObject *args) {
         if (!bh || !shape_is(bh, "halves", P, 4, 0, 0)) goto done;
         halves = bh->buf;
     }
-    const void *refs, *rays;  /* the reference rotations (T, 9); an equidistant camera's rays (H, W, 3) */
-    if (!optional(&s, oref, "refs", "d", 2, T, 9, 0, &refs) || !optional(&s, orays, "rays", "f", 3, H, W, 3, &rays))
-        goto done;
-    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, rays ? HT_EQUIDISTANT : HT_PINHOLE, rays};
     const void *ref_t;
     if (!optional(&s, ort0, "ref_time_s", "d", 1, T, 0, 0, &ref_t)) goto done;
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = ht_derot_pairs_f32(&cam, &tr, bf->buf, mask, bc->buf, brt->buf, (size_t)p0, (size_t)p1, method, normalize,
-                            bu->buf, bv->buf, field, halves, refs, ref_t);
+    rc = ht_derot_pairs_f32(&sc.cam, &sc.tr, sc.frames->buf, mask, sc.covered->buf, sc.row_time->buf, (size_t)p0,
+                            (size_t)p1, method, normalize, bu->buf, bv->buf, field, halves, sc.refs, ref_t);
     Py_END_ALLOW_THREADS
     if (rc == -1) { PyErr_NoMemory(); goto done; }
     if (rc != 0) {
@@ -217,40 +242,25 @@ static PyObject *py_warp_frames(PyObject *self, PyObject *args) {
         return NULL;
     bufset s = {.n = 0};
     PyObject *ret = NULL;
-    ht_trajectory tr;
-    Py_buffer *bf = take(&s, of, "frames", "f", 3, 0);
-    if (!bf) goto done;
-    Py_ssize_t T = bf->shape[0], H = bf->shape[1], W = bf->shape[2];
-    if (H < 2 || W < 2) { PyErr_SetString(PyExc_ValueError, "frames must be at least 2 x 2 pixels"); goto done; }
-    if (H > INT_MAX / W) { /* the warps index a frame's pixels in int */
-        PyErr_Format(PyExc_ValueError, "frames of %zd x %zd pixels are too large (at most %d pixels)", H, W, INT_MAX);
-        goto done;
-    }
-    Py_buffer *bc = take(&s, oc, "covered", "?B", 1, 0);
-    if (!bc || !shape_is(bc, "covered", T, 0, 0, 0)) goto done;
-    Py_buffer *brt = take(&s, ort, "row_time_s", "d", 2, 0);
-    if (!brt || !shape_is(brt, "row_time_s", T, H, 0, 0)) goto done;
-    Py_buffer *bsr = take(&s, osr, "sensor_rows", "d", 1, 0);
-    if (!bsr || !shape_is(bsr, "sensor_rows", H, 0, 0, 0)) goto done;
-    if (!fill_traj(&s, ok, oq, orc, oac, &tr)) goto done;
+    scene sc;
+    const double geom[4] = {cx, cy, ifx, ify};
+    PyObject *const traj[4] = {ok, oq, orc, oac};
+    if (!take_scene(&s, of, oc, ort, osr, geom, traj, oref, orays, &sc)) goto done;
+    Py_ssize_t T = sc.T, H = sc.H, W = sc.W;
     if (f0 < 0 || f1 < f0 || f1 > T) {
         PyErr_Format(PyExc_ValueError, "frames [%zd, %zd) do not lie in [0, %zd)", f0, f1, T);
         goto done;
     }
     Py_buffer *bt0 = take(&s, ort0, "ref_time_s", "d", 1, 0);
     if (!bt0 || !shape_is(bt0, "ref_time_s", T, 0, 0, 0)) goto done;
-    const void *refs, *rays;  /* the reference rotations (T, 9); an equidistant camera's rays (H, W, 3) */
-    if (!optional(&s, oref, "refs", "d", 2, T, 9, 0, &refs) || !optional(&s, orays, "rays", "f", 3, H, W, 3, &rays))
-        goto done;
-    ht_camera cam = {(size_t)W, (size_t)H, cx, cy, ifx, ify, bsr->buf, rays ? HT_EQUIDISTANT : HT_PINHOLE, rays};
     Py_buffer *bo = take(&s, oo, "out", "f", 3, 1);
     if (!bo || !shape_is(bo, "out", f1 - f0, H, W, 0)) goto done;
     Py_buffer *bv = take(&s, ov, "valid", "?B", 3, 1);
     if (!bv || !shape_is(bv, "valid", f1 - f0, H, W, 0)) goto done;
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = ht_warp_frames_f32(&cam, &tr, bf->buf, bc->buf, brt->buf, bt0->buf, refs, (size_t)f0, (size_t)f1, method,
-                            bo->buf, bv->buf);
+    rc = ht_warp_frames_f32(&sc.cam, &sc.tr, sc.frames->buf, sc.covered->buf, sc.row_time->buf, bt0->buf, sc.refs,
+                            (size_t)f0, (size_t)f1, method, bo->buf, bv->buf);
     Py_END_ALLOW_THREADS
     if (rc == -1) { PyErr_NoMemory(); goto done; }
     if (rc != 0) {
