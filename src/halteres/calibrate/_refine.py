@@ -86,8 +86,7 @@ def _refine(
     best, best_res = cur, math.inf
     for it in range(outer):
         fit = cur.fit
-        gain_z, gain_y = (fit.gain[2] if excited[2] else 1.0), (fit.gain[1] if excited[1] else 1.0)
-        ifov = {"ifov_x_rad": cur.camera.ifov_x_rad / gain_z, "ifov_y_rad": cur.camera.ifov_y_rad / gain_y}
+        ifov = _fitted_ifov(cur, excited)
         far = _out_of_range(ifov, st.camera)
         if far:
             best.stopped = (
@@ -145,14 +144,7 @@ def _refine(
             break
     if note is not None and cur.regions_note is None:
         cur = dataclasses.replace(cur, regions_note=note)
-    g = cur.fit.gain
-    far = _out_of_range(
-        {
-            "ifov_x_rad": cur.camera.ifov_x_rad / (g[2] if excited[2] else 1.0),
-            "ifov_y_rad": cur.camera.ifov_y_rad / (g[1] if excited[1] else 1.0),
-        },
-        st.camera,
-    )
+    far = _out_of_range(_fitted_ifov(cur, excited), st.camera)
     if far:  # the last round's fit left the range
         cur = dataclasses.replace(
             cur, runaway=True, stopped=f"the field of view ran away under the {st.camera.projection} model ({far})"
@@ -164,6 +156,15 @@ def _strip_pairs(d: _Data) -> NDArray[np.bool_]:
     """(P, strips): which pairs each strip measured (a finite rotation and variance)."""
     var = np.diagonal(d.cov, axis1=1, axis2=2).reshape(d.rot.shape)
     return np.asarray((np.isfinite(d.rot) & np.isfinite(var)).all(axis=2))
+
+
+def _fitted_ifov(st: _Refined, excited: NDArray[np.bool_]) -> dict[str, float]:
+    """The field of view ``st``'s fit gives (its camera's over the fitted gains, yaw and pitch)."""
+    g = st.fit.gain
+    return {
+        "ifov_x_rad": st.camera.ifov_x_rad / (g[2] if excited[2] else 1.0),
+        "ifov_y_rad": st.camera.ifov_y_rad / (g[1] if excited[1] else 1.0),
+    }
 
 
 def _out_of_range(ifov: dict[str, float], nominal: Camera) -> str:
@@ -289,14 +290,6 @@ def _choose_projection(
     ran = [k for k in names if refined[k].runaway]
     if ran and len(ran) < len(names):  # a model whose field of view ran away is not a fit
         names = [k for k in names if k not in ran]
-        runaway = {f"projection_runaway_{k}": 1.0 for k in ran}
-        if len(names) == 1:
-            kept = refined[names[0]].fit
-            have = None if kept.have is None else kept.have[kept.used]
-            runaway[f"projection_residual_{names[0]}_rad"] = math.sqrt(
-                _score(kept.resid[kept.used], have, [j for j in (1, 2) if excited[j]])
-            )
-            return names[0], runaway
         refined = {k: refined[k] for k in names}
     axes = [j for j in (1, 2) if excited[j]]  # calibrate searches only when there is one
     both = np.logical_and.reduce([r.fit.used for r in refined.values()])
@@ -307,6 +300,9 @@ def _choose_projection(
     order = sorted(names, key=lambda k: score[k])
     diag = {f"projection_residual_{k}_rad": math.sqrt(v) for k, v in score.items()}
     diag.update({f"projection_diverged_{k}": float(r.stopped is not None) for k, r in refined.items()})
+    diag.update({f"projection_runaway_{k}": 1.0 for k in ran if k not in names})
+    if len(order) == 1:  # the others ran away: no runner-up to measure a margin against
+        return order[0], diag
     # how much larger the runner-up's residual is than the chosen one's (0: no difference)
     best, runner = score[order[0]], score[order[1]]
     if not math.isfinite(best):  # no model has a usable fit

@@ -46,9 +46,9 @@ from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
-from ._fit import _GAIN_RANGE, _coarse, _fine, _jackknife
+from ._fit import _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
-from ._refine import _choose_projection, _refine_models
+from ._refine import _choose_projection, _out_of_range, _refine_models
 from ._scales import _emd_scales
 from ._still import detect_still
 from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
@@ -289,12 +289,9 @@ def calibrate(
     ifov_se = [float("nan"), float("nan")]
     for k, j in enumerate((2, 1)):
         name = ("ifov_x_rad", "ifov_y_rad")[k]
-        nominal, fitted = getattr(rec.camera, name), ifov[k] / fit.gain[j]
-        if excited[j] and not (nominal / _GAIN_RANGE <= fitted <= nominal * _GAIN_RANGE and fitted < 1.0):
-            reasons[name] = (
-                f"the fit ran out of range ({fitted:.3g} rad against the nominal {nominal:.3g}, "
-                f"beyond {_GAIN_RANGE:g}x): the refinement's last camera is kept"
-            )
+        far = _out_of_range({name: ifov[k] / fit.gain[j]}, rec.camera) if excited[j] else ""
+        if far:
+            reasons[name] = f"the fit ran out of range ({far}): the refinement's last camera is kept"
         elif excited[j]:
             g = fit.gain[j]
             ifov[k] = ifov[k] / g
