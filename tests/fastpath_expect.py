@@ -9,6 +9,7 @@ import numpy as np
 
 import halteres as ht
 from halteres.derotate import _warped_numpy
+from halteres.rowwarp import interpolation_for
 
 #: tests/test_fastpath.py's bound: the fused kernel's float32 sums against numpy's float64 ones,
 #: the largest difference relative to the reference's RMS over the pairs.
@@ -28,9 +29,10 @@ def assert_fastpath_close(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert err <= FASTPATH_REL * rms, f"{what}: max |diff| {err:.3g} > {FASTPATH_REL} x RMS {rms:.3g}"
 
 
-def numpy_derotate(rec, method, reference, bias=None, offset=0.0):
+def numpy_derotate(rec, method, reference, bias=None, offset=0.0, interpolation=None):
     """What ``ht.derotate`` returns (frames, mask), computed by numpy's ``warp_rows`` (the C core's reference)."""
-    frames, valid, covered = _warped_numpy(rec, method, reference, bias, offset, 0.3)
+    how = interpolation_for(method, interpolation)
+    frames, valid, covered = _warped_numpy(rec, method, reference, bias, offset, 0.3, how)
     frames[~covered] = 0.0
     valid[~covered] = False
     if rec.mask is not None:

@@ -83,6 +83,23 @@ def test_flow_numpy_path_for_what_the_kernel_does_not_do(run_h5: Path, tmp_path:
     assert_fastpath_close(cols["u_int_right"], ur, "right half")
 
 
+@pytest.mark.parametrize("interpolation", ["bilinear", "cubic"])
+def test_interpolation_option_reaches_both_paths(run_h5: Path, tmp_path: Path, interpolation: str):
+    # --interpolation is the library's interpolation=, on the kernel (flow, pair) and in derotate
+    rec = ht.load(run_h5)
+    out = tmp_path / "f.csv"
+    base = ["--no-calibrate", "--check-frames", "0", "--interpolation", interpolation]
+    assert main(["flow", str(run_h5), "--derotate", "thesis", "-o", str(out), *base]) == 0
+    want = ht.integrate(ht.derotated_flow(rec, method="thesis", interpolation=interpolation))[0]
+    assert_fastpath_close(_columns(out)["u_int"], want, f"flow --interpolation {interpolation}")
+    der_h5 = tmp_path / "der.h5"
+    assert main(["derotate", str(run_h5), "-o", str(der_h5), *base]) == 0
+    want_der = ht.derotate(rec, interpolation=interpolation)
+    np.testing.assert_array_equal(ht.load(der_h5).frames, want_der.frames)
+    other = ht.derotate(rec, interpolation="cubic" if interpolation == "bilinear" else "bilinear")
+    assert np.abs(other.frames - want_der.frames).max() > 1e-3  # the option changes the numbers
+
+
 def test_bad_input_exits_nonzero_with_one_line(tmp_path: Path, capsys):
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 50)

@@ -137,6 +137,56 @@ def test_exact_warp_undoes_a_known_yaw():
     np.testing.assert_allclose(out[0][valid[0]], np.broadcast_to(base, (30, 152))[valid[0]], atol=2e-3)
 
 
+def _sampled(frames: np.ndarray, cols: np.ndarray, srows: np.ndarray, how: str) -> np.ndarray:
+    from halteres.rowwarp import _sample
+
+    H, W = frames.shape[1:]
+    cam = ht.Camera(W, H, 0.005, 0.005, np.arange(H, dtype=float), (W - 1) / 2, (H - 1) / 2)
+    out, valid = _sample(frames, cam, cols, srows, how)
+    assert valid.all()
+    return out
+
+
+def test_cubic_sampling_reproduces_pixels_and_quadratics():
+    # Keys's kernel (a = -1/2) interpolates (weights 0, 1, 0, 0 at a pixel) and reproduces every
+    # polynomial up to degree 2 (Keys 1981), in the interior; a linear image stays linear up to the
+    # edge (the edge's slope continued). Analytic answers, to float32 rounding.
+    rng = np.random.default_rng(3)
+    H, W = 12, 20
+    y, x = np.mgrid[0:H, 0:W].astype(float)
+    quad = (0.03 * x**2 - 0.05 * x * y + 0.02 * y**2 + 0.4 * x - 0.3 * y + 1)[None].astype(np.float32)
+    c = rng.uniform(1, W - 2, (1, 30, 40))
+    r = rng.uniform(1, H - 2, (1, 30, 40))
+    want = 0.03 * c**2 - 0.05 * c * r + 0.02 * r**2 + 0.4 * c - 0.3 * r + 1
+    np.testing.assert_allclose(_sampled(quad, c, r, "cubic"), want, atol=2e-5)
+    assert np.abs(_sampled(quad, c, r, "bilinear") - want).max() > 1e-3  # bilinear does not
+    lin = (0.7 * x - 0.2 * y + 3)[None].astype(np.float32)
+    c = rng.uniform(0, W - 1, (1, 30, 40))
+    r = rng.uniform(0, H - 1, (1, 30, 40))
+    np.testing.assert_allclose(_sampled(lin, c, r, "cubic"), 0.7 * c - 0.2 * r + 3, atol=2e-5)
+    noise = rng.random((1, H, W)).astype(np.float32)
+    np.testing.assert_array_equal(_sampled(noise, x[None], y[None], "cubic"), noise)
+
+
+@pytest.mark.parametrize("interpolation", ["bilinear", "cubic"])
+def test_a_known_yaw_is_undone_and_cubic_is_closer(interpolation):
+    # The yawed sine of test_exact_warp_undoes_a_known_yaw (period 94 px), away from the edges (where
+    # cubic continues the edge's slope): bilinear sampling's error is at most (1/8) (1/15)^2 = 5.6e-4
+    # (at half-pixel positions), Keys's at most 4.8e-6 for this sine (its weights summed over all
+    # sub-pixel positions and phases, by hand), plus float32 rounding.
+    cam = ht.Camera.thesis_board()
+    ang = 3.4 * cam.ifov_x_rad
+    traj = integrate_gyro(np.linspace(0, 1, 11), np.tile([0, 0, ang], (11, 1)))
+    x = np.arange(152, dtype=float)
+    shifted = np.sin((cam.cx + np.tan(np.arctan((x - cam.cx) * cam.ifov_x_rad) - ang) / cam.ifov_x_rad) / 15)
+    frame = np.broadcast_to(shifted, (1, 30, 152)).astype(np.float32)
+    out, valid = warp_rows(frame, np.ones((1, 30)), np.array([0.0]), cam, traj, interpolation=interpolation)
+    inner = valid[0] & (x >= 3) & (x <= 144)  # the last valid column, 147, samples the edge
+    err = np.abs(out[0] - np.sin(x / 15))[inner].max()
+    assert err < (5.6e-4 if interpolation == "bilinear" else 1.5e-5)
+    assert interpolation == "cubic" or err > 2e-4  # the bound above is bilinear's own, not slack
+
+
 def test_invalid_pixels_are_nan_in_flow(bar):
     f = ht.derotated_flow(bar, method="exact", reference="sequence")
     assert np.isnan(f[..., 0]).any()
@@ -161,6 +211,10 @@ def test_unknown_method_or_reference_raises(bar):
         ht.derotated_flow(bar, reference="world")
     with pytest.raises(MethodError, match="reference"):
         ht.derotate(bar, reference="pair")
+    with pytest.raises(MethodError, match="interpolation must be one of"):
+        ht.derotated_flow(bar, interpolation="lanczos")
+    with pytest.raises(MethodError, match="interpolation must be one of"):
+        ht.derotate(bar, interpolation="nearest")
 
 
 def _summed_u_std(flow: np.ndarray) -> float:

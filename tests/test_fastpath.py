@@ -96,9 +96,10 @@ def test_field_is_the_reference_field(bar):
     np.testing.assert_array_equal(out, want)  # NaN where the reference is NaN, the same bits elsewhere
 
 
+@pytest.mark.parametrize("interpolation", ["cubic", "bilinear"])
 @pytest.mark.parametrize("reference", ["pair", "smoothed"])
 @pytest.mark.parametrize("shutter", ["rolling", "global"])
-def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, reference, shutter):
+def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, reference, shutter, interpolation):
     # The kernel skips the rolling-shutter steps where a frame's rows share one orientation, and warps
     # each frame once under the smoothed reference (both pairs see it in its own reference): neither
     # may change a bit of the field.
@@ -107,19 +108,20 @@ def test_field_is_the_reference_field_for_each_shutter_and_reference(bar, refere
         rt = np.repeat(bar.row_time_s.mean(axis=1, keepdims=True), bar.row_time_s.shape[1], axis=1)
         rec = bar.replace(row_time_s=rt)
     assert np.ptp(rec.row_time_s, axis=1).min() > 0 if shutter == "rolling" else np.ptp(rec.row_time_s) > 0
-    want = ht.derotated_flow(rec, method="exact", reference=reference)
+    want = ht.derotated_flow(rec, method="exact", reference=reference, interpolation=interpolation)
     out = np.full(want.shape, 7.0, np.float32)
-    ht.derotated_integrated(rec, reference=reference, out_flow=out, threads=1)
+    ht.derotated_integrated(rec, reference=reference, out_flow=out, threads=1, interpolation=interpolation)
     np.testing.assert_array_equal(out, want)
 
 
+@pytest.mark.parametrize("interpolation", ["cubic", "bilinear"])
 @pytest.mark.parametrize(
     ("method", "reference"), [("exact", "sequence"), ("exact", "smoothed"), ("thesis", "sequence")]
 )
-def test_derotate_gives_numpy_bits(bar, method, reference):
+def test_derotate_gives_numpy_bits(bar, method, reference, interpolation):
     # ht.derotate warps in the C core; numpy's warp_rows is the reference, to the bit (frames and mask)
-    got = c_derotate(bar, method=method, reference=reference)
-    frames, valid = numpy_derotate(bar, method, reference)
+    got = c_derotate(bar, method=method, reference=reference, interpolation=interpolation)
+    frames, valid = numpy_derotate(bar, method, reference, interpolation=interpolation)
     assert 0.5 < valid.mean() < 1.0  # the bar's yaw takes some pixels out of view
     np.testing.assert_array_equal(got.frames, frames)
     np.testing.assert_array_equal(got.mask, valid)
@@ -235,6 +237,8 @@ def test_bad_input_is_refused(bar):
         ht.derotated_integrated(bar, method="fast")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="normalize"):
         ht.derotated_integrated(bar, normalize="l1")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="interpolation must be one of"):
+        ht.derotated_integrated(bar, interpolation="spline")  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="rec must be a Recording"):
         ht.derotated_integrated(bar.frames)  # type: ignore[arg-type]
     with pytest.raises(ShapeError, match="out_flow must be"):

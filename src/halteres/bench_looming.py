@@ -4,8 +4,8 @@ against the smooth twin, the truth of what a steady camera would have seen.
 Simulated legged looming runs with the default sensors (``GyroModel()``: noise, bias, bias walk, the
 196 Hz filter's delay, and a clock offset drawn in +-10 ms; ``LeggedRobot``'s default lever arm), at
 the thesis's approach angles where the smooth twin's ``|mean u_int|`` is at least its std. The first
-row is the thesis's method (its warp, the ``sequence`` reference, no offset or bias calibration);
-each next row adds one change; then the oracle (perfect gyro, no lever arm, true calibration), the
+row is the thesis's method (its warp, the ``sequence`` reference, no offset or bias calibration,
+bilinear resampling); each next row adds one change; then the oracle (perfect gyro, no lever arm, true calibration), the
 floor of the derotation itself; and last the *ceiling* of any comparison with the whole twin: the
 twin's own ``u_int`` over the pixels the oracle's derotated field keeps, against the twin's over
 the whole frame.
@@ -97,12 +97,14 @@ NAMES = (
     "+ exact warp",
     "+ pair reference",
     "+ self-calibration (offset, bias, FOV)",
-    "+ smoothed reference (the default)",
+    "+ smoothed reference",
+    "+ cubic interpolation (the default)",
     "+ lever-arm regression (15 frames)",
-    "pair, self-calibrated, + lever-arm regression",
+    "pair, bilinear, self-calibrated, + lever-arm regression",
     "oracle: perfect gyro, no lever arm, true calibration",
     "ceiling: the twin on the oracle's pixels, against the whole twin",
 )
+_BILINEAR = {"interpolation": "bilinear"}  # the rows before the cubic one: one change at a time
 
 
 def _run(angle: float, seed: int, per_row: dict[str, list[tuple[float, ...]]], progress: Progress | None) -> bool:
@@ -119,29 +121,30 @@ def _run(angle: float, seed: int, per_row: dict[str, list[tuple[float, ...]]], p
         progress(f"looming {angle:.1f} deg, seed {seed}")
     nan3 = (math.nan, math.nan, math.nan)
     runs: list[tuple[str, dict[str, str], Calibration | None, tuple[float, float, float]]] = [
-        (NAMES[0], {"method": "thesis", "reference": "sequence"}, None, nan3),
-        (NAMES[1], {"method": "exact", "reference": "sequence"}, None, nan3),
-        (NAMES[2], {"method": "exact", "reference": "pair"}, None, nan3),
+        (NAMES[0], {"method": "thesis", "reference": "sequence", **_BILINEAR}, None, nan3),
+        (NAMES[1], {"method": "exact", "reference": "sequence", **_BILINEAR}, None, nan3),
+        (NAMES[2], {"method": "exact", "reference": "pair", **_BILINEAR}, None, nan3),
     ]
     try:
         cal = calibrate(rec)
         err = _cal_errors(rec, gyro, cal)
         runs += [
-            (NAMES[3], {"method": "exact", "reference": "pair"}, cal, err),
-            (NAMES[4], {"method": "exact", "reference": "smoothed"}, cal, err),
+            (NAMES[3], {"method": "exact", "reference": "pair", **_BILINEAR}, cal, err),
+            (NAMES[4], {"method": "exact", "reference": "smoothed", **_BILINEAR}, cal, err),
+            (NAMES[5], {"method": "exact", "reference": "smoothed"}, cal, err),
         ]
     except ValueError as exc:  # a run that cannot be calibrated counts as such, out loud
         if progress:
             progress(f"  calibration refused: {exc}")
+    lever = {NAMES[3]: NAMES[7], NAMES[5]: NAMES[6]}  # the lever-arm regression on top of these rows
     for name, kw, c, err in runs:
         f = derotated_flow(rec, calibration=c, **kw)  # type: ignore[arg-type]
         u, _v = integrate(f)
         same = _on_pixels(tf, f)
         per_row[name].append((*_measures(u, twin), *_measures(u, same), *err))
-        if name in (NAMES[3], NAMES[4]):
+        if name in lever:
             u2 = remove_rate_following(u, rec, calibration=c, window_frames=15)
-            row = NAMES[6 if name == NAMES[3] else 5]
-            per_row[row].append((*_measures(u2, twin), *_measures(u2, same), *err))
+            per_row[lever[name]].append((*_measures(u2, twin), *_measures(u2, same), *err))
     oracle = looming(platform="legged", angle_deg=angle, seed=seed, gyro=GyroModel.ideal(), camera_offset_m=(0, 0, 0))
     assert oracle.truth is not None and oracle.truth.smooth is not None
     tf_o = emd_flow(oracle.truth.smooth.frames)
@@ -149,8 +152,8 @@ def _run(angle: float, seed: int, per_row: dict[str, list[tuple[float, ...]]], p
     f = derotated_flow(oracle, method="exact")
     u, _v = integrate(f)
     same = _on_pixels(tf_o, f)
-    per_row[NAMES[7]].append((*_measures(u, tw_o), *_measures(u, same), 0.0, 0.0, 0.0))
-    per_row[NAMES[8]].append((*_measures(same, tw_o), *NAN4, *nan3))
+    per_row[NAMES[8]].append((*_measures(u, tw_o), *_measures(u, same), 0.0, 0.0, 0.0))
+    per_row[NAMES[9]].append((*_measures(same, tw_o), *NAN4, *nan3))
     return True
 
 

@@ -1,7 +1,15 @@
 """Per-row derotation: remove the camera's rotation from every kept row using the gyro.
 
 Two methods, both mapping each output pixel to a source position in the captured frame and
-sampling it bilinearly (subsampled sensor rows at their true vertical positions):
+sampling it there (subsampled sensor rows at their true vertical positions), by Keys's cubic
+convolution (``interpolation="cubic"``: the 4 x 4 nearest pixels, a = -1/2, the default of
+``"exact"``) or bilinearly (the default of ``"thesis"``, the thesis's method as it was). Bilinear
+sampling low-passes each pixel by an amount that depends on its sub-pixel position, so that the
+EMD sees a contrast that changes from frame to frame. On simulated legged looming (``halteres
+bench accuracy``, 40 runs) cubic sampling brings the self-calibrated derotated ``u_int``'s spread
+from 1.89 to 1.77 times the smooth twin's and its mean error from -27% to -24%; on bar2d's sharp
+rendered edges it leaves a little more of the summed field (exact, sequence: 4.0% -> 4.8% of the
+raw spread; Keys's kernel rings on a step):
 
 ``"exact"``
     The warp ``K R^T K^-1`` of each row (``K`` the camera's projection, pinhole or equidistant:
@@ -51,7 +59,7 @@ from .gyrolog import GyroGapWarning, gap_summary, gyro_gaps
 from .motion import Trajectory, trajectory
 from .recording import Recording
 from .rowwarp import METHODS as METHODS  # re-exported: the CLI and fastpath read it here
-from .rowwarp import Method, warp_rows
+from .rowwarp import Interpolation, Method, interpolation_for, warp_rows
 from .smoothpath import smoothed_reference
 
 __all__ = ["Method", "Reference", "derotate", "derotated_flow", "warp_rows"]
@@ -127,6 +135,49 @@ def _calibrated(
     return calibration.apply(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s), None, 0.0
 
 
+def _warped_pairs(
+    rec: Recording,
+    traj: Trajectory,
+    rt: FloatArray,
+    ref: FloatArray,
+    covered: NDArray[np.bool_],
+    s: int,
+    e: int,
+    method: Method,
+    path: Rotation | None,
+    interpolation: Interpolation,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float32], NDArray[np.bool_]]:
+    """Pairs ``s <= k < e`` warped (frame k, its validity, frame k + 1, its validity): both frames in
+    frame k's reference ``ref`` (mean row time), or each in ``path`` (the smoothed reference);
+    a frame the gyro does not cover, or the recording's mask, invalid."""
+    a, va = warp_rows(
+        rec.frames[s:e],
+        rt[s:e],
+        ref[s:e],
+        rec.camera,
+        traj,
+        method=method,
+        ref_rotations=None if path is None else path[s:e],
+        interpolation=interpolation,
+    )
+    b, vb = warp_rows(
+        rec.frames[s + 1 : e + 1],
+        rt[s + 1 : e + 1],
+        ref[s:e],
+        rec.camera,
+        traj,
+        method=method,
+        ref_rotations=None if path is None else path[s + 1 : e + 1],
+        interpolation=interpolation,
+    )
+    va[~covered[s:e]] = False
+    vb[~covered[s + 1 : e + 1]] = False
+    if rec.mask is not None:
+        va &= rec.mask[s:e]
+        vb &= rec.mask[s + 1 : e + 1]
+    return a, va, b, vb
+
+
 def derotated_flow(
     rec: Recording,
     *,
@@ -137,6 +188,7 @@ def derotated_flow(
     time_offset_s: float | None = None,
     smooth_cutoff_hz: float = 0.3,
     calibration: Calibration | None = None,
+    interpolation: Interpolation | None = None,
 ) -> FlowArray:
     """EMD flow of derotated frame pairs.
 
@@ -159,6 +211,9 @@ def derotated_flow(
     calibration : Calibration, optional, keyword-only
         Applied first (:meth:`halteres.Calibration.apply`): time offset, bias, axis map, field of
         view and readout.
+    interpolation : {"cubic", "bilinear"}, optional, keyword-only
+        How the frames are resampled (see the module docstring): default ``"cubic"`` for
+        ``method="exact"``, ``"bilinear"`` for ``"thesis"``.
 
     Returns
     -------
@@ -169,6 +224,7 @@ def derotated_flow(
     if reference is None:
         reference = "smoothed" if method == "exact" else "pair"
     check_choice("reference", reference, REFERENCES)
+    interpolation = interpolation_for(method, interpolation)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(2, "derotated_flow")
@@ -189,17 +245,7 @@ def derotated_flow(
         step = _pair_chunk(H, W)
         for s in range(0, T - 1, step):
             e = min(T - 1, s + step)
-            ra = None if path is None else path[s:e]
-            rb = None if path is None else path[s + 1 : e + 1]
-            a, va = warp_rows(frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method, ref_rotations=ra)
-            b, vb = warp_rows(
-                frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method, ref_rotations=rb
-            )
-            va[~covered[s:e]] = False
-            vb[~covered[s + 1 : e + 1]] = False
-            if rec.mask is not None:
-                va &= rec.mask[s:e]
-                vb &= rec.mask[s + 1 : e + 1]
+            a, va, b, vb = _warped_pairs(rec, traj, rt, ref, covered, s, e, method, path, interpolation)
             if levels == 1:
                 out[s:e] = emd_pairs(a, b, mask0=va, mask1=vb)
             else:
@@ -207,7 +253,14 @@ def derotated_flow(
                     out[s + k] = emd_flow(np.stack([a[k], b[k]]), levels=levels, mask=np.stack([va[k], vb[k]]))[0]
         return out
     # "sequence": every frame in one orientation, the whole recording derotated first
-    der = derotate(rec, method=method, reference="sequence", bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
+    der = derotate(
+        rec,
+        method=method,
+        reference="sequence",
+        bias_rad_s=bias_rad_s,
+        time_offset_s=time_offset_s,
+        interpolation=interpolation,
+    )
     return emd_flow(der, levels=levels)
 
 
@@ -220,17 +273,20 @@ def derotate(
     time_offset_s: float | None = None,
     smooth_cutoff_hz: float = 0.3,
     calibration: Calibration | None = None,
+    interpolation: Interpolation | None = None,
 ) -> Recording:
     """A Recording whose frames are stabilised (for viewing and for further flow).
 
     Every frame is expressed in the ``reference`` orientation (``"sequence"``: the start of the
-    recording, as the thesis; ``"smoothed"``: a low-pass path). Invalid pixels are 0 in
+    recording, as the thesis; ``"smoothed"``: a low-pass path), resampled by ``interpolation``
+    (``"cubic"`` or ``"bilinear"``; default as :func:`derotated_flow`). Invalid pixels are 0 in
     ``frames`` and False in ``mask``; the gyro and times are kept, ``meta["derotated"]`` records
     the method. ``bias_rad_s``, ``time_offset_s`` and ``calibration`` as :func:`derotated_flow`.
     The C core warps the frames (the bits of :func:`warp_rows`, numpy's, which runs without it).
     """
     check_choice("method", method, METHODS)
     check_choice("reference", reference, ("sequence", "smoothed"))
+    interpolation = interpolation_for(method, interpolation)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     if rec.n_frames < 1:
@@ -240,12 +296,9 @@ def derotate(
         raise MethodError("reference='smoothed' needs method='exact' (the thesis method has no orientation path)")
     from .fastpath import warped_frames  # the C core's warps (it imports this module)
 
-    fused = warped_frames(rec, method, reference, bias_rad_s, time_offset_s, smooth_cutoff_hz)
-    frames, valid, covered = (
-        fused
-        if fused is not None
-        else _warped_numpy(rec, method, reference, bias_rad_s, time_offset_s, smooth_cutoff_hz)
-    )
+    args = (rec, method, reference, bias_rad_s, time_offset_s, smooth_cutoff_hz, interpolation)
+    fused = warped_frames(*args)
+    frames, valid, covered = fused if fused is not None else _warped_numpy(*args)
     valid[~covered] = False
     frames[~covered] = 0.0
     if rec.mask is not None:
@@ -262,6 +315,7 @@ def _warped_numpy(
     bias_rad_s: FloatArray | None,
     time_offset_s: float,
     smooth_cutoff_hz: float,
+    interpolation: Interpolation,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]]:
     """:func:`derotate`'s warps in numpy (the reference, and the path without the C core)."""
     traj = trajectory(rec, bias_rad_s=bias_rad_s, time_offset_s=time_offset_s)
@@ -287,5 +341,6 @@ def _warped_numpy(
             traj,
             method=method,
             ref_rotations=None if ref_rot is None else ref_rot[s:e],
+            interpolation=interpolation,
         )
     return frames, valid, covered

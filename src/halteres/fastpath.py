@@ -32,19 +32,27 @@ from .derotate import (
     _covered,
     _covered_span,
     _pair_chunk,
-    warp_rows,
+    _warped_pairs,
 )
 from .errors import MethodError, ShapeError, check_choice
 from .flow.emd import emd_pairs
 from .flow.integrate import _NORMALIZE, Normalize, integrate
 from .motion import Trajectory, remove_bias, trajectory
 from .recording import Camera, Recording
+from .rowwarp import Interpolation, interpolation_for
 from .smoothpath import smoothed_reference
 
 __all__ = ["core_info", "derotated_integrated", "has_fused_core"]
 
 FloatArray = NDArray[np.float64]
 _METHOD_CODE = {"exact": 0, "thesis": 1}
+_CUBIC = 4  # HT_CUBIC (derot.h), or-ed into the method code
+
+
+def _method_code(method: Method, interpolation: Interpolation) -> int:
+    return _METHOD_CODE[method] | (_CUBIC if interpolation == "cubic" else 0)
+
+
 _NORM_CODE = {"l2": 0, "none": 1, "contrast": 2}
 NO_COMPILER_ENV = "HALTERES_NO_COMPILER"  # "1": no compiler is expected here (no warning, tests skip)
 
@@ -115,6 +123,7 @@ def derotated_integrated(
     reference: Literal["pair", "smoothed"] | None = None,
     smooth_cutoff_hz: float = 0.3,
     ref_rotations: Rotation | None = None,
+    interpolation: Interpolation | None = None,
     normalize: Normalize = "l2",
     bias_rad_s: FloatArray | None = None,
     time_offset_s: float | None = None,
@@ -145,6 +154,8 @@ def derotated_integrated(
         Each frame's reference orientation on the calibrated trajectory (``"smoothed"`` only), for
         a caller that streams a recording in pieces: :func:`halteres.smoothpath.smoothed_reference`
         of the whole run, sliced to the piece. Default: the path of ``rec``'s own gyro.
+    interpolation : {"cubic", "bilinear"}, optional, keyword-only
+        How the frames are resampled (as :func:`halteres.derotated_flow`, and its default).
     normalize : {"l2", "none", "contrast"}, keyword-only
         See :func:`halteres.integrate`.
     bias_rad_s, time_offset_s, calibration : keyword-only
@@ -174,6 +185,8 @@ def derotated_integrated(
     if ref_rotations is not None and reference != "smoothed":
         raise MethodError("ref_rotations are the 'smoothed' reference's; got reference='pair'")
     check_choice("normalize", normalize, _NORMALIZE)
+    interpolation = interpolation_for(method, interpolation)
+    code = _method_code(method, interpolation)
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     if threads is not None:
@@ -208,7 +221,9 @@ def derotated_integrated(
         if _core is None:  # pragma: no cover
             if reference == "smoothed" and ref_rotations is None:
                 ref_rotations = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)
-            return _numpy_path(rec, traj, rt, covered, method, normalize, out_flow, out_halves, ref_rotations)
+            return _numpy_path(
+                rec, traj, rt, covered, method, normalize, out_flow, out_halves, ref_rotations, interpolation
+            )
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
         knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
@@ -233,7 +248,7 @@ def derotated_integrated(
         quat,
         rate_c,
         angle_c,
-        _METHOD_CODE[method],
+        code,
         _NORM_CODE[normalize],
     )
     refs_m = None if refs is None else np.ascontiguousarray(refs.as_matrix().reshape(T, 9))
@@ -267,11 +282,13 @@ def warped_frames(
     bias_rad_s: FloatArray | None,
     time_offset_s: float,
     smooth_cutoff_hz: float,
+    interpolation: Interpolation,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]] | None:
     """:func:`halteres.derotate`'s warps in the C core: the frames, where each pixel was seen, and
     which frames the gyro covers (the same bits as :func:`halteres.derotate.warp_rows`;
     ``tests/test_fastpath.py``). ``rec`` is already calibrated. None where the core is missing or the
     gyro log is too short for it (the caller's numpy path then runs)."""
+    code = _method_code(method, interpolation)
     if _core is None or rec.gyro_time_s.size < 4:
         return None
     knots, quat, rate_c, angle_c = _c_trajectory(rec, bias_rad_s, time_offset_s)
@@ -292,7 +309,7 @@ def warped_frames(
 
     def run(f0: int, f1: int) -> None:
         _core.warp_frames(
-            *shared, *geometry, knots, quat, rate_c, angle_c, _METHOD_CODE[method], f0, f1, ref_t, refs, rays,
+            *shared, *geometry, knots, quat, rate_c, angle_c, code, f0, f1, ref_t, refs, rays,
             out[f0:f1], valid[f0:f1],
         )  # fmt: skip
 
@@ -358,6 +375,7 @@ def _numpy_path(
     out_flow: NDArray[np.float32] | None,
     out_halves: FloatArray | None = None,
     refs: Rotation | None = None,
+    interpolation: Interpolation = "bilinear",
 ) -> tuple[FloatArray, FloatArray]:
     """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
     T, H, W = rec.frames.shape
@@ -367,17 +385,7 @@ def _numpy_path(
     step = _pair_chunk(H, W)
     for s in range(0, T - 1, step):
         e = min(T - 1, s + step)
-        ra = None if refs is None else refs[s:e]
-        rb = None if refs is None else refs[s + 1 : e + 1]
-        a, va = warp_rows(rec.frames[s:e], rt[s:e], ref[s:e], rec.camera, traj, method=method, ref_rotations=ra)
-        b, vb = warp_rows(
-            rec.frames[s + 1 : e + 1], rt[s + 1 : e + 1], ref[s:e], rec.camera, traj, method=method, ref_rotations=rb
-        )
-        va[~covered[s:e]] = False
-        vb[~covered[s + 1 : e + 1]] = False
-        if rec.mask is not None:
-            va &= rec.mask[s:e]
-            vb &= rec.mask[s + 1 : e + 1]
+        a, va, b, vb = _warped_pairs(rec, traj, rt, ref, covered, s, e, method, refs, interpolation)
         flow = emd_pairs(a, b, mask0=va, mask1=vb)
         if out_flow is not None:
             out_flow[s:e] = flow

@@ -15,20 +15,53 @@ from .errors import check_choice
 from .motion import Trajectory
 from .recording import Camera
 
-__all__ = ["METHODS", "Method", "warp_rows"]
+__all__ = ["INTERPOLATIONS", "METHODS", "Interpolation", "Method", "interpolation_for", "warp_rows"]
 
 Method = Literal["exact", "thesis"]
 METHODS: tuple[str, ...] = ("exact", "thesis")
+Interpolation = Literal["bilinear", "cubic"]
+INTERPOLATIONS: tuple[str, ...] = ("bilinear", "cubic")
+
+
+def interpolation_for(method: str, interpolation: str | None) -> Interpolation:
+    """The resampling a warp uses: ``interpolation`` (checked), or by default ``"cubic"`` for the
+    exact method and ``"bilinear"`` for the thesis's (its reproduction; see :mod:`halteres.derotate`)."""
+    if interpolation is None:
+        return "cubic" if method == "exact" else "bilinear"
+    check_choice("interpolation", interpolation, INTERPOLATIONS)
+    return "cubic" if interpolation == "cubic" else "bilinear"
+
+
 FloatArray = NDArray[np.float64]
 #: fixed-point steps of the rolling-shutter inverse in the exact warp (see warp_rows); the fused
 #: C kernel takes the same number (derot.h, HT_RS_STEPS)
 _RS_STEPS = 2
 
 
+def _keys(f: NDArray[np.float32]) -> tuple[NDArray[np.float32], ...]:
+    """Keys's cubic convolution weights (a = -1/2, Catmull-Rom) of the taps at -1, 0, 1, 2 for a
+    sample ``f`` in [0, 1] past tap 0; float32, in the fused kernel's order (warp.c, keys)."""
+    half, two, three, four, five = (np.float32(x) for x in (0.5, 2, 3, 4, 5))
+    f2 = f * f
+    f3 = f2 * f
+    return (
+        half * ((two * f2 - f3) - f),
+        half * ((three * f3 - five * f2) + two),
+        half * ((four * f2 - three * f3) + f),
+        half * (f3 - f2),
+    )
+
+
 def _sample(
-    frames: NDArray[np.float32], camera: Camera, cols: FloatArray, srows: FloatArray
+    frames: NDArray[np.float32],
+    camera: Camera,
+    cols: FloatArray,
+    srows: FloatArray,
+    interpolation: Interpolation = "bilinear",
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """Bilinear samples of ``frames`` (P, H, W) at (column, sensor-row) positions (P, H, W)."""
+    """Samples of ``frames`` (P, H, W) at (column, sensor-row) positions (P, H, W): bilinear, or
+    Keys's cubic convolution over the 4 x 4 nearest pixels (beyond the frame's edge, its slope
+    continued). Both are valid over the same span, the frame's own pixels."""
     P, H, W = frames.shape
     rows = camera.sensor_rows
     eps = 1e-9
@@ -39,11 +72,30 @@ def _sample(
     r0 = np.minimum(r.astype(np.intp), H - 2)
     fc = (c - c0).astype(np.float32)
     fr = (r - r0).astype(np.float32)
-    base = (np.arange(P, dtype=np.intp) * (H * W))[:, None, None] + r0 * W + c0
     flat = frames.reshape(-1)
-    top = flat[base] * (1 - fc) + flat[base + 1] * fc
-    bot = flat[base + W] * (1 - fc) + flat[base + W + 1] * fc
-    out = top * (1 - fr) + bot * fr
+    if interpolation == "cubic":
+        # a tap past the frame's edge continues the edge's slope (2 p[0] - p[1]), so that a linear
+        # image stays linear up to the edge; at fc = 1 (the last column) the weights are
+        # (0, 0, 1, 0): the edge pixel itself, as bilinear's
+        wc, wr = _keys(fc), _keys(fr)
+        two = np.float32(2)
+        plane = (np.arange(P, dtype=np.intp) * (H * W))[:, None, None]
+        cj = [np.clip(c0 + k, 0, W - 1) for k in (-1, 0, 1, 2)]
+        h = []
+        for k in (-1, 0, 1, 2):
+            base = plane + np.clip(r0 + k, 0, H - 1) * W
+            q = [flat[base + j] for j in cj]
+            q[0] = np.where(c0 == 0, two * q[1] - q[2], q[0])
+            q[3] = np.where(c0 == W - 2, two * q[2] - q[1], q[3])
+            h.append(((wc[0] * q[0] + wc[1] * q[1]) + wc[2] * q[2]) + wc[3] * q[3])
+        h[0] = np.where(r0 == 0, two * h[1] - h[2], h[0])
+        h[3] = np.where(r0 == H - 2, two * h[2] - h[1], h[3])
+        out = ((wr[0] * h[0] + wr[1] * h[1]) + wr[2] * h[2]) + wr[3] * h[3]
+    else:
+        base = (np.arange(P, dtype=np.intp) * (H * W))[:, None, None] + r0 * W + c0
+        top = flat[base] * (1 - fc) + flat[base + 1] * fc
+        bot = flat[base + W] * (1 - fc) + flat[base + W + 1] * fc
+        out = top * (1 - fr) + bot * fr
     out[~valid] = 0.0
     return out.astype(np.float32, copy=False), valid
 
@@ -80,6 +132,7 @@ def warp_rows(
     *,
     method: Method = "exact",
     ref_rotations: Rotation | None = None,
+    interpolation: Interpolation | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
     """Express each frame in a reference orientation, row by row.
 
@@ -95,6 +148,9 @@ def warp_rows(
     method : {"exact", "thesis"}, keyword-only
     ref_rotations : Rotation of length P, optional, keyword-only
         Reference orientations (default: the trajectory at ``ref_time_s``); ``"exact"`` only.
+    interpolation : {"cubic", "bilinear"}, optional, keyword-only
+        How the frames are sampled (:func:`_sample`): ``"cubic"`` is Keys's cubic convolution.
+        Default :func:`interpolation_for` the method.
 
     Returns
     -------
@@ -102,6 +158,7 @@ def warp_rows(
     valid : ndarray of bool, shape (P, H, W)
     """
     check_choice("method", method, METHODS)
+    interpolation = interpolation_for(method, interpolation)
     P, H, W = frames.shape
     cols = np.arange(W, dtype=float)[None, None, :]
     srows = camera.sensor_rows[None, :, None]
@@ -130,7 +187,7 @@ def warp_rows(
             d_x, d_y, d_z = seen((k - kept[None, :, None]).astype(np.float32))
             src_c, src_s, front = camera.project_xyz(d_x, d_y, d_z)
             src_c, src_s = src_c.astype(np.float32), src_s.astype(np.float32)  # as the fused kernel keeps them
-        out, valid = _sample(frames, camera, src_c, src_s)
+        out, valid = _sample(frames, camera, src_c, src_s, interpolation)
         valid &= front
         out[~front] = 0.0
         return out, valid
@@ -144,4 +201,4 @@ def warp_rows(
     ys = -sr * x + cr * y - pitch
     src_c = camera.cx + xs / camera.ifov_x_rad
     src_s = camera.cy + ys / camera.ifov_y_rad
-    return _sample(frames, camera, src_c, src_s)
+    return _sample(frames, camera, src_c, src_s, interpolation)

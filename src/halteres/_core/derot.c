@@ -24,6 +24,8 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        double *u_int, double *v_int, float *field, double *halves, const double *refs,
                        const double *ref_time_s) {
     const size_t W = cam->width, H = cam->height, n = W * H;
+    const int cubic = (method & HT_CUBIC) != 0;
+    method &= ~HT_CUBIC;
     if (cam->projection != HT_PINHOLE && (cam->projection != HT_EQUIDISTANT || !cam->rays || method != HT_EXACT))
         return -2;
     if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) || (refs && method != HT_EXACT) ||
@@ -33,6 +35,7 @@ int ht_derot_pairs_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     const size_t per_row = method == HT_EXACT ? 9 : 3;
     geometry g;
     if (ht_geometry_init(&g, cam) != 0) return -1;
+    g.cubic = cubic;
     /* one block: doubles (two frames' row tables, the reference), floats (two frames, their
      * validity, the both-valid map), then three byte maps */
     unsigned char *blk = malloc((2 * H * per_row + 9) * sizeof(double) + 5 * n * sizeof(float) + 3 * n);
@@ -100,6 +103,8 @@ int ht_warp_frames_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
                        const unsigned char *covered, const double *row_time_s, const double *ref_time_s,
                        const double *refs, size_t f0, size_t f1, int method, float *out, unsigned char *valid) {
     const size_t W = cam->width, H = cam->height, n = W * H;
+    const int cubic = (method & HT_CUBIC) != 0;
+    method &= ~HT_CUBIC;
     if (cam->projection != HT_PINHOLE && (cam->projection != HT_EQUIDISTANT || !cam->rays || method != HT_EXACT))
         return -2;
     if (W < 2 || H < 2 || traj->n < 2 || (method != HT_EXACT && method != HT_THESIS) || (refs && method != HT_EXACT))
@@ -107,6 +112,7 @@ int ht_warp_frames_f32(const ht_camera *cam, const ht_trajectory *traj, const fl
     if (f1 <= f0) return 0;
     geometry g;
     if (ht_geometry_init(&g, cam) != 0) return -1;
+    g.cubic = cubic;
     const size_t per_row = method == HT_EXACT ? 9 : 3;
     double *rows = malloc((H * per_row + 9) * sizeof(double)), *ref = rows ? rows + H * per_row : NULL;
     float *v = malloc(n * sizeof(float));

@@ -25,7 +25,7 @@
  * Arithmetic (chosen to reproduce the numpy reference, halteres.derotate.warp_rows, to rounding):
  *   - rotations, spline evaluations and per-row matrices in double; the exact method's per-pixel
  *     ray and projection in float32 (as numpy does), the thesis method's in double;
- *   - bilinear weights and samples in float32; EMD entries in float32;
+ *   - bilinear or cubic weights and samples in float32; EMD entries in float32;
  *   - sums (L2 and plain): each row's entries are accumulated in float32 over 8 interleaved partial
  *     sums (at most ceil((W - 1) / 8) terms each), rows and pairs in double; the contrast method's
  *     sums are accumulated in double throughout.
@@ -36,6 +36,9 @@
 #include "traj.h"
 
 enum { HT_EXACT = 0, HT_THESIS = 1 };
+/* or-ed into a method: sample the frames by Keys's cubic convolution (a = -1/2, the 4 x 4 nearest
+ * pixels, the edge repeated beyond the frame) instead of bilinearly (halteres.rowwarp._sample) */
+#define HT_CUBIC 4
 /* fixed-point steps of the rolling-shutter inverse (halteres.rowwarp._RS_STEPS) */
 #define HT_RS_STEPS 2
 enum { HT_NORM_L2 = 0, HT_NORM_NONE = 1, HT_NORM_CONTRAST = 2 };

@@ -38,13 +38,13 @@ static float float_bound(double x, int up) {
     return f;
 }
 
-/* Passes 2 and 3: bilinear samples of img at the row's clipped positions (cb, sb), 0 where invalid.
+/* Passes 2 and 3: samples of img at the row's clipped positions (cb, sb), 0 where invalid.
  * Weights as numpy: float32(c - floor(c)) of the double position. */
 HT_CLONES static void prepare_row(const geometry *g) {
     const size_t W = g->W;
     const int wm2 = (int)W - 2, hm2 = (int)g->H - 2;
     const double *restrict cb = g->cb, *restrict sb = g->sb;
-    int *restrict idx = g->idx;
+    int *restrict idx = g->idx, *restrict c0b = g->c0b, *restrict r0b = g->r0b;
     float *restrict fcb = g->fcb, *restrict frb = g->frb;
     if (g->uniform) {
         const double s0 = g->s0, ip = g->inv_pitch;
@@ -56,6 +56,8 @@ HT_CLONES static void prepare_row(const geometry *g) {
             fcb[i] = (float)(c - (double)c0);
             frb[i] = (float)(r - (double)r0);
             idx[i] = r0 * (int)W + c0;
+            c0b[i] = c0;
+            r0b[i] = r0;
         }
     } else {
         for (size_t i = 0; i < W; ++i) {
@@ -66,6 +68,8 @@ HT_CLONES static void prepare_row(const geometry *g) {
             fcb[i] = (float)(c - (double)c0);
             frb[i] = (float)(r - (double)r0);
             idx[i] = r0 * (int)W + c0;
+            c0b[i] = c0;
+            r0b[i] = r0;
         }
     }
 }
@@ -114,7 +118,127 @@ __attribute__((target("avx2"))) static void gather_row_avx2(const geometry *g, c
 }
 #endif
 
+/* Pass 3, cubic: the 4 x 4 pixels about each prepared top-left pixel, each row's four taps summed
+ * in order, then the rows'; a tap past the frame's edge continues its slope (2 p[0] - p[1], as
+ * halteres.rowwarp._sample); 0 where invalid. First the weights (cubic_weights, a loop that
+ * vectorises), then each sample (cubic_sample), or eight at a time with AVX2 gathers. */
+HT_CLONES static void cubic_weights(const geometry *g) {
+    const size_t W = g->W;
+    const float *restrict fcb = g->fcb, *restrict frb = g->frb;
+    float *restrict wq = g->wq;
+    for (size_t i = 0; i < W; ++i) { /* vectorised: rowwarp._keys of the column and the row fractions */
+        const float f = fcb[i], f2 = f * f, f3 = f2 * f, e = frb[i], e2 = e * e, e3 = e2 * e;
+        wq[i] = 0.5f * ((2.0f * f2 - f3) - f);
+        wq[W + i] = 0.5f * ((3.0f * f3 - 5.0f * f2) + 2.0f);
+        wq[2 * W + i] = 0.5f * ((4.0f * f2 - 3.0f * f3) + f);
+        wq[3 * W + i] = 0.5f * (f3 - f2);
+        wq[4 * W + i] = 0.5f * ((2.0f * e2 - e3) - e);
+        wq[5 * W + i] = 0.5f * ((3.0f * e3 - 5.0f * e2) + 2.0f);
+        wq[6 * W + i] = 0.5f * ((4.0f * e2 - 3.0f * e3) + e);
+        wq[7 * W + i] = 0.5f * (e3 - e2);
+    }
+}
+
+HT_INLINE float cubic_sample(const geometry *g, const float *img, size_t i) {
+    const size_t W = g->W;
+    const int w = (int)W, wm1 = w - 1, hm1 = (int)g->H - 1;
+    const int c0 = g->c0b[i], r0 = g->r0b[i];
+    const float *wq = g->wq;
+    const float wc0 = wq[i], wc1 = wq[W + i], wc2 = wq[2 * W + i], wc3 = wq[3 * W + i];
+    float h[4];
+    if (c0 >= 1 && c0 <= w - 3 && r0 >= 1 && r0 <= hm1 - 2) { /* inside: no tap past an edge */
+        const float *p = img + (size_t)(r0 - 1) * W + (size_t)(c0 - 1);
+        for (int k = 0; k < 4; ++k, p += W) h[k] = ((wc0 * p[0] + wc1 * p[1]) + wc2 * p[2]) + wc3 * p[3];
+    } else {
+        int c[4];
+        for (int k = 0; k < 4; ++k) {
+            const int q = c0 + k - 1;
+            c[k] = q < 0 ? 0 : (q > wm1 ? wm1 : q);
+        }
+        for (int k = 0; k < 4; ++k) {
+            const int r = r0 + k - 1;
+            const float *p = img + (size_t)(r < 0 ? 0 : (r > hm1 ? hm1 : r)) * W;
+            float q[4] = {p[c[0]], p[c[1]], p[c[2]], p[c[3]]};
+            if (c0 == 0) q[0] = 2.0f * q[1] - q[2];
+            if (c0 == w - 2) q[3] = 2.0f * q[2] - q[1];
+            h[k] = ((wc0 * q[0] + wc1 * q[1]) + wc2 * q[2]) + wc3 * q[3];
+        }
+        if (r0 == 0) h[0] = 2.0f * h[1] - h[2];
+        if (r0 == hm1 - 1) h[3] = 2.0f * h[2] - h[1];
+    }
+    return ((wq[4 * W + i] * h[0] + wq[5 * W + i] * h[1]) + wq[6 * W + i] * h[2]) + wq[7 * W + i] * h[3];
+}
+
+static void gather_row_cubic_c(const geometry *g, const float *img, float *o, float *vo, size_t i0) {
+    for (size_t i = i0; i < g->W; ++i) {
+        const float v = cubic_sample(g, img, i);
+        o[i] = g->okb[i] != 0 ? v : 0.0f;
+        vo[i] = g->okb[i];
+    }
+}
+
+#if HT_AVX2_GATHER
+/* Eight samples at a time where all eight lie inside (the same float32 operations in the same order). */
+__attribute__((target("avx2"))) static void gather_row_cubic_avx2(const geometry *g, const float *img, float *o,
+                                                                  float *vo) {
+    const size_t W = g->W;
+    const __m256i zero_i = _mm256_setzero_si256(), w_i = _mm256_set1_epi32((int)W);
+    const __m256i c_hi = _mm256_set1_epi32((int)W - 2), r_hi = _mm256_set1_epi32((int)g->H - 2);
+    const __m256i one_i = _mm256_set1_epi32(1);
+    const __m256 zero = _mm256_setzero_ps();
+    const float *wq = g->wq;
+    size_t i = 0;
+    for (; i + 8 <= W; i += 8) {
+        const __m256i c0 = _mm256_loadu_si256((const __m256i *)(const void *)(g->c0b + i));
+        const __m256i r0 = _mm256_loadu_si256((const __m256i *)(const void *)(g->r0b + i));
+        const __m256i inside = _mm256_and_si256(
+            _mm256_and_si256(_mm256_cmpgt_epi32(c0, zero_i), _mm256_cmpgt_epi32(c_hi, c0)),
+            _mm256_and_si256(_mm256_cmpgt_epi32(r0, zero_i), _mm256_cmpgt_epi32(r_hi, r0)));
+        if (_mm256_movemask_epi8(inside) != -1) { /* a sample at an edge: these eight one by one */
+            for (size_t k = i; k < i + 8; ++k) {
+                const float v = cubic_sample(g, img, k);
+                o[k] = g->okb[k] != 0 ? v : 0.0f;
+                vo[k] = g->okb[k];
+            }
+            continue;
+        }
+        __m256i id = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_sub_epi32(r0, one_i), w_i), _mm256_sub_epi32(c0, one_i));
+        const __m256 wc0 = _mm256_loadu_ps(wq + i), wc1 = _mm256_loadu_ps(wq + W + i);
+        const __m256 wc2 = _mm256_loadu_ps(wq + 2 * W + i), wc3 = _mm256_loadu_ps(wq + 3 * W + i);
+        __m256 v = zero;
+        for (int k = 0; k < 4; ++k, id = _mm256_add_epi32(id, w_i)) {
+            const __m256 p0 = _mm256_i32gather_ps(img, id, 4), p1 = _mm256_i32gather_ps(img + 1, id, 4);
+            const __m256 p2 = _mm256_i32gather_ps(img + 2, id, 4), p3 = _mm256_i32gather_ps(img + 3, id, 4);
+            const __m256 h = _mm256_add_ps(
+                _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(wc0, p0), _mm256_mul_ps(wc1, p1)), _mm256_mul_ps(wc2, p2)),
+                _mm256_mul_ps(wc3, p3));
+            const __m256 t = _mm256_mul_ps(_mm256_loadu_ps(wq + (size_t)(4 + k) * W + i), h);
+            v = k == 0 ? t : _mm256_add_ps(v, t);
+        }
+        const __m256 ok = _mm256_loadu_ps(g->okb + i);
+        _mm256_storeu_ps(o + i, _mm256_and_ps(v, _mm256_cmp_ps(ok, zero, _CMP_NEQ_OQ)));
+        _mm256_storeu_ps(vo + i, ok);
+    }
+    gather_row_cubic_c(g, img, o, vo, i);
+}
+#endif
+
+static void gather_row_cubic(const geometry *g, const float *img, float *o, float *vo) {
+    cubic_weights(g);
+#if HT_AVX2_GATHER
+    if (g->avx2) {
+        gather_row_cubic_avx2(g, img, o, vo);
+        return;
+    }
+#endif
+    gather_row_cubic_c(g, img, o, vo, 0);
+}
+
 static void gather_row(const geometry *g, const float *img, float *o, float *vo) {
+    if (g->cubic) {
+        gather_row_cubic(g, img, o, vo);
+        return;
+    }
 #if HT_AVX2_GATHER
     if (g->avx2) {
         gather_row_avx2(g, img, o, vo);
@@ -231,7 +355,7 @@ HT_CLONES void ht_warp_exact(const geometry *g, const float *img, const unsigned
      * same buffers through g */
     double *cb = g->cb, *sb = g->sb;
     float *okb = g->okb, *fcb = g->fcb, *frb = g->frb;
-    int *idx = g->idx;
+    int *idx = g->idx, *c0b = g->c0b, *r0b = g->r0b;
     float *Mall = g->Mall;
     for (size_t j = 0; j < H; ++j) {
         const double *A = Rrow + 9 * j;
@@ -273,6 +397,8 @@ HT_CLONES void ht_warp_exact(const geometry *g, const float *img, const unsigned
                 fcb[i] = cc - (float)c0;
                 frb[i] = r - (float)r0;
                 idx[i] = r0 * (int)W + c0;
+                c0b[i] = c0;
+                r0b[i] = r0;
             }
         } else {
             for (size_t i = 0; i < W; ++i) {
@@ -334,18 +460,18 @@ void ht_frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int meth
 int ht_geometry_init(geometry *g, const ht_camera *cam) {
     const size_t W = cam->width, H = cam->height;
     /* doubles (slopes; columns and a row's positions), then floats (rays, a row's buffers, the
-     * four neighbours, the row matrices), then the row's offsets */
-    const size_t nd = H + 3 * W, nf = 9 * W + 10 * H;
-    unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + W * sizeof(int));
+     * four neighbours, the cubic weights, the row matrices), then the row's offsets, columns, rows */
+    const size_t nd = H + 3 * W, nf = 17 * W + 10 * H;
+    unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + 3 * W * sizeof(int));
     if (!blk) return -1;
     double *slope = (double *)blk, *xcol = slope + H, *cb = xcol + W, *sb = cb + W;
     float *ray_y = (float *)(sb + W), *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    float *tb = frb + W, *q00 = tb + W, *Mall = q00 + 4 * W;
-    int *idx = (int *)(Mall + 9 * H);
+    float *tb = frb + W, *q00 = tb + W, *wq = q00 + 4 * W, *Mall = wq + 8 * W;
+    int *idx = (int *)(Mall + 9 * H), *c0b = idx + W, *r0b = c0b + W;
     g->block = blk;
     const double *s = cam->sensor_rows;
     int expo;
-    g->cam = cam; g->W = W; g->H = H;
+    g->cam = cam; g->W = W; g->H = H; g->cubic = 0;
     g->s0 = s[0]; g->sN = s[H - 1]; g->inv_pitch = (double)(H - 1) / (g->sN - g->s0);
     g->uniform = 1;
     for (size_t j = 0; j < H; ++j) /* evenly spaced: the linear map hits every kept row exactly */
@@ -356,6 +482,7 @@ int ht_geometry_init(geometry *g, const ht_camera *cam) {
     g->slo = float_bound(g->s0 - 1e-9, 1); g->shi = float_bound(g->sN + 1e-9, 0);
     g->slope = slope; g->ray_y = ray_y; g->ray_z = ray_z; g->xcol = xcol; g->cb = cb; g->sb = sb;
     g->fcb = fcb; g->frb = frb; g->tb = tb; g->okb = okb; g->idx = idx; g->q00 = q00; g->Mall = Mall;
+    g->c0b = c0b; g->r0b = r0b; g->wq = wq;
 #if HT_AVX2_GATHER
     g->avx2 = __builtin_cpu_supports("avx2");
 #else

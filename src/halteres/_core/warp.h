@@ -6,7 +6,7 @@
 #include "derot.h"
 
 /* Per-row buffers of the warp: each row is done in three passes, the first two free of branches
- * and calls so that the compiler vectorises them, the third the bilinear gather. */
+ * and calls so that the compiler vectorises them, the third the gather (bilinear or cubic). */
 typedef struct {
     const ht_camera *cam;
     size_t W, H;
@@ -22,9 +22,12 @@ typedef struct {
     float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
     float *tb;                   /* (W,) the rolling-shutter step's row offsets (exact) */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
+    int *c0b, *r0b;              /* (W,) its column and kept row (the cubic gather's) */
+    float *wq;                   /* (8, W) the cubic gather's column and row weights */
     float *q00;                  /* (4, W) the four neighbours of each sample */
     float *Mall;                 /* (H, 9) each kept row's matrix R_row^T R_ref (exact), float32 */
     int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */
+    int cubic;                   /* sample by cubic convolution (HT_CUBIC), else bilinearly */
     void *block;                 /* the buffers' one allocation */
 } geometry;
 

@@ -6,7 +6,7 @@ Layout
     The typer applications: 'app' (top level), 'simulate_app', 'import_app', 'bench_app'.
 '_main'
     :func:`main` / :func:`run`: runs 'app' and turns every failure into one 'error:' line.
-'simulate', 'info', 'processing' (flow, derotate, calibrate), 'imports', 'bench', 'demo'
+'simulate', 'info', 'processing' (flow, calibrate), 'stabilise' (derotate), 'imports', 'bench', 'demo'
     The commands, one module per group.
 '_common', '_options', '_calibration', '_check', '_tables'
     What the command modules share: terminal output and the bad-input handler; option parsing and
@@ -40,7 +40,7 @@ Exit codes: 0 done; 2 a usage error or bad input (one 'error:' line); 1 a bug of
 from __future__ import annotations
 
 from . import avoid as _avoid_commands  # noqa: F401  (avoid, bench avoid: issue 12)
-from . import bench, demo, imports, info, processing, simulate  # noqa: F401  (each registers its commands)
+from . import bench, demo, imports, info, processing, simulate, stabilise  # noqa: F401  (each registers its commands)
 from . import fixed as _fixed_commands  # noqa: F401  (fixed, bench embedded: issue 10)
 from . import fuzz as _fuzz_commands  # noqa: F401  (bench fuzz: issue 13)
 from . import report as _report_commands  # noqa: F401  (report, spectrum, batch, reproduce: issue 11)

@@ -16,6 +16,7 @@ from ..calibrate import SCALE_METHODS
 from ..derotate import METHODS, REFERENCES
 from ..errors import HalteresError, MethodError
 from ..io._common import atomic_write
+from ..rowwarp import INTERPOLATIONS
 from ._app import app
 from ._calibration import (
     CalibrationChoice,
@@ -39,6 +40,13 @@ DEROTATE_CHOICES: tuple[str, ...] = ("none", *METHODS)
 DEROTATE_REFERENCES: tuple[str, ...] = tuple(r for r in REFERENCES if r != "pair")  # derotate(): whole frames
 FLOW_REFERENCES: tuple[str, ...] = ("auto", *REFERENCES)
 AXIS_MAP_CHOICES: tuple[str, ...] = ("search",)
+InterpolationOption = Annotated[
+    str,
+    choice_option(
+        ("auto", *INTERPOLATIONS),
+        "How the derotation resamples the frames (auto: cubic convolution for exact, bilinear for thesis).",
+    ),
+]
 
 
 @app.command()
@@ -65,6 +73,7 @@ def flow(
             callback=at_least(1), help="Gaussian pyramid levels (over 1: the numpy path, not the fused kernel)."
         ),
     ] = 1,
+    interpolation: InterpolationOption = "auto",
     *,
     options: CalibrationChoice,
 ) -> None:
@@ -131,7 +140,7 @@ def flow(
             if j - i >= 2:
                 piece_refs = None if refs is None else refs[a + i : a + j]
                 cols[:, a + i : a + j - 1] = _pair_columns(
-                    frames_range(rec, i, j), derotate, reference, levels, cal, piece_refs
+                    frames_range(rec, i, j), (derotate, reference, levels, interpolation), cal, piece_refs
                 )
             p.advance(task, rec.n_frames - 1)
             a += rec.n_frames - 1
@@ -154,9 +163,20 @@ def flow(
         with progress() as p, warnings_as_lines("motion check"):
             p.add_task("derotating for the motion check", total=None)
             for raw in runs:
-                der = derotate_frames(raw, method=cast("Method", derotate), reference=cast("Any", ref), calibration=cal)
+                der = derotate_frames(
+                    raw,
+                    method=cast("Method", derotate),
+                    reference=cast("Any", ref),
+                    calibration=cal,
+                    interpolation=interpolation_arg(interpolation),
+                )
                 pairs.append((raw, der))
         report_motion(pairs, check_label(kept.blocks, h.n_frames, f"{derotate}/{ref} derotation"))
+
+
+def interpolation_arg(choice: str) -> Any:
+    """--interpolation for the library: 'auto' is its default (cubic for exact, bilinear for thesis)."""
+    return None if choice == "auto" else choice
 
 
 def fused(derotate: str, reference: str, levels: int) -> bool:
@@ -181,8 +201,10 @@ def smoothed_path(row_time_s: np.ndarray, gyro_time_s: np.ndarray, gyro_rad_s: n
     return smoothed_reference(row_time_s, integrate_gyro(t, w))
 
 
-def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: Any, refs: Any = None) -> np.ndarray:
-    """u_int, v_int, u_int of the left half, u_int of the right half of each pair of 'part': (4, T - 1)."""
+def _pair_columns(part: Any, how: tuple[str, str, int, str], cal: Any, refs: Any = None) -> np.ndarray:
+    """u_int, v_int, u_int of the left half, u_int of the right half of each pair of 'part': (4, T - 1);
+    'how' is (derotate, reference, levels, interpolation) as 'halteres flow' takes them."""
+    derotate, reference, levels, interpolation = how
     from ..derotate import derotated_flow
     from ..fastpath import derotated_integrated
     from ..flow.emd import emd_flow, integrate, integrate_halves
@@ -196,6 +218,7 @@ def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: An
             ref_rotations=refs,
             calibration=cal,
             out_halves=halves,
+            interpolation=interpolation_arg(interpolation),
         )
         return np.stack([u, v, halves[:, 0, 0], halves[:, 1, 0]])
     if cal is None:
@@ -207,6 +230,7 @@ def _pair_columns(part: Any, derotate: str, reference: str, levels: int, cal: An
             reference=cast("Reference", reference),
             levels=levels,
             calibration=cal,
+            interpolation=interpolation_arg(interpolation),
         )
     (ul, _), (ur, _) = integrate_halves(f)
     return np.stack([*integrate(f), ul, ur])
@@ -323,68 +347,3 @@ def _calibrate_flow_sensor(path: Path) -> None:
 
     cal = calibrate_flow_sensor(load_flowlog(path))
     console.print(flow_sensor_table(cal, f"flow-sensor calibration of {path} (body rate from the {cal.rate_source})"))
-
-
-VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov")  # derotate writes these as a side-by-side video
-
-
-@app.command("derotate")
-@handled
-@calibration_options
-def derotate_cmd(
-    path: Annotated[Path, typer.Argument(help="A halteres HDF5 recording.")],
-    out: Annotated[Path, out_option("Output: an HDF5 recording, or a .mp4/.mkv/.mov video of raw | stabilised.")],
-    method: Annotated[
-        str,
-        choice_option(METHODS, "Derotation method."),
-    ] = "exact",
-    reference: Annotated[
-        str,
-        choice_option(DEROTATE_REFERENCES, "Orientation the frames are expressed in."),
-    ] = "sequence",
-    *,
-    options: CalibrationChoice,
-) -> None:
-    """Write a recording with stabilised frames (invalid pixels masked), or, when OUT ends in
-    .mp4, .mkv or .mov, a video of the raw and stabilised frames side by side (PyAV).
-
-    Calibrates first, as 'halteres flow' does (same options), then reports how much of the global
-    image motion the derotation removed on --check-frames frames (runs spread over the recording).
-    """
-    from ..derotate import derotate as run
-    from ..io import load, save
-    from ..io.hdf5 import load_header
-
-    if method == "thesis" and reference == "smoothed":
-        raise MethodError("reference 'smoothed' needs --method exact (the thesis method has no orientation path)")
-    require_recording(path, "derotate")
-    h = load_header(path)
-    H, W = h.shape
-    cal, head = calibration_for(path, h.n_frames, H * W * 4, options, check=False)
-    rec = head if head.n_frames == h.n_frames else load(path)
-    lo, hi = covered_range(rec.row_time_s, rec.camera, rec.gyro_time_s, cal)
-    with progress() as p, warnings_as_lines("derotation"):
-        p.add_task(f"derotating ({method})", total=None)
-        der = run(
-            frames_range(rec, lo, hi), method=cast("Method", method), reference=cast("Any", reference), calibration=cal
-        )
-        if (lo, hi) != (0, rec.n_frames):  # frames outside the gyro: kept, blank and masked
-            frames = np.zeros_like(rec.frames)
-            mask = np.zeros(rec.frames.shape, dtype=bool)
-            frames[lo:hi] = der.frames
-            mask[lo:hi] = True if der.mask is None else der.mask
-            meta = {**der.meta, "derotated_frames": f"{lo}..{hi - 1} of {rec.n_frames} (the rest outside the gyro)"}
-            der = der.replace(frames=frames, mask=mask, row_time_s=rec.row_time_s, meta=meta)
-        if out.suffix.lower() in VIDEO_SUFFIXES:  # raw | stabilised side by side, for viewing
-            from ..report import write_video
-
-            write_video(frames_range(rec, lo, hi), frames_range(der, lo, hi), out)
-        else:
-            save(der, out)
-    valid = 100.0 if der.mask is None else float(der.mask.mean()) * 100
-    what = "raw | stabilised video" if out.suffix.lower() in VIDEO_SUFFIXES else "recording"
-    console.print(f"wrote {out} ({what}): {der.n_frames} frames, {valid:.1f}% valid pixels")
-    if options.check_frames > 0:
-        blocks = check_blocks(lo, hi, options.check_frames, rec.camera.height * rec.camera.width)
-        pairs = [(frames_range(rec, a, b), frames_range(der, a, b)) for a, b in blocks]
-        report_motion(pairs, check_label(blocks, rec.n_frames, f"{method}/{reference}"))
