@@ -234,3 +234,33 @@ def test_an_emd_field_without_a_valid_pixel_is_refused_not_fitted_as_no_motion()
     nan = np.full(rec.n_frames - 1, np.nan)
     with pytest.raises(EmptyRecordingError, match="flow: all 24 pairs of"):
         ht.calibrate(rec, flow=(nan, nan))
+
+
+def test_band_mean_variance_comes_from_the_bands_joint_covariance():
+    # Two bands fitted together over one image are correlated: the variance of their mean is
+    # (1/B^2) sum over both bands of the covariance (band-major), not the mean of their variances.
+    # Here, per axis, variances 4 and 9 with covariance -2 (axis x), 0 (y) and +3 (z).
+    from halteres.calibrate._gyro import _Data
+
+    cov = np.zeros((1, 6, 6))
+    cov[0, [0, 1, 2], [0, 1, 2]] = 4.0
+    cov[0, [3, 4, 5], [3, 4, 5]] = 9.0
+    for j, c in enumerate((-2.0, 0.0, 3.0)):
+        cov[0, j, 3 + j] = cov[0, 3 + j, j] = c
+    d = _Data(
+        rot=np.array([[[1.0, 2.0, 3.0], [3.0, 4.0, 5.0]]]),
+        cov=cov,
+        expansion=np.zeros(1),
+        weights=np.zeros((1, 2, 3, 4)),
+        t0=np.zeros((1, 4)),
+        t1=np.ones((1, 4)),
+        frac=np.linspace(-0.5, 0.5, 4),
+        readout0=0.0,
+        angle=None,
+        gyro_span=(0.0, 1.0),
+        gyro_time_s=np.zeros(2),
+        gyro_rad_s=np.zeros((2, 3)),
+    )
+    mean, var = d.combined()
+    np.testing.assert_allclose(mean, [[2.0, 3.0, 4.0]])
+    np.testing.assert_allclose(var, [[(4 + 9 - 4) / 4, (4 + 9) / 4, (4 + 9 + 6) / 4]])

@@ -135,6 +135,9 @@ def _pair_rows(rec: Recording, repeats: int, slow_repeats: int) -> tuple[list[tu
             return derotated_integrated(rec, method=method, reference="pair")  # type: ignore[arg-type]
 
         rows.append((f"derotated_integrated {m} ({core})", *_time(fused, pairs, repeats)))
+    # the exact warp's default is cubic sampling: its bilinear form beside it, what the cubic costs
+    bilinear = lambda: derotated_integrated(rec, reference="pair", interpolation="bilinear")  # noqa: E731
+    rows.append((f"derotated_integrated exact, bilinear ({core})", *_time(bilinear, pairs, repeats)))
     for m in ("exact", "thesis"):
 
         def reference(method: str = m) -> object:

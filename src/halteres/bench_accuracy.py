@@ -7,7 +7,7 @@ Three tables, every number measured in the run that prints it:
    field's own pixels.
 2. **Calibration** on 10 s of walking, per seed: each estimate's error and whether the truth lies
    within two standard errors (the share over seeds is the coverage), plus the axis map on random
-   proper signed permutations of the gyro and the readout time of a rolling-shutter run whose row
+   proper signed permutations of the gyro and the readout time of rolling-shutter walks whose row
    times are given as nominal.
 3. **Real recordings** in ``../shared/data`` (phone, karma): the estimated offset and its error, and
    the global image motion (phase correlation) before and after derotation with ``halteres
@@ -54,7 +54,11 @@ def _walk(seed: int, duration_s: float, **kw: object) -> tuple[Recording, GyroMo
 
 
 def calibration_table(
-    *, seeds: tuple[int, ...] = tuple(range(20)), duration_s: float = 10.0, progress: Progress | None = None
+    *,
+    seeds: tuple[int, ...] = tuple(range(20)),
+    duration_s: float = 10.0,
+    readout_seeds: tuple[int, ...] = (1, 2, 3, 4, 5),
+    progress: Progress | None = None,
 ) -> AccuracyTable:
     """Table 2 (see the module docstring)."""
     errs: list[tuple[float, ...]] = []
@@ -110,26 +114,40 @@ def calibration_table(
     rows.append(
         (f"axis map (right of {n_maps})", f"{right}", f"min margin {min(margins):.2f}", "-", f"{n_maps} of {n_maps}")
     )
-    # readout on a rolling-shutter run whose row times are given as nominal (global)
-    rs, _g = _walk(1, 3.0)
-    true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
-    nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
-    cal = calibrate(nominal, estimate_readout=True)
-    ro_err = 100 * (cal.readout_s / true_ro - 1)
-    rows.append(
-        (
-            "readout (%)",
-            f"{abs(ro_err):.3g}",
-            f"{cal.readout_s * 1e3:.2f} +- {cal.stderr.readout_s * 1e3:.2f} ms (true {true_ro * 1e3:.2f})",
-            "-",
-            "< 5",
+    # readout on rolling-shutter walks (as long as the others) whose row times are given as nominal (global)
+    ro_errs, ro_cells, ro_refused = [], [], []
+    for seed in readout_seeds:
+        if progress:
+            progress(f"readout, walking seed {seed}")
+        rs, _g = _walk(seed, duration_s)
+        true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
+        nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
+        try:
+            cal = calibrate(nominal, estimate_readout=True)
+        except ValueError as exc:  # a refusal is a row of its own, not left out
+            ro_refused.append(f"seed {seed}: {exc}")
+            continue
+        ro_errs.append(100 * (cal.readout_s / true_ro - 1))
+        ro_cells.append(f"{cal.readout_s * 1e3:.2f} +- {cal.stderr.readout_s * 1e3:.2f} ms (true {true_ro * 1e3:.2f})")
+    if ro_errs:
+        worst = int(np.argmax(np.abs(ro_errs)))
+        rows.append(
+            (
+                f"readout (%, {len(ro_errs)} walks)",
+                f"{np.median(np.abs(ro_errs)):.3g}",
+                f"{abs(ro_errs[worst]):.3g}: {ro_cells[worst]}",
+                "-",
+                "< 5",
+            )
         )
-    )
+    note = "Coverage target: 80-99% of the true values within two standard errors."
+    if ro_refused:
+        note += " Readout walks refused: " + "; ".join(ro_refused) + "."
     return AccuracyTable(
         title=f"Self-calibration on {duration_s:g} s of legged walking, default sensors, {len(seeds)} seeds",
         columns=("quantity", "median |error|", "max |error|", "within 2 SE", "target"),
         rows=rows,
-        note="Coverage target: 80-99% of the true values within two standard errors.",
+        note=note,
     )
 
 
@@ -219,7 +237,10 @@ def run_accuracy(
     return [
         looming_table(seeds=seeds, progress=progress),
         calibration_table(
-            seeds=(0, 1) if quick else tuple(range(20)), duration_s=3.0 if quick else 10.0, progress=progress
+            seeds=(0, 1) if quick else tuple(range(20)),
+            duration_s=3.0 if quick else 10.0,
+            readout_seeds=(1,) if quick else (1, 2, 3, 4, 5),
+            progress=progress,
         ),
         real_table(data, progress=progress),
     ]

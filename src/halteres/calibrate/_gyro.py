@@ -74,11 +74,13 @@ class _Data:
 
     def combined(self) -> tuple[FloatArray, FloatArray]:
         """Each pair's one rotation (P, 3) and its variance (P, 3): the band mean (the bands share
-        the image), or the regions' inverse-variance mean (they measure disjoint pixels)."""
+        the image: the mean's variance from their joint covariance, band-major), or the regions'
+        inverse-variance mean (they measure disjoint pixels)."""
         P, B = self.rot.shape[:2]
         var = np.diagonal(self.cov, axis1=1, axis2=2).reshape(P, B, 3)
         if self.row_region is None:
-            return np.asarray(self.rot.mean(axis=1)), np.asarray(var.mean(axis=1))
+            c = self.cov.reshape(P, B, 3, B, 3)
+            return np.asarray(self.rot.mean(axis=1)), np.asarray(np.einsum("pajbj->pj", c) / B**2)
         ok = np.isfinite(var) & (var > 0) & np.isfinite(self.rot)  # a strip a pair lacks counts for nothing
         w = np.where(ok, 1.0 / np.where(ok, var, 1.0), 0.0)
         total = w.sum(axis=1)
