@@ -98,6 +98,7 @@ def test_interpolation_option_reaches_both_paths(run_h5: Path, tmp_path: Path, i
     np.testing.assert_array_equal(ht.load(der_h5).frames, want_der.frames)
     other = ht.derotate(rec, interpolation="cubic" if interpolation == "bilinear" else "bilinear")
     assert np.abs(other.frames - want_der.frames).max() > 1e-3  # the option changes the numbers
+    assert main(["flow", str(run_h5), "-o", str(out), "--interpolation", interpolation]) == 2  # no derotation
 
 
 def test_bad_input_exits_nonzero_with_one_line(tmp_path: Path, capsys):

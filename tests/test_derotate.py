@@ -14,7 +14,7 @@ from halteres.motion import integrate_gyro
 
 # Tolerances. bar2d's only motion is the yaw the gyro measures, so what derotation leaves is the
 # renderer's: its bar edges move in 1 / supersample px steps while the camera turns smoothly, and
-# bilinear resampling blurs them, 0.02..0.04 px/frame (test_pixel_flow_residual_is_the_renders),
+# resampling blurs them (or, cubic, rings at them), 0.02..0.05 px/frame (test_pixel_flow_residual_is_the_renders),
 # against a raw motion of 1 deg at 3 Hz, 0.33 rad/s or 2.5 px/frame at its peak (1 px = 5.2 mrad
 # at 25 fps is 0.13 rad/s): about 2% of the raw spread, bounded here by 5%. The raw integrated
 # flow follows the yaw rate but not linearly (an edge's EMD response saturates near 1 px/frame,
@@ -45,7 +45,7 @@ def test_derotation_removes_the_flow_field(bar, method, reference):
     strict=True,
     reason=(
         "u_int = sum / L2 norm is scale-invariant: the sub-pixel interpolation residual left after "
-        "derotation (about 4% of the field) integrates to O(1), so std(u_int) falls only to ~21% "
+        "derotation (about 4% of the field) integrates to O(1), so std(u_int) falls only to ~22% "
         "(exact) and ~23% (thesis) of its raw value. The magnitude-preserving measure, "
         "integrate(normalize='contrast'), meets the bound: test_derotation_std_of_pixel_flow."
     ),
@@ -63,7 +63,7 @@ def bar_fine() -> ht.Recording:
 
     With 4 x 4 the renderer moves the bar's edges in quarter-pixel steps while the camera turns
     smoothly: derotation cannot undo that staircase, and it leaves 0.044 px/frame of apparent
-    motion (exact; 0.023 with 8 x 8, 0.020 with 16 x 16 and 32 x 32, where the bilinear
+    motion (exact, bilinear; 0.023 with 8 x 8, 0.020 with 16 x 16 and 32 x 32, where the
     resampling of the sharp edges is the floor). See test_pixel_flow_residual_is_the_renders.
     """
     return ht.sim.bar2d(supersample=8)
@@ -79,16 +79,16 @@ def _pixel_flow_std(rec: ht.Recording, method: str | None) -> float:
 @pytest.mark.parametrize("method", ["exact", "thesis"])
 def test_derotation_std_of_pixel_flow(bar_fine, method):
     # The thesis's Fig. 4.12 on the magnitude-preserving measure (px/frame): no flow is left.
-    # Measured: exact 2.5%, thesis 3.5% (the thesis method's paraxial shift misses the pinhole's
-    # stretch at the bar's edges, 0.1 rad off axis).
+    # Measured: exact 3.0% (cubic sampling, its default; 2.5% bilinear), thesis 3.5% (the thesis
+    # method's paraxial shift misses the pinhole's stretch at the bar's edges, 0.1 rad off axis).
     before = _pixel_flow_std(bar_fine, None)
     after = _pixel_flow_std(bar_fine, method)
     assert after <= MAX_STD_RATIO * before
 
 
 def test_pixel_flow_residual_is_the_renders(bar, bar_fine):
-    # Why bar_fine: at the default 4 x 4 rays the residual after exact derotation is about twice
-    # that at 8 x 8 (0.044 vs 0.023 px/frame; 4.8% and 5.2% of the raw spread for exact and thesis).
+    # Why bar_fine: at the default 4 x 4 rays the residual after exact derotation is 1.7 times
+    # that at 8 x 8 (0.047 vs 0.028 px/frame with cubic sampling; 0.044 vs 0.023 bilinear).
     assert _pixel_flow_std(bar, "exact") > 1.5 * _pixel_flow_std(bar_fine, "exact")
 
 
@@ -202,6 +202,7 @@ def test_derotate_returns_masked_recording(bar, tmp_path):
     np.testing.assert_array_equal(back.mask, der.mask)
     sm = ht.derotate(bar, method="exact", reference="smoothed")
     assert sm.meta["derotated"] == "exact/smoothed"
+    assert (der.meta["derotated_interpolation"], sm.meta["derotated_interpolation"]) == ("bilinear", "cubic")
 
 
 def test_unknown_method_or_reference_raises(bar):

@@ -152,11 +152,12 @@ def _camera_variant(rec, rows, projection="pinhole", ifov=None):
     return rec.replace(camera=c, truth=None)
 
 
+@pytest.mark.parametrize("interpolation", ["cubic", "bilinear"])
 @pytest.mark.parametrize(
     "variant",
     ["pitch 3 from 5 (uniform, not float32)", "uneven rows", "equidistant, global shutter", "pitch 4, on threads"],
 )
-def test_derotate_gives_numpy_bits_on_other_cameras(variant, monkeypatch):
+def test_derotate_gives_numpy_bits_on_other_cameras(variant, interpolation, monkeypatch):
     # the kernel's other landing-row paths (uniform rows that float32 cannot hold, uneven rows), the equidistant
     # lens under a global shutter, and frames shared among threads: numpy's bits in each
     base = ht.sim.looming(platform="legged", duration_s=0.5, seed=3)
@@ -176,8 +177,8 @@ def test_derotate_gives_numpy_bits_on_other_cameras(variant, monkeypatch):
     for method, reference in (("exact", "sequence"), ("exact", "smoothed"), ("thesis", "sequence")):
         if method == "thesis" and rec.camera.projection != "pinhole":
             continue
-        got = c_derotate(rec, method=method, reference=reference)
-        frames, valid = numpy_derotate(rec, method, reference)
+        got = c_derotate(rec, method=method, reference=reference, interpolation=interpolation)
+        frames, valid = numpy_derotate(rec, method, reference, interpolation=interpolation)
         assert 0.3 < valid.mean() < 1.0, variant
         np.testing.assert_array_equal(got.frames, frames)
         np.testing.assert_array_equal(got.mask, valid)

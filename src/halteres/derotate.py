@@ -8,8 +8,8 @@ sampling low-passes each pixel by an amount that depends on its sub-pixel positi
 EMD sees a contrast that changes from frame to frame. On simulated legged looming (``halteres
 bench accuracy``, 40 runs) cubic sampling brings the self-calibrated derotated ``u_int``'s spread
 from 1.89 to 1.77 times the smooth twin's and its mean error from -27% to -24%; on bar2d's sharp
-rendered edges it leaves a little more of the summed field (exact, sequence: 4.0% -> 4.8% of the
-raw spread; Keys's kernel rings on a step):
+rendered edges it leaves a little more of the summed field (exact, sequence reference: 4.0% ->
+4.8% of the raw spread; pair: 4.0% -> 4.4%; Keys's kernel rings at a step):
 
 ``"exact"``
     The warp ``K R^T K^-1`` of each row (``K`` the camera's projection, pinhole or equidistant:
@@ -281,8 +281,9 @@ def derotate(
     recording, as the thesis; ``"smoothed"``: a low-pass path), resampled by ``interpolation``
     (``"cubic"`` or ``"bilinear"``; default as :func:`derotated_flow`). Invalid pixels are 0 in
     ``frames`` and False in ``mask``; the gyro and times are kept, ``meta["derotated"]`` records
-    the method. ``bias_rad_s``, ``time_offset_s`` and ``calibration`` as :func:`derotated_flow`.
-    The C core warps the frames (the bits of :func:`warp_rows`, numpy's, which runs without it).
+    the method and reference, ``meta["derotated_interpolation"]`` the resampling. ``bias_rad_s``,
+    ``time_offset_s`` and ``calibration`` as :func:`derotated_flow`. The C core warps the frames
+    (the bits of :func:`warp_rows`, numpy's, which runs without it).
     """
     check_choice("method", method, METHODS)
     check_choice("reference", reference, ("sequence", "smoothed"))
@@ -305,6 +306,7 @@ def derotate(
         valid &= rec.mask
     meta: dict[str, Any] = dict(rec.meta)
     meta["derotated"] = f"{method}/{reference}"
+    meta["derotated_interpolation"] = interpolation
     return rec.replace(frames=frames, mask=valid, meta=meta, truth=None)
 
 

@@ -222,7 +222,16 @@ def derotated_integrated(
             if reference == "smoothed" and ref_rotations is None:
                 ref_rotations = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)
             return _numpy_path(
-                rec, traj, rt, covered, method, normalize, out_flow, out_halves, ref_rotations, interpolation
+                rec,
+                traj,
+                rt,
+                covered,
+                method,
+                normalize,
+                out_flow,
+                out_halves,
+                ref_rotations,
+                interpolation=interpolation,
             )
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
@@ -375,7 +384,8 @@ def _numpy_path(
     out_flow: NDArray[np.float32] | None,
     out_halves: FloatArray | None = None,
     refs: Rotation | None = None,
-    interpolation: Interpolation = "bilinear",
+    *,
+    interpolation: Interpolation,
 ) -> tuple[FloatArray, FloatArray]:
     """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
     T, H, W = rec.frames.shape

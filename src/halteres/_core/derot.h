@@ -37,7 +37,8 @@
 
 enum { HT_EXACT = 0, HT_THESIS = 1 };
 /* or-ed into a method: sample the frames by Keys's cubic convolution (a = -1/2, the 4 x 4 nearest
- * pixels, the edge repeated beyond the frame) instead of bilinearly (halteres.rowwarp._sample) */
+ * pixels, the edge's slope continued beyond the frame) instead of bilinearly
+ * (halteres.rowwarp._sample) */
 #define HT_CUBIC 4
 /* fixed-point steps of the rolling-shutter inverse (halteres.rowwarp._RS_STEPS) */
 #define HT_RS_STEPS 2

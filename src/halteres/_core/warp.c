@@ -120,35 +120,26 @@ __attribute__((target("avx2"))) static void gather_row_avx2(const geometry *g, c
 
 /* Pass 3, cubic: the 4 x 4 pixels about each prepared top-left pixel, each row's four taps summed
  * in order, then the rows'; a tap past the frame's edge continues its slope (2 p[0] - p[1], as
- * halteres.rowwarp._sample); 0 where invalid. First the weights (cubic_weights, a loop that
- * vectorises), then each sample (cubic_sample), or eight at a time with AVX2 gathers. */
-HT_CLONES static void cubic_weights(const geometry *g) {
-    const size_t W = g->W;
-    const float *restrict fcb = g->fcb, *restrict frb = g->frb;
-    float *restrict wq = g->wq;
-    for (size_t i = 0; i < W; ++i) { /* vectorised: rowwarp._keys of the column and the row fractions */
-        const float f = fcb[i], f2 = f * f, f3 = f2 * f, e = frb[i], e2 = e * e, e3 = e2 * e;
-        wq[i] = 0.5f * ((2.0f * f2 - f3) - f);
-        wq[W + i] = 0.5f * ((3.0f * f3 - 5.0f * f2) + 2.0f);
-        wq[2 * W + i] = 0.5f * ((4.0f * f2 - 3.0f * f3) + f);
-        wq[3 * W + i] = 0.5f * (f3 - f2);
-        wq[4 * W + i] = 0.5f * ((2.0f * e2 - e3) - e);
-        wq[5 * W + i] = 0.5f * ((3.0f * e3 - 5.0f * e2) + 2.0f);
-        wq[6 * W + i] = 0.5f * ((4.0f * e2 - 3.0f * e3) + e);
-        wq[7 * W + i] = 0.5f * (e3 - e2);
-    }
+ * halteres.rowwarp._sample); 0 where invalid. One sample at a time (cubic_sample), or eight with
+ * AVX2 gathers where all eight lie inside. The weights are rowwarp._keys's, in its order. */
+HT_INLINE void keys(float f, float w[4]) {
+    const float f2 = f * f, f3 = f2 * f;
+    w[0] = 0.5f * ((2.0f * f2 - f3) - f);
+    w[1] = 0.5f * ((3.0f * f3 - 5.0f * f2) + 2.0f);
+    w[2] = 0.5f * ((4.0f * f2 - 3.0f * f3) + f);
+    w[3] = 0.5f * (f3 - f2);
 }
 
 HT_INLINE float cubic_sample(const geometry *g, const float *img, size_t i) {
     const size_t W = g->W;
     const int w = (int)W, wm1 = w - 1, hm1 = (int)g->H - 1;
     const int c0 = g->c0b[i], r0 = g->r0b[i];
-    const float *wq = g->wq;
-    const float wc0 = wq[i], wc1 = wq[W + i], wc2 = wq[2 * W + i], wc3 = wq[3 * W + i];
-    float h[4];
+    float wc[4], wr[4], h[4];
+    keys(g->fcb[i], wc);
+    keys(g->frb[i], wr);
     if (c0 >= 1 && c0 <= w - 3 && r0 >= 1 && r0 <= hm1 - 2) { /* inside: no tap past an edge */
         const float *p = img + (size_t)(r0 - 1) * W + (size_t)(c0 - 1);
-        for (int k = 0; k < 4; ++k, p += W) h[k] = ((wc0 * p[0] + wc1 * p[1]) + wc2 * p[2]) + wc3 * p[3];
+        for (int k = 0; k < 4; ++k, p += W) h[k] = ((wc[0] * p[0] + wc[1] * p[1]) + wc[2] * p[2]) + wc[3] * p[3];
     } else {
         int c[4];
         for (int k = 0; k < 4; ++k) {
@@ -161,12 +152,12 @@ HT_INLINE float cubic_sample(const geometry *g, const float *img, size_t i) {
             float q[4] = {p[c[0]], p[c[1]], p[c[2]], p[c[3]]};
             if (c0 == 0) q[0] = 2.0f * q[1] - q[2];
             if (c0 == w - 2) q[3] = 2.0f * q[2] - q[1];
-            h[k] = ((wc0 * q[0] + wc1 * q[1]) + wc2 * q[2]) + wc3 * q[3];
+            h[k] = ((wc[0] * q[0] + wc[1] * q[1]) + wc[2] * q[2]) + wc[3] * q[3];
         }
         if (r0 == 0) h[0] = 2.0f * h[1] - h[2];
         if (r0 == hm1 - 1) h[3] = 2.0f * h[2] - h[1];
     }
-    return ((wq[4 * W + i] * h[0] + wq[5 * W + i] * h[1]) + wq[6 * W + i] * h[2]) + wq[7 * W + i] * h[3];
+    return ((wr[0] * h[0] + wr[1] * h[1]) + wr[2] * h[2]) + wr[3] * h[3];
 }
 
 static void gather_row_cubic_c(const geometry *g, const float *img, float *o, float *vo, size_t i0) {
@@ -178,7 +169,17 @@ static void gather_row_cubic_c(const geometry *g, const float *img, float *o, fl
 }
 
 #if HT_AVX2_GATHER
-/* Eight samples at a time where all eight lie inside (the same float32 operations in the same order). */
+/* keys() on eight fractions: the same float32 operations in the same order. */
+__attribute__((target("avx2"))) static inline void keys8(__m256 f, __m256 w[4]) {
+    const __m256 half = _mm256_set1_ps(0.5f), two = _mm256_set1_ps(2.0f), three = _mm256_set1_ps(3.0f);
+    const __m256 four = _mm256_set1_ps(4.0f), five = _mm256_set1_ps(5.0f);
+    const __m256 f2 = _mm256_mul_ps(f, f), f3 = _mm256_mul_ps(f2, f);
+    w[0] = _mm256_mul_ps(half, _mm256_sub_ps(_mm256_sub_ps(_mm256_mul_ps(two, f2), f3), f));
+    w[1] = _mm256_mul_ps(half, _mm256_add_ps(_mm256_sub_ps(_mm256_mul_ps(three, f3), _mm256_mul_ps(five, f2)), two));
+    w[2] = _mm256_mul_ps(half, _mm256_add_ps(_mm256_sub_ps(_mm256_mul_ps(four, f2), _mm256_mul_ps(three, f3)), f));
+    w[3] = _mm256_mul_ps(half, _mm256_sub_ps(f3, f2));
+}
+
 __attribute__((target("avx2"))) static void gather_row_cubic_avx2(const geometry *g, const float *img, float *o,
                                                                   float *vo) {
     const size_t W = g->W;
@@ -186,7 +187,6 @@ __attribute__((target("avx2"))) static void gather_row_cubic_avx2(const geometry
     const __m256i c_hi = _mm256_set1_epi32((int)W - 2), r_hi = _mm256_set1_epi32((int)g->H - 2);
     const __m256i one_i = _mm256_set1_epi32(1);
     const __m256 zero = _mm256_setzero_ps();
-    const float *wq = g->wq;
     size_t i = 0;
     for (; i + 8 <= W; i += 8) {
         const __m256i c0 = _mm256_loadu_si256((const __m256i *)(const void *)(g->c0b + i));
@@ -202,17 +202,18 @@ __attribute__((target("avx2"))) static void gather_row_cubic_avx2(const geometry
             }
             continue;
         }
+        __m256 wc[4], wr[4];
+        keys8(_mm256_loadu_ps(g->fcb + i), wc);
+        keys8(_mm256_loadu_ps(g->frb + i), wr);
         __m256i id = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_sub_epi32(r0, one_i), w_i), _mm256_sub_epi32(c0, one_i));
-        const __m256 wc0 = _mm256_loadu_ps(wq + i), wc1 = _mm256_loadu_ps(wq + W + i);
-        const __m256 wc2 = _mm256_loadu_ps(wq + 2 * W + i), wc3 = _mm256_loadu_ps(wq + 3 * W + i);
         __m256 v = zero;
         for (int k = 0; k < 4; ++k, id = _mm256_add_epi32(id, w_i)) {
             const __m256 p0 = _mm256_i32gather_ps(img, id, 4), p1 = _mm256_i32gather_ps(img + 1, id, 4);
             const __m256 p2 = _mm256_i32gather_ps(img + 2, id, 4), p3 = _mm256_i32gather_ps(img + 3, id, 4);
             const __m256 h = _mm256_add_ps(
-                _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(wc0, p0), _mm256_mul_ps(wc1, p1)), _mm256_mul_ps(wc2, p2)),
-                _mm256_mul_ps(wc3, p3));
-            const __m256 t = _mm256_mul_ps(_mm256_loadu_ps(wq + (size_t)(4 + k) * W + i), h);
+                _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(wc[0], p0), _mm256_mul_ps(wc[1], p1)), _mm256_mul_ps(wc[2], p2)),
+                _mm256_mul_ps(wc[3], p3));
+            const __m256 t = _mm256_mul_ps(wr[k], h);
             v = k == 0 ? t : _mm256_add_ps(v, t);
         }
         const __m256 ok = _mm256_loadu_ps(g->okb + i);
@@ -224,7 +225,6 @@ __attribute__((target("avx2"))) static void gather_row_cubic_avx2(const geometry
 #endif
 
 static void gather_row_cubic(const geometry *g, const float *img, float *o, float *vo) {
-    cubic_weights(g);
 #if HT_AVX2_GATHER
     if (g->avx2) {
         gather_row_cubic_avx2(g, img, o, vo);
@@ -460,13 +460,13 @@ void ht_frame_rows(const ht_trajectory *tr, const double *rt, size_t H, int meth
 int ht_geometry_init(geometry *g, const ht_camera *cam) {
     const size_t W = cam->width, H = cam->height;
     /* doubles (slopes; columns and a row's positions), then floats (rays, a row's buffers, the
-     * four neighbours, the cubic weights, the row matrices), then the row's offsets, columns, rows */
-    const size_t nd = H + 3 * W, nf = 17 * W + 10 * H;
+     * four neighbours, the row matrices), then the row's offsets, columns and rows */
+    const size_t nd = H + 3 * W, nf = 9 * W + 10 * H;
     unsigned char *blk = malloc(nd * sizeof(double) + nf * sizeof(float) + 3 * W * sizeof(int));
     if (!blk) return -1;
     double *slope = (double *)blk, *xcol = slope + H, *cb = xcol + W, *sb = cb + W;
     float *ray_y = (float *)(sb + W), *ray_z = ray_y + W, *okb = ray_z + H, *fcb = okb + W, *frb = fcb + W;
-    float *tb = frb + W, *q00 = tb + W, *wq = q00 + 4 * W, *Mall = wq + 8 * W;
+    float *tb = frb + W, *q00 = tb + W, *Mall = q00 + 4 * W;
     int *idx = (int *)(Mall + 9 * H), *c0b = idx + W, *r0b = c0b + W;
     g->block = blk;
     const double *s = cam->sensor_rows;
@@ -482,7 +482,7 @@ int ht_geometry_init(geometry *g, const ht_camera *cam) {
     g->slo = float_bound(g->s0 - 1e-9, 1); g->shi = float_bound(g->sN + 1e-9, 0);
     g->slope = slope; g->ray_y = ray_y; g->ray_z = ray_z; g->xcol = xcol; g->cb = cb; g->sb = sb;
     g->fcb = fcb; g->frb = frb; g->tb = tb; g->okb = okb; g->idx = idx; g->q00 = q00; g->Mall = Mall;
-    g->c0b = c0b; g->r0b = r0b; g->wq = wq;
+    g->c0b = c0b; g->r0b = r0b;
 #if HT_AVX2_GATHER
     g->avx2 = __builtin_cpu_supports("avx2");
 #else

@@ -19,11 +19,10 @@ typedef struct {
     float *ray_z;                /* (H,) its z component per kept row */
     double *xcol;                /* (W,) angular column position (thesis), rad */
     double *cb, *sb;             /* (W,) one row's clipped column and sensor row */
-    float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and bilinear weights */
+    float *okb, *fcb, *frb;      /* (W,) its validity (0 or 1) and the samples' fractions past c0, r0 */
     float *tb;                   /* (W,) the rolling-shutter step's row offsets (exact) */
     int *idx;                    /* (W,) offset of each sample's top-left pixel */
     int *c0b, *r0b;              /* (W,) its column and kept row (the cubic gather's) */
-    float *wq;                   /* (8, W) the cubic gather's column and row weights */
     float *q00;                  /* (4, W) the four neighbours of each sample */
     float *Mall;                 /* (H, 9) each kept row's matrix R_row^T R_ref (exact), float32 */
     int avx2;                    /* the CPU has AVX2 (and HT_AVX2_GATHER) */

@@ -1,6 +1,7 @@
-"""'halteres flow|derotate|calibrate PATH': the processing commands, thin over the library's
-'emd_flow', 'derotated_integrated' (the fused C path) or 'derotated_flow', 'derotate' and
-'calibrate' (calibration and motion check from '_calibration' and '_check')."""
+"""'halteres flow|calibrate PATH': the processing commands, thin over the library's 'emd_flow',
+'derotated_integrated' (the fused C path) or 'derotated_flow', 'derotate' (the motion check) and
+'calibrate' (calibration and motion check from '_calibration' and '_check'; 'halteres derotate'
+is in 'stabilise')."""
 
 from __future__ import annotations
 
@@ -108,8 +109,9 @@ def flow(
     H, W = h.shape
     cal = None
     if derotate == "none":
-        if options.given():
-            raise MethodError(f"{', '.join(options.given())} applies only with --derotate exact or thesis")
+        given = [*options.given(), *(["--interpolation"] if interpolation != "auto" else [])]
+        if given:
+            raise MethodError(f"{', '.join(given)} applies only with --derotate exact or thesis")
     else:
         if reference == "auto":
             reference = "smoothed" if derotate == "exact" else "pair"
