@@ -84,6 +84,8 @@ def test_calibrate_prints_every_field_and_writes_json(calibrated, runs):
         assert f"measured in {cal.diagnostics['regions']:.0f} strips of rows" in out
     else:
         assert "strips" not in out
+    lag = cal.diagnostics["bias_lag_frames"]
+    assert (f"bias from pairs {lag:.0f} frames apart" in out) == (lag > 1)
 
 
 def test_calibrate_says_why_an_axis_is_not_estimated_and_searches_the_map(runs, tmp_path, capsys):

@@ -264,3 +264,19 @@ def test_band_mean_variance_comes_from_the_bands_joint_covariance():
     mean, var = d.combined()
     np.testing.assert_allclose(mean, [[2.0, 3.0, 4.0]])
     np.testing.assert_allclose(var, [[(4 + 9 - 4) / 4, (4 + 9) / 4, (4 + 9 + 6) / 4]])
+
+
+def test_pairs_four_frames_apart_measure_a_walks_bias():
+    # Consecutive pairs' rotations carry errors that do not grow with the interval (a fixed part of
+    # a pixel), which the bias, a rate, takes in as that error over 40 ms. Measured on this 4 s walk
+    # (and seed 5): with consecutive pairs only (bias_lag=1) roll comes out 0.95 (0.79) deg/s off;
+    # with the default pass on every 4th frame 0.33 (0.26). Expected values: the simulator's bias
+    # (its mean over the run); the bound is half the consecutive pairs' error.
+    rec = ht.sim.translation(duration_s=4.0, seed=3)
+    cal = ht.calibrate(rec)
+    assert cal.diagnostics["bias_lag_frames"] == 4  # 0.16 s at 25 Hz, 25 of the 100 frames
+    err = np.rad2deg(cal.bias_rad_s - rec.truth.bias_mean_rad_s)
+    assert abs(err[0]) < 0.45, err
+    assert np.all(np.abs(err) <= 2.5 * np.rad2deg(cal.stderr.bias_rad_s)), (err, cal.stderr.bias_rad_s)
+    with pytest.raises(ValueError, match="bias_lag"):
+        ht.calibrate(rec, bias_lag=0)

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +47,8 @@ from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
+from ._baseline import bias_lag as bias_lag_for
+from ._baseline import long_baseline_bias
 from ._fit import _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _out_of_range, _refine_models
@@ -76,6 +79,7 @@ def calibrate(
     min_excitation: float = 4.0,
     outer: int = 6,
     max_gain_stderr: float = 0.03,
+    bias_lag: int | None = None,
 ) -> Calibration:
     """Calibrate a recording's camera against its gyro from its own motion.
 
@@ -141,6 +145,11 @@ def calibrate(
     max_gain_stderr : float, keyword-only
         A field of view is fitted only where the motion fixes the image's gain on that axis to
         this standard error (relative); otherwise the nominal one is kept, with the reason.
+    bias_lag : int, optional, keyword-only
+        Frames between the pairs that measure the bias again once the rest is fitted
+        (:mod:`halteres.calibrate._baseline`; ``diagnostics["bias_lag_frames"]``). Default: about
+        0.16 s of frames (4 at 25 Hz) where that leaves 24 frames, else 1; 1: consecutive pairs
+        only. Not used with a still interval, which measures the bias directly.
 
     Returns
     -------
@@ -155,6 +164,8 @@ def calibrate(
     if not isinstance(rec, Recording):
         raise TypeError(f"rec must be a Recording; got {type(rec).__name__}")
     rec.require_frames(8, "calibrate")
+    if bias_lag is not None:
+        bias_lag = check_int("bias_lag", bias_lag, lo=1)
     if not (math.isfinite(max_offset_s) and max_offset_s >= 0):
         raise MethodError(f"max_offset_s must be a non-negative number; got {max_offset_s!r}")
     reasons: dict[str, str] = {}
@@ -372,6 +383,18 @@ def calibrate(
         projection=chosen,
         estimated=tuple(estimated),
     )
+    lag = bias_lag_for(rec) if bias_lag is None else bias_lag
+    diagnostics["bias_lag_frames"] = 1.0
+    if lag > 1 and still is None and measured.any():
+        opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
+        opts |= {"regions": regions, "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
+        lb = long_baseline_bias(rec, partial, se_bias, lag, calibrate, opts)
+        if lb.used:
+            diagnostics["bias_lag_frames"] = float(lag)
+        else:
+            warnings.warn(lb.note, RuntimeWarning, stacklevel=2)
+        bias, se_bias = lb.bias_rad_s, lb.stderr_rad_s
+        partial = partial.replace(bias_rad_s=bias)
     onclock = partial.apply(rec)
     fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)
     estimated += list(evaluations)

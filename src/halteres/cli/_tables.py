@@ -134,6 +134,8 @@ def fit_table(cal: Calibration) -> Table | None:
     if d.get("regions", 1.0) > 1:  # each strip its own estimate (halteres.calibrate's ``regions``)
         ratio = d.get("region_residual_ratio", np.nan)
         title += f", measured in {d['regions']:.0f} strips of rows (residuals {ratio:.2g}x apart)"
+    if d.get("bias_lag_frames", 1.0) > 1:  # the bias measured again on pairs this far apart
+        title += f"; bias from pairs {d['bias_lag_frames']:.0f} frames apart"
     table = Table(title=title, box=box.SIMPLE_HEAD)
     for c in ("axis", "excitation (x noise)", "rotation RMS (mrad/frame)", "residual RMS (mrad/frame)", "ratio"):
         table.add_column(c, justify="left" if c == "axis" else "right")
