@@ -16,6 +16,7 @@ offset and gains of its own pairs, which are not kept) is added to it, with its 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -92,3 +93,23 @@ def long_baseline_bias(
         + " deg/s"
     )
     return LongBaseline(bias, np.where(have, se, kept[1]), note, used=bool(have.any()))
+
+
+def with_long_baseline(
+    rec: Recording,
+    cal: Calibration,
+    stderr_rad_s: FloatArray,
+    lag: int,
+    calibrate: Callable[..., Calibration],
+    options: dict[str, Any],
+) -> tuple[Calibration, FloatArray, float]:
+    """``cal`` with :func:`long_baseline_bias`'s bias, its standard errors and the lag used (1.0:
+    none; ``lag`` 1 asks for none). A pass that measures nothing keeps ``cal``'s, with a warning
+    (at ``calibrate``'s caller)."""
+    if lag <= 1:
+        return cal, stderr_rad_s, 1.0
+    lb = long_baseline_bias(rec, cal, stderr_rad_s, lag, calibrate, options)
+    if not lb.used:
+        warnings.warn(lb.note, RuntimeWarning, stacklevel=3)
+        return cal, stderr_rad_s, 1.0
+    return cal.replace(bias_rad_s=lb.bias_rad_s), lb.stderr_rad_s, float(lag)

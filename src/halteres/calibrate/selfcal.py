@@ -21,7 +21,9 @@ and readout together:
    together, each pair's residual whitened by the image measurement's covariance plus a model
    error per axis estimated from the residuals of a first fit; then, a few
    rounds of re-measuring the images warped by the fit (see ``outer``), in two strips of rows
-   each with its own model error, so that a near floor's flow weighs little (``regions``).
+   each with its own model error, so that a near floor's flow weighs little (``regions``);
+3. **bias**: measured again on pairs about 0.16 s apart, the other estimates kept (``bias_lag``,
+   :mod:`halteres.calibrate._baseline`).
 
 Standard errors come from the fit's Jacobian, scaled by the residual variance and inflated for the
 residuals' serial correlation (an AR(1) effective sample size), so that they stay honest when the
@@ -48,7 +50,7 @@ from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
 from ._baseline import bias_lag as bias_lag_for
-from ._baseline import long_baseline_bias
+from ._baseline import with_long_baseline
 from ._fit import _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _out_of_range, _refine_models
@@ -383,18 +385,10 @@ def calibrate(
         projection=chosen,
         estimated=tuple(estimated),
     )
-    lag = bias_lag_for(rec) if bias_lag is None else bias_lag
-    diagnostics["bias_lag_frames"] = 1.0
-    if lag > 1 and still is None and measured.any():
-        opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
-        opts |= {"regions": regions, "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
-        lb = long_baseline_bias(rec, partial, se_bias, lag, calibrate, opts)
-        if lb.used:
-            diagnostics["bias_lag_frames"] = float(lag)
-        else:
-            warnings.warn(lb.note, RuntimeWarning, stacklevel=2)
-        bias, se_bias = lb.bias_rad_s, lb.stderr_rad_s
-        partial = partial.replace(bias_rad_s=bias)
+    lag = 1 if still is not None or not measured.any() else bias_lag_for(rec) if bias_lag is None else bias_lag
+    opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
+    opts |= {"regions": regions, "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
+    partial, se_bias, diagnostics["bias_lag_frames"] = with_long_baseline(rec, partial, se_bias, lag, calibrate, opts)
     onclock = partial.apply(rec)
     fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)
     estimated += list(evaluations)
