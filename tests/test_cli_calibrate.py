@@ -266,6 +266,14 @@ def test_bad_option_values_are_one_error_line(runs, tmp_path, capsys, extra, say
     assert not out_csv.exists()
 
 
+def test_bias_lag_option_reaches_the_fit(runs, tmp_path, capsys):
+    _, err = run(["calibrate", runs["bar"], "--bias-lag", "0"], capsys, code=2)
+    assert "'--bias-lag': must be at least 1; got 0" in err
+    out, _ = run(["calibrate", runs["bar"], "--bias-lag", "2", "-o", tmp_path / "c.json"], capsys)
+    assert "bias from pairs 2 frames apart" in out  # 13 of bar2d's 25 frames: the pass runs when asked
+    assert ht.Calibration.load(tmp_path / "c.json").diagnostics["bias_lag_frames"] == 2
+
+
 def test_calibration_options_need_derotation(runs, tmp_path, capsys):
     _, err = run(["flow", runs["bar"], "-o", tmp_path / "f.csv", "--fov", "50,20"], capsys, code=2)
     assert err.startswith("error: --fov applies only with --derotate exact or thesis")

@@ -305,6 +305,14 @@ def calibrate(
             show_default=False,
         ),
     ] = None,
+    bias_lag: Annotated[
+        int | None,
+        typer.Option(
+            callback=at_least(1),
+            help="Frames between the pairs that measure the gyro bias again (default: about 0.16 s; 1: none).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Calibrate the camera against its gyro from the recording's own motion.
 
@@ -320,16 +328,15 @@ def calibrate(
         gyrolog.require_frames(gyrolog.load_gyrolog(path), "calibrate")
     if flowsensor.is_flow_sensor_file(path):
         given = [o for o, v in (("-o", out), ("--still", still), ("--axis-map", axis_map)) if v is not None]
-        given += [o for o, v in (("--estimate-readout", estimate_readout),) if v is not None]
+        given += [o for o, v in (("--estimate-readout", estimate_readout), ("--bias-lag", bias_lag)) if v is not None]
         given += ["--method"] if method != "least_squares" else []
         if given:
             raise MethodError(f"{', '.join(given)} applies to camera recordings, not to a flow-sensor log")
         _calibrate_flow_sensor(path)
         return
     rec = load(path)
-    cal = fit_calibration(
-        rec, method=method, still_s=still_pair(still), axis_map=axis_map, estimate_readout=estimate_readout
-    )
+    how = {"axis_map": axis_map, "estimate_readout": estimate_readout, "bias_lag": bias_lag}
+    cal = fit_calibration(rec, method=method, still_s=still_pair(still), **how)
     table, notes = calibration_table(cal, rec.camera, f"calibration of {path} (scales: {cal.method})")
     console.print(table)
     for line in notes:
