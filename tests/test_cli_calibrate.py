@@ -270,7 +270,7 @@ def test_bias_lag_option_reaches_the_fit(runs, tmp_path, capsys):
     _, err = run(["calibrate", runs["bar"], "--bias-lag", "0"], capsys, code=2)
     assert "'--bias-lag': must be at least 1; got 0" in err
     out, _ = run(["calibrate", runs["bar"], "--bias-lag", "2", "-o", tmp_path / "c.json"], capsys)
-    assert "bias from pairs 2 frames apart" in out  # 13 of bar2d's 25 frames: the pass runs when asked
+    assert "bias from pairs 2 frames apart" in out  # 13 of bar2d's 26 frames: the pass runs when asked
     assert ht.Calibration.load(tmp_path / "c.json").diagnostics["bias_lag_frames"] == 2
 
 

@@ -280,3 +280,21 @@ def test_pairs_four_frames_apart_measure_a_walks_bias():
     assert np.all(np.abs(err) <= 2.5 * np.rad2deg(cal.stderr.bias_rad_s)), (err, cal.stderr.bias_rad_s)
     with pytest.raises(ValueError, match="bias_lag"):
         ht.calibrate(rec, bias_lag=0)
+
+
+def test_a_bias_pass_that_cannot_measure_in_strips_keeps_the_first_bias_and_says_so():
+    # Seed 7's floor moves too far in 4 frames for its strip to be followed, so the pass on every
+    # 4th frame falls back to the whole image, where that floor enters pitch (measured: 2.16 deg/s
+    # off, against 0.09 from consecutive pairs): it is not used, and a warning says why.
+    rec = ht.sim.translation(duration_s=4.0, seed=7)
+    with pytest.warns(RuntimeWarning, match="could not measure in strips"):
+        cal = ht.calibrate(rec)
+    assert cal.diagnostics["bias_lag_frames"] == 1
+    err = np.rad2deg(cal.bias_rad_s - rec.truth.bias_mean_rad_s)
+    assert abs(err[1]) < 0.45, err  # the consecutive pairs' pitch, as test_strips_of_rows_... bounds it
+
+
+def test_an_explicit_bias_lag_with_a_still_interval_is_said_unused(bar):
+    with pytest.warns(RuntimeWarning, match="bias_lag=3 not used: a still interval measures the bias"):
+        cal = ht.calibrate(bar, still_s=(0.0, 0.2), bias_lag=3)
+    assert cal.diagnostics["bias_lag_frames"] == 1

@@ -2,15 +2,19 @@
 
 Consecutive frames measure the rotation between them to a small fraction of a pixel, but the bias is
 a rate: an error of the image measurement that does not grow with the interval between the two
-frames (a fixed part of a pixel, from the scene's translation or the image's texture) becomes a
-bias error of that error over the interval. On 10 s of simulated walking (25 Hz, ``halteres bench
-accuracy``) consecutive pairs leave the roll bias 0.4 deg/s off (median over 20 walks), while pairs
-4 frames apart measure it to about 0.05 deg/s: the same error, spread over four times the turn.
+frames (a fixed part of a pixel, from the image's texture and its resampling) becomes a
+bias error of that error over the interval: pairs ``lag`` frames apart divide it by ``lag``. What
+grows with the interval (the scene's translation, its parallax) they do not help with. On 4 s of
+simulated walking (25 Hz; ``tests/test_selfcal.py``) consecutive pairs leave the roll bias 0.95 and
+0.79 deg/s off on two seeds, pairs 4 frames apart 0.33 and 0.26 (``halteres bench accuracy`` has 20
+walks of 10 s).
 
 So once the consecutive pairs have fixed the time offset, the field of view, the axis map and the
 lens, the recording is calibrated again on itself, its gyro on the camera clock and in camera axes,
 with every ``lag``-th frame only: the bias that pass finds on top of the first (jointly with the
-offset and gains of its own pairs, which are not kept) is added to it, with its standard error.
+offset and gains of its own pairs, which are not kept) is added to it, with its standard error. The
+pass measures in the strips of rows the first pass chose; where it cannot (a near floor moves too
+far between its frames to be followed), the first pass's bias is kept, with a warning.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import HalteresError
 from ..recording import Recording
 from .model import Calibration
 
@@ -66,7 +71,7 @@ def long_baseline_bias(
     long pairs do not measure keeps ``cal``'s bias and ``stderr_rad_s``; a pass that is refused
     keeps them all, and ``note`` says why."""
     on = cal.apply(rec)
-    meta = {k: v for k, v in on.meta.items() if k not in ("fov",)}  # the field of view is calibrated now
+    meta = {k: v for k, v in on.meta.items() if k not in ("fov",)}  # the gains are fitted again, not searched
     meta["axis_map"] = "x,y,z"  # the gyro is in camera axes
     sub = on.replace(
         frames=on.frames[::lag],
@@ -76,14 +81,23 @@ def long_baseline_bias(
         truth=None,
     )
     kept = (np.asarray(cal.bias_rad_s, float), np.asarray(stderr_rad_s, float))
-    try:
-        more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, **options)
-    except ValueError as exc:  # refused (too little motion at this lag): said, not hidden
-        why = f"the bias pass on every {lag}th frame was refused ({exc}): the consecutive pairs' bias is kept"
-        return LongBaseline(*kept, why, used=False)
+    pass_name = f"the bias pass on every {lag}th frame"
+    with warnings.catch_warnings(record=True) as said:  # the pass's own warnings, said as the pass's
+        warnings.simplefilter("always")
+        try:
+            more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, **options)
+        except (HalteresError, np.linalg.LinAlgError) as exc:  # refused (too little motion at this lag)
+            return LongBaseline(*kept, f"{pass_name} was refused ({exc}): the consecutive pairs' bias is kept", False)
+    why = "; ".join(str(w.message) for w in said)
+    if more.diagnostics.get("regions", 1.0) < options.get("regions", 1):
+        # the long pairs' strips could not be compared (the near floor moves too far between them
+        # to be followed): the whole image would let that floor into the pitch bias
+        why = f"{pass_name} could not measure in strips ({why}): the consecutive pairs' bias is kept"
+        return LongBaseline(*kept, why, False)
     if "bias_rad_s" not in more.estimated:
-        why = f"the bias pass on every {lag}th frame measured no bias: the consecutive pairs' bias is kept"
-        return LongBaseline(*kept, why, used=False)
+        return LongBaseline(*kept, f"{pass_name} measured no bias: the consecutive pairs' bias is kept", False)
+    if said:
+        warnings.warn(f"{pass_name}: {why}", RuntimeWarning, stacklevel=4)
     se = np.asarray(more.stderr.bias_rad_s, float)
     have = np.isfinite(se) & np.isfinite(kept[1])  # an axis the images measure at both intervals
     bias = np.where(have, kept[0] + np.asarray(more.bias_rad_s, float), kept[0])
@@ -92,7 +106,11 @@ def long_baseline_bias(
         + ", ".join(f"{math.degrees(x):+.3f}" for x in np.where(have, more.bias_rad_s, 0.0))
         + " deg/s"
     )
-    return LongBaseline(bias, np.where(have, se, kept[1]), note, used=bool(have.any()))
+    if not have.any():
+        return LongBaseline(
+            *kept, f"{pass_name} measured no axis the consecutive pairs measure: their bias is kept", False
+        )
+    return LongBaseline(bias, np.where(have, se, kept[1]), note, used=True)
 
 
 def with_long_baseline(

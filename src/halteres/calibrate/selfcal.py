@@ -150,8 +150,9 @@ def calibrate(
     bias_lag : int, optional, keyword-only
         Frames between the pairs that measure the bias again once the rest is fitted
         (:mod:`halteres.calibrate._baseline`; ``diagnostics["bias_lag_frames"]``). Default: about
-        0.16 s of frames (4 at 25 Hz) where that leaves 24 frames, else 1; 1: consecutive pairs
-        only. Not used with a still interval, which measures the bias directly.
+        0.16 s of frames (4 at 25 Hz), fewer where that leaves under 24 frames; 1: consecutive pairs
+        only. Not used with a still interval (given or found), which measures the bias directly,
+        nor when the images measure no bias; a pass that cannot be made is a warning.
 
     Returns
     -------
@@ -386,8 +387,11 @@ def calibrate(
         estimated=tuple(estimated),
     )
     lag = 1 if still is not None or not measured.any() else bias_lag_for(rec) if bias_lag is None else bias_lag
+    if bias_lag is not None and bias_lag > 1 and lag == 1:
+        why = "a still interval measures the bias" if still is not None else "the images measure no bias"
+        warnings.warn(f"bias_lag={bias_lag} not used: {why}", RuntimeWarning, stacklevel=2)
     opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
-    opts |= {"regions": regions, "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
+    opts |= {"regions": int(d.regions), "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
     partial, se_bias, diagnostics["bias_lag_frames"] = with_long_baseline(rec, partial, se_bias, lag, calibrate, opts)
     onclock = partial.apply(rec)
     fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)

@@ -309,7 +309,8 @@ def calibrate(
         int | None,
         typer.Option(
             callback=at_least(1),
-            help="Frames between the pairs that measure the gyro bias again (default: about 0.16 s; 1: none).",
+            help="Frames between the pairs that measure the gyro bias again (default: about 0.16 s; 1: none; "
+            "not with a still interval).",
             show_default=False,
         ),
     ] = None,
