@@ -294,7 +294,8 @@ def test_a_bias_pass_that_cannot_measure_in_strips_keeps_the_first_bias_and_says
     assert abs(err[1]) < 0.45, err  # the consecutive pairs' pitch, as test_strips_of_rows_... bounds it
 
 
-def test_an_explicit_bias_lag_with_a_still_interval_is_said_unused(bar):
+def test_an_explicit_bias_lag_with_a_still_interval_is_said_unused():
+    rec = ht.sim.bar2d(duration_s=1.0)
     with pytest.warns(RuntimeWarning, match="bias_lag=3 not used: a still interval measures the bias"):
-        cal = ht.calibrate(bar, still_s=(0.0, 0.2), bias_lag=3)
+        cal = ht.calibrate(rec, still_s=(0.0, 0.2), bias_lag=3)
     assert cal.diagnostics["bias_lag_frames"] == 1
