@@ -81,7 +81,7 @@ def long_baseline_bias(
         truth=None,
     )
     kept = (np.asarray(cal.bias_rad_s, float), np.asarray(stderr_rad_s, float))
-    pass_name = f"the bias pass on every {lag}th frame"
+    pass_name = f"the bias pass on one frame in {lag}"
     with warnings.catch_warnings(record=True) as said:  # the pass's own warnings, said as the pass's
         warnings.simplefilter("always")
         try:
