@@ -31,12 +31,9 @@ from .derotate import (
     _calibrated,
     _covered,
     _covered_span,
-    _pair_chunk,
-    _warped_pairs,
 )
 from .errors import MethodError, ShapeError, check_choice
-from .flow.emd import emd_pairs
-from .flow.integrate import _NORMALIZE, Normalize, integrate
+from .flow.integrate import _NORMALIZE, Normalize
 from .motion import Trajectory, remove_bias, trajectory
 from .recording import Camera, Recording
 from .rowwarp import Interpolation, interpolation_for
@@ -221,18 +218,10 @@ def derotated_integrated(
         if _core is None:  # pragma: no cover
             if reference == "smoothed" and ref_rotations is None:
                 ref_rotations = smoothed_reference(rec.row_time_s, traj, smooth_cutoff_hz)
-            return _numpy_path(
-                rec,
-                traj,
-                rt,
-                covered,
-                method,
-                normalize,
-                out_flow,
-                out_halves,
-                ref_rotations,
-                interpolation=interpolation,
-            )
+            from ._fastref import numpy_path  # the reference imports derotate, as this module does
+
+            args = (rec, traj, rt, covered, method, normalize, out_flow, out_halves, ref_rotations)
+            return numpy_path(*args, interpolation=interpolation)
         knots, quat, rate_c, angle_c = _trajectory_arrays(traj)
     else:
         knots, quat, rate_c, angle_c = _c_trajectory(rec, bias, offset)
@@ -372,41 +361,3 @@ def _ray_table(cam: Camera) -> NDArray[np.float32] | None:
         return None
     rays = cam.rays(np.arange(cam.width, dtype=float)[None, :], cam.sensor_rows[:, None])
     return np.ascontiguousarray(rays, dtype=np.float32)
-
-
-def _numpy_path(
-    rec: Recording,
-    traj: Trajectory,
-    rt: FloatArray,
-    covered: NDArray[np.bool_],
-    method: Method,
-    normalize: Normalize,
-    out_flow: NDArray[np.float32] | None,
-    out_halves: FloatArray | None = None,
-    refs: Rotation | None = None,
-    *,
-    interpolation: Interpolation,
-) -> tuple[FloatArray, FloatArray]:
-    """The same computation in numpy, a chunk of pairs at a time (the reference and the fallback)."""
-    T, H, W = rec.frames.shape
-    u = np.empty(T - 1)
-    v = np.empty(T - 1)
-    ref = rt.mean(axis=1)
-    step = _pair_chunk(H, W)
-    for s in range(0, T - 1, step):
-        e = min(T - 1, s + step)
-        a, va, b, vb = _warped_pairs(rec, traj, rt, ref, covered, s, e, method, refs, interpolation)
-        flow = emd_pairs(a, b, mask0=va, mask1=vb)
-        if out_flow is not None:
-            out_flow[s:e] = flow
-        if out_halves is not None:
-            half = (W - 1) // 2
-            for side, part in enumerate((flow[:, :, :half], flow[:, :, half:])):
-                out_halves[s:e, side, 0], out_halves[s:e, side, 1] = integrate(part, normalize=normalize)
-        if normalize == "contrast":
-            for k in range(e - s):
-                pair = np.stack([a[k], b[k]])
-                u[s + k], v[s + k] = (x[0] for x in integrate(flow[k : k + 1], normalize="contrast", frames=pair))
-        else:
-            u[s:e], v[s:e] = integrate(flow, normalize=normalize)
-    return u, v

@@ -1,4 +1,4 @@
-"""The gyro bias from frame pairs far apart in time (:func:`long_baseline_bias`).
+"""The gyro bias from frame pairs far apart in time (:func:`bias_pass`).
 
 Consecutive frames measure the rotation between them to a small fraction of a pixel, but the bias is
 a rate: an error of the image measurement that does not grow with the interval between the two
@@ -19,10 +19,8 @@ far between its frames to be followed), the first pass's bias is kept, with a wa
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,26 +48,35 @@ def bias_lag(rec: Recording) -> int:
     return lag
 
 
-@dataclass(frozen=True)
-class LongBaseline:
-    bias_rad_s: FloatArray  # the bias, camera axes: the first pass's plus the long pairs' (or the first's)
-    stderr_rad_s: FloatArray
-    note: str  # what was done, or why the first pass's bias is kept
-    used: bool  # whether the long pairs measured the bias
-
-
-def long_baseline_bias(
+def bias_pass(
     rec: Recording,
     cal: Calibration,
     stderr_rad_s: FloatArray,
-    lag: int,
+    bias_lag_given: int | None,
+    skip: str,
     calibrate: Callable[..., Calibration],
     options: dict[str, Any],
-) -> LongBaseline:
-    """The bias of ``cal`` (the consecutive pairs' calibration of ``rec``) measured again on every
-    ``lag``-th frame of ``rec`` with ``cal`` applied (``calibrate`` with ``options``). An axis the
-    long pairs do not measure keeps ``cal``'s bias and ``stderr_rad_s``; a pass that is refused
-    keeps them all, and ``note`` says why."""
+) -> tuple[Calibration, FloatArray, float]:
+    """``cal`` (the consecutive pairs' calibration of ``rec``, bias standard errors ``stderr_rad_s``)
+    with the bias measured again on every lag-th frame of ``rec`` with ``cal`` applied
+    (``calibrate`` with ``options``): the calibration, the bias's standard errors and the lag used
+    (1.0: none). The lag is ``bias_lag_given``, else :func:`bias_lag`; none where ``skip`` says why
+    not (a still interval), which is a warning when a lag was asked for. An axis the long pairs do
+    not measure keeps ``cal``'s bias; a pass that is refused, or cannot measure in ``options``'s
+    strips, keeps them all, with a warning at ``calibrate``'s caller."""
+    if skip:
+        if bias_lag_given is not None and bias_lag_given > 1:
+            warnings.warn(f"bias_lag={bias_lag_given} not used: {skip}", RuntimeWarning, stacklevel=3)
+        return cal, stderr_rad_s, 1.0
+    lag = bias_lag(rec) if bias_lag_given is None else bias_lag_given
+    if lag <= 1:
+        return cal, stderr_rad_s, 1.0
+    pass_name = f"the bias pass on one frame in {lag}"
+
+    def kept(why: str) -> tuple[Calibration, FloatArray, float]:
+        warnings.warn(f"{pass_name} {why}: the consecutive pairs' bias is kept", RuntimeWarning, stacklevel=4)
+        return cal, stderr_rad_s, 1.0
+
     on = cal.apply(rec)
     meta = {k: v for k, v in on.meta.items() if k not in ("fov",)}  # the gains are fitted again, not searched
     meta["axis_map"] = "x,y,z"  # the gyro is in camera axes
@@ -80,54 +87,22 @@ def long_baseline_bias(
         meta=meta,
         truth=None,
     )
-    kept = (np.asarray(cal.bias_rad_s, float), np.asarray(stderr_rad_s, float))
-    pass_name = f"the bias pass on one frame in {lag}"
     with warnings.catch_warnings(record=True) as said:  # the pass's own warnings, said as the pass's
         warnings.simplefilter("always")
         try:
             more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, **options)
         except (HalteresError, np.linalg.LinAlgError) as exc:  # refused (too little motion at this lag)
-            return LongBaseline(*kept, f"{pass_name} was refused ({exc}): the consecutive pairs' bias is kept", False)
+            return kept(f"was refused ({exc})")
     why = "; ".join(str(w.message) for w in said)
     if more.diagnostics.get("regions", 1.0) < options.get("regions", 1):
         # the long pairs' strips could not be compared (the near floor moves too far between them
         # to be followed): the whole image would let that floor into the pitch bias
-        why = f"{pass_name} could not measure in strips ({why}): the consecutive pairs' bias is kept"
-        return LongBaseline(*kept, why, False)
-    if "bias_rad_s" not in more.estimated:
-        return LongBaseline(*kept, f"{pass_name} measured no bias: the consecutive pairs' bias is kept", False)
-    if said:
-        warnings.warn(f"{pass_name}: {why}", RuntimeWarning, stacklevel=4)
+        return kept(f"could not measure in strips ({why})")
     se = np.asarray(more.stderr.bias_rad_s, float)
-    have = np.isfinite(se) & np.isfinite(kept[1])  # an axis the images measure at both intervals
-    bias = np.where(have, kept[0] + np.asarray(more.bias_rad_s, float), kept[0])
-    note = (
-        f"pairs {lag} frames apart ({sub.n_frames} frames): bias moved by "
-        + ", ".join(f"{math.degrees(x):+.3f}" for x in np.where(have, more.bias_rad_s, 0.0))
-        + " deg/s"
-    )
-    if not have.any():
-        return LongBaseline(
-            *kept, f"{pass_name} measured no axis the consecutive pairs measure: their bias is kept", False
-        )
-    return LongBaseline(bias, np.where(have, se, kept[1]), note, used=True)
-
-
-def with_long_baseline(
-    rec: Recording,
-    cal: Calibration,
-    stderr_rad_s: FloatArray,
-    lag: int,
-    calibrate: Callable[..., Calibration],
-    options: dict[str, Any],
-) -> tuple[Calibration, FloatArray, float]:
-    """``cal`` with :func:`long_baseline_bias`'s bias, its standard errors and the lag used (1.0:
-    none; ``lag`` 1 asks for none). A pass that measures nothing keeps ``cal``'s, with a warning
-    (at ``calibrate``'s caller)."""
-    if lag <= 1:
-        return cal, stderr_rad_s, 1.0
-    lb = long_baseline_bias(rec, cal, stderr_rad_s, lag, calibrate, options)
-    if not lb.used:
-        warnings.warn(lb.note, RuntimeWarning, stacklevel=3)
-        return cal, stderr_rad_s, 1.0
-    return cal.replace(bias_rad_s=lb.bias_rad_s), lb.stderr_rad_s, float(lag)
+    have = np.isfinite(se) & np.isfinite(stderr_rad_s)  # an axis the images measure at both intervals
+    if "bias_rad_s" not in more.estimated or not have.any():
+        return kept("measured no axis the consecutive pairs measure")
+    if said:
+        warnings.warn(f"{pass_name}: {why}", RuntimeWarning, stacklevel=3)
+    bias = np.where(have, np.asarray(cal.bias_rad_s, float) + np.asarray(more.bias_rad_s, float), cal.bias_rad_s)
+    return cal.replace(bias_rad_s=bias), np.where(have, se, stderr_rad_s), float(lag)

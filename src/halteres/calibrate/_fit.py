@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from scipy import optimize
 
 from ..errors import EmptyRecordingError
-from ._gyro import AXES, _Data, _gyro_rotation, _GyroPrior, _pose_prior, _row_rotation
+from ._gyro import AXES, AXIS_NAMES, _Data, _gyro_rotation, _GyroPrior, _pose_prior, _row_rotation
 from .model import axis_map_matrix
 
 FloatArray = NDArray[np.float64]
@@ -246,6 +246,16 @@ def _fine(
         se[name] = float(se_x[k] * math.sqrt(f))
     strips = None if d.row_region is None else have.reshape(d.rot.shape)
     return _Fit(off, ro, bias, gain, foe, se, e, used, float(res.cost), int(res.nfev), strips)
+
+
+def _bias_fields(fit: _Fit, measured: NDArray[np.bool_], reasons: dict[str, str]) -> tuple[FloatArray, FloatArray]:
+    """The fit's bias and its standard errors on the axes the images measure (0 and NaN elsewhere,
+    with the reason put in ``reasons``)."""
+    se = np.array([fit.se[f"bias_{AXES[j]}"] if measured[j] else np.nan for j in range(3)])
+    if not measured.all():
+        unmeasured = ", ".join(AXIS_NAMES[j] for j in range(3) if not measured[j])
+        reasons["bias_rad_s"] = f"not measured by the images on {unmeasured} (assumed 0 there)"
+    return np.where(measured, fit.bias, 0.0), se
 
 
 def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _GyroPrior:

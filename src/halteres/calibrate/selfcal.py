@@ -49,9 +49,8 @@ from ..camera import PROJECTIONS
 from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
-from ._baseline import bias_lag as bias_lag_for
-from ._baseline import with_long_baseline
-from ._fit import _coarse, _fine, _jackknife
+from ._baseline import bias_pass
+from ._fit import _bias_fields, _coarse, _fine, _jackknife
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _out_of_range, _refine_models
 from ._scales import _emd_scales
@@ -148,11 +147,9 @@ def calibrate(
         A field of view is fitted only where the motion fixes the image's gain on that axis to
         this standard error (relative); otherwise the nominal one is kept, with the reason.
     bias_lag : int, optional, keyword-only
-        Frames between the pairs that measure the bias again once the rest is fitted
-        (:mod:`halteres.calibrate._baseline`; ``diagnostics["bias_lag_frames"]``). Default: about
-        0.16 s of frames (4 at 25 Hz), fewer where that leaves under 24 frames; 1: consecutive pairs
-        only. Not used with a still interval (given or found), which measures the bias directly,
-        nor when the images measure no bias; a pass that cannot be made is a warning.
+        Frames between the pairs that measure the bias again once the rest is fitted (about 0.16 s,
+        fewer where that leaves under 24 frames; 1: none; not with a still interval, given or found;
+        :func:`halteres.calibrate._baseline.bias_pass`, ``diagnostics["bias_lag_frames"]``).
 
     Returns
     -------
@@ -285,20 +282,8 @@ def calibrate(
             RuntimeWarning,
             stacklevel=2,
         )
-    estimated = ["time_offset_s"]
-    se_bias = np.full(3, np.nan)
-    for j in range(3):
-        if measured[j]:
-            se_bias[j] = fit.se[f"bias_{AXES[j]}"]
-    bias = np.where(measured, fit.bias, 0.0)
-    if measured.any():
-        estimated.append("bias_rad_s")
-    if not measured.all():
-        reasons["bias_rad_s"] = (
-            "not measured by the images on "
-            + ", ".join(AXIS_NAMES[j] for j in range(3) if not measured[j])
-            + " (assumed 0 there)"
-        )
+    estimated = ["time_offset_s"] + (["bias_rad_s"] if measured.any() else [])
+    bias, se_bias = _bias_fields(fit, measured, reasons)
     ifov = [cam.ifov_x_rad, cam.ifov_y_rad]
     ifov_se = [float("nan"), float("nan")]
     for k, j in enumerate((2, 1)):
@@ -386,13 +371,10 @@ def calibrate(
         projection=chosen,
         estimated=tuple(estimated),
     )
-    lag = 1 if still is not None or not measured.any() else bias_lag_for(rec) if bias_lag is None else bias_lag
-    if bias_lag is not None and bias_lag > 1 and lag == 1:
-        why = "a still interval measures the bias" if still is not None else "the images measure no bias"
-        warnings.warn(f"bias_lag={bias_lag} not used: {why}", RuntimeWarning, stacklevel=2)
+    skip = "a still interval measures the bias" if still is not None else "" if measured.any() else "no bias measured"
     opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
     opts |= {"regions": int(d.regions), "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
-    partial, se_bias, diagnostics["bias_lag_frames"] = with_long_baseline(rec, partial, se_bias, lag, calibrate, opts)
+    partial, se_bias, diagnostics["bias_lag_frames"] = bias_pass(rec, partial, se_bias, bias_lag, skip, calibrate, opts)
     onclock = partial.apply(rec)
     fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)
     estimated += list(evaluations)
