@@ -90,7 +90,10 @@ def bias_pass(
     with warnings.catch_warnings(record=True) as said:  # the pass's own warnings, said as the pass's
         warnings.simplefilter("always")
         try:
-            more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, **options)
+            # no column groups (stderr_columns): over pairs 4 frames apart the image measurement's
+            # fixed error is a quarter of its share, and on 20 simulated walks the bias's errors
+            # without them were honest (85 to 90% within two); the groups doubled them (95 to 100%)
+            more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, stderr_columns=1, **options)
         except (HalteresError, np.linalg.LinAlgError) as exc:  # refused (too little motion at this lag)
             return kept(f"was refused ({exc})")
     why = "; ".join(str(w.message) for w in said)

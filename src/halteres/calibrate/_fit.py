@@ -13,8 +13,9 @@ from numpy.typing import NDArray
 from scipy import optimize
 
 from ..errors import EmptyRecordingError
+from ..recording import Recording
 from ._gyro import AXES, AXIS_NAMES, _Data, _gyro_rotation, _GyroPrior, _pose_prior, _row_rotation
-from .model import axis_map_matrix
+from .model import axis_map_matrix, nominal_readout_s
 
 FloatArray = NDArray[np.float64]
 _GAIN_RANGE = 4.0  # how far (a factor) the fitted field of view may lie from the nominal one
@@ -256,6 +257,20 @@ def _bias_fields(fit: _Fit, measured: NDArray[np.bool_], reasons: dict[str, str]
         unmeasured = ", ".join(AXIS_NAMES[j] for j in range(3) if not measured[j])
         reasons["bias_rad_s"] = f"not measured by the images on {unmeasured} (assumed 0 there)"
     return np.where(measured, fit.bias, 0.0), se
+
+
+def _readout_fields(fit: _Fit, rec: Recording, estimated: list[str], reasons: dict[str, str]) -> tuple[float, float]:
+    """The readout and its standard error: the fit's (added to ``estimated``), else the recording's
+    nominal one with NaN (the reason put in ``reasons``)."""
+    if fit.readout is not None:
+        estimated.append("readout_s")
+        return fit.readout, float(fit.se["readout"])
+    reasons["readout_s"] = (
+        "the recording's row times are nominal, taken as they are (estimate_readout=True fits them)"
+        if rec.meta.get("row_times") == "nominal"
+        else "the recording's row times are taken as measured"
+    )
+    return nominal_readout_s(rec), math.nan
 
 
 def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _GyroPrior:

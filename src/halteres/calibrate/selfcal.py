@@ -26,8 +26,10 @@ and readout together:
    :mod:`halteres.calibrate._baseline`).
 
 Standard errors come from the fit's Jacobian, scaled by the residual variance and inflated for the
-residuals' serial correlation (an AR(1) effective sample size), so that they stay honest when the
-model misses something slow (translation flow, a drifting bias).
+residuals' serial correlation (an AR(1) effective sample size), and are no smaller than a
+delete-a-block jackknife's over stretches of time (a model error that drifts: translation flow, a
+walking bias) or the spread of the fit repeated on groups of columns (the image measurement's own
+error, which follows the motion and so no resampling over time sees: ``stderr_columns``).
 
 An axis whose rotation per frame is below ``min_excitation`` measurement-noise units is not
 excited: its gain (field of view, EMD scale) is not fitted, and ``reasons`` says so. The bias is
@@ -50,12 +52,13 @@ from ..errors import EmptyRecordingError, MethodError, check_choice
 from ..flow._pyramid import Pyramids
 from ..recording import Recording
 from ._baseline import bias_pass
-from ._fit import _bias_fields, _coarse, _fine, _jackknife
+from ._columns import stderr_floors
+from ._fit import _bias_fields, _coarse, _fine, _readout_fields
 from ._gyro import AXES, AXIS_MAPS, AXIS_NAMES, _gyro_rotation, _measure
 from ._refine import _choose_projection, _out_of_range, _refine_models
 from ._scales import _emd_scales
 from ._still import detect_still
-from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix, nominal_readout_s
+from .model import FIELDS, Calibration, CalibrationStderr, axis_map_matrix
 from .scale import SCALE_METHODS, ScaleMethod
 
 __all__ = ["AXIS_MAPS", "calibrate"]
@@ -81,6 +84,7 @@ def calibrate(
     outer: int = 6,
     max_gain_stderr: float = 0.03,
     bias_lag: int | None = None,
+    stderr_columns: int = 6,
 ) -> Calibration:
     """Calibrate a recording's camera against its gyro from its own motion.
 
@@ -150,6 +154,12 @@ def calibrate(
         Frames between the pairs that measure the bias again once the rest is fitted (about 0.16 s,
         fewer where that leaves under 24 frames; 1: none; not with a still interval, given or found;
         :func:`halteres.calibrate._baseline.bias_pass`, ``diagnostics["bias_lag_frames"]``).
+    stderr_columns : int, keyword-only
+        Groups of columns on which the last fit is repeated, each field's standard error then no
+        smaller than the spread of their estimates (1: none; groups at least 24 columns wide;
+        :mod:`halteres.calibrate._columns`, ``diagnostics["stderr_column_groups"]``). On 20
+        simulated walks 6 groups put 90 to 95% of the offsets and fields of view within two
+        standard errors, 4 groups 70 to 90%, none 35 to 40%.
 
     Returns
     -------
@@ -166,6 +176,7 @@ def calibrate(
     rec.require_frames(8, "calibrate")
     if bias_lag is not None:
         bias_lag = check_int("bias_lag", bias_lag, lo=1)
+    stderr_columns = check_int("stderr_columns", stderr_columns, lo=1)
     if not (math.isfinite(max_offset_s) and max_offset_s >= 0):
         raise MethodError(f"max_offset_s must be a non-negative number; got {max_offset_s!r}")
     reasons: dict[str, str] = {}
@@ -275,13 +286,11 @@ def calibrate(
         warnings.warn(str(refined[chosen].stopped), RuntimeWarning, stacklevel=2)
     if refined[chosen].regions_note and regions is not None and regions > 1:
         warnings.warn(str(refined[chosen].regions_note), RuntimeWarning, stacklevel=2)
-    fit = _jackknife(d, M, fit, excited, measured, good, still, max_offset_s)
+    flags = (excited, measured, good)
+    fit, n_groups = stderr_floors(rec.replace(camera=cam), d, fit, M, flags, still, max_offset_s, nb, stderr_columns)
     if abs(fit.offset - off0) > 0.04:
-        warnings.warn(
-            f"the fine time offset {fit.offset * 1e3:.1f} ms moved far from the coarse one {off0 * 1e3:.1f} ms",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+        moved = f"the fine time offset {fit.offset * 1e3:.1f} ms moved far from the coarse one {off0 * 1e3:.1f} ms"
+        warnings.warn(moved, RuntimeWarning, stacklevel=2)
     estimated = ["time_offset_s"] + (["bias_rad_s"] if measured.any() else [])
     bias, se_bias = _bias_fields(fit, measured, reasons)
     ifov = [cam.ifov_x_rad, cam.ifov_y_rad]
@@ -320,6 +329,7 @@ def calibrate(
         "region_residual_ratio": refined[chosen].strip_ratio,
         "fit_evaluations": float(fit.nfev),
         "still_s": float(still_total if still_s is None else still_s[1] - still_s[0]),
+        "stderr_column_groups": float(n_groups),
     }
     for j in range(3):
         diagnostics[f"excitation_{AXES[j]}"] = float(snr[j])
@@ -345,18 +355,7 @@ def calibrate(
         diagnostics["axis_map_runner_up_score"] = ranked[1][0]
     else:
         reasons["axis_map"] = f"kept the recording's ({rec.meta.get('axis_map', 'x,y,z')}); pass axis_map='search'"
-    readout = float("nan")
-    readout_se = float("nan")
-    if fit.readout is not None:
-        readout, readout_se = fit.readout, fit.se["readout"]
-        estimated.append("readout_s")
-    else:
-        readout = nominal_readout_s(rec)
-        reasons["readout_s"] = (
-            "the recording's row times are nominal, taken as they are (estimate_readout=True fits them)"
-            if rec.meta.get("row_times") == "nominal"
-            else "the recording's row times are taken as measured"
-        )
+    readout, readout_se = _readout_fields(fit, rec, estimated, reasons)
     reasons["lever_arm_m"] = "not estimated: the camera's translation about the gyro needs the scene's depth"
     # the EMD scales, with the gyro on the camera clock
     partial = Calibration(
