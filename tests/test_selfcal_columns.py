@@ -7,12 +7,14 @@ moved with it, so it must cast the very rays the full camera casts through those
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import halteres as ht
 from halteres.calibrate._columns import MIN_GROUP_WIDTH, _crop, column_groups
+from halteres.calibrate._gyro import _pyramid
 from halteres.errors import RangeError
 
 
@@ -54,3 +56,16 @@ def test_the_column_groups_only_widen_the_standard_errors():
         np.testing.assert_array_equal(np.isnan(wide), np.isnan(narrow))  # an unfitted field stays unfitted
         assert np.all(wide[~np.isnan(wide)] >= narrow[~np.isnan(narrow)]), name
     np.testing.assert_array_equal(grouped.bias_rad_s, one.bias_rad_s)
+
+
+def test_a_group_is_measured_at_the_whole_images_pyramid_level():
+    # 640 x 480 is measured about 8000 pixels big, 3 levels up (80 x 60); a sixth of its columns
+    # alone would be measured a level finer, at 4 times the work of its share of the whole
+    cam = dataclasses.replace(
+        ht.sim.bar2d(duration_s=0.4).camera, width=640, height=480, sensor_rows=np.arange(480.0), cx=319.5, cy=239.5
+    )
+    full = SimpleNamespace(camera=cam)  # the pyramid's levels depend on the camera alone
+    part = SimpleNamespace(camera=dataclasses.replace(cam, width=107))
+    assert _pyramid(full, 1)[1] == 3
+    assert _pyramid(part, 1)[1] == 2
+    assert _pyramid(part, 1, full_width=640)[1] == 3

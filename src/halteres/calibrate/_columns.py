@@ -92,7 +92,7 @@ def stderr_floors(
     prior = _prior(d, fit, M)
     values: dict[str, list[float]] = {k: [] for k in fit.se}
     for c0, c1 in spans:
-        dk = _measure(_crop(rec, c0, c1), bands, 1, prior, regions=d.regions)
+        dk = _measure(_crop(rec, c0, c1), bands, 1, prior, regions=d.regions, full_width=rec.camera.width)
         keep = _good(good, dk)
         if keep.sum() < 8:
             continue

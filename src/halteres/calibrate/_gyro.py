@@ -94,11 +94,12 @@ class _Data:
         return np.asarray(self.weights.sum(axis=-1))
 
 
-def _pyramid(rec: Recording, levels: int, regions: int = 1) -> tuple[int, int]:
-    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels (the whole image's), with
-    two coarser levels, as far as each of ``regions`` strips of rows allows."""
+def _pyramid(rec: Recording, levels: int, regions: int = 1, full_width: int | None = None) -> tuple[int, int]:
+    """(levels, finest level): work at about ``_WORK_PIXELS`` pixels (the whole image's, or that of
+    an image ``full_width`` wide of which ``rec`` holds some columns), with two coarser levels, as
+    far as each of ``regions`` strips of rows allows."""
     H, W = rec.camera.height // regions, rec.camera.width
-    finest = max(0, math.ceil(math.log2(math.sqrt(rec.camera.height * W / _WORK_PIXELS))))
+    finest = max(0, math.ceil(math.log2(math.sqrt(rec.camera.height * (full_width or W) / _WORK_PIXELS))))
     most = max(1, math.floor(math.log2(min(H, W) / 4)) + 1)  # what the image size allows
     finest = min(finest, most - 1)
     return min(max(levels, finest + 2), most), finest
@@ -111,12 +112,14 @@ def _measure(
     prior: _GyroPrior | None = None,
     pyramids: Pyramids | None = None,
     regions: int = 1,
+    full_width: int | None = None,
 ) -> _Data:
     """Measure the images' rotations (in ``bands``, or in ``regions`` strips of rows measured on
     their own); with a ``prior``, what the images show on top of it (each pixel looked for with
     the orientation of the row it lands on), returned with the prior's same-row rotation added
-    back (as weighed by each estimate)."""
-    lv, finest = _pyramid(rec, levels, regions)
+    back (as weighed by each estimate); ``full_width``: measured at the pyramid level of an image
+    that wide (``rec`` being some of its columns)."""
+    lv, finest = _pyramid(rec, levels, regions, full_width)
     rot, cov, weights, expansion = rotation_flow(
         rec,
         bands=bands,
