@@ -91,8 +91,9 @@ def bias_pass(
         warnings.simplefilter("always")
         try:
             # no column groups (stderr_columns): over pairs 4 frames apart the image measurement's
-            # fixed error is a quarter of its share, and on 20 simulated walks the bias's errors
-            # without them were honest (85 to 90% within two); the groups doubled them (95 to 100%)
+            # fixed error weighs a quarter as much against the rotation, and on 20 simulated walks
+            # the bias's standard errors were honest without the groups (85 to 90% of the truths
+            # within two); with them they doubled, and 95 to 100% were within two
             more = calibrate(sub, bias_lag=1, find_still=False, estimate_readout=False, stderr_columns=1, **options)
         except (HalteresError, np.linalg.LinAlgError) as exc:  # refused (too little motion at this lag)
             return kept(f"was refused ({exc})")
