@@ -114,32 +114,9 @@ def calibration_table(
     rows.append(
         (f"axis map (right of {n_maps})", f"{right}", f"min margin {min(margins):.2f}", "-", f"{n_maps} of {n_maps}")
     )
-    # readout on rolling-shutter walks (as long as the others) whose row times are given as nominal (global)
-    ro_errs, ro_cells, ro_refused = [], [], []
-    for seed in readout_seeds:
-        if progress:
-            progress(f"readout, walking seed {seed}")
-        rs, _g = _walk(seed, duration_s)
-        true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
-        nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
-        try:
-            cal = calibrate(nominal, estimate_readout=True)
-        except ValueError as exc:  # a refusal is a row of its own, not left out
-            ro_refused.append(f"seed {seed}: {exc}")
-            continue
-        ro_errs.append(100 * (cal.readout_s / true_ro - 1))
-        ro_cells.append(f"{cal.readout_s * 1e3:.2f} +- {cal.stderr.readout_s * 1e3:.2f} ms (true {true_ro * 1e3:.2f})")
-    if ro_errs:
-        worst = int(np.argmax(np.abs(ro_errs)))
-        rows.append(
-            (
-                f"readout (%, {len(ro_errs)} walks)",
-                f"{np.median(np.abs(ro_errs)):.3g}",
-                f"{abs(ro_errs[worst]):.3g}: {ro_cells[worst]}",
-                "-",
-                "< 5",
-            )
-        )
+    ro_row, ro_refused = _readout_row(readout_seeds, duration_s, progress)
+    if ro_row is not None:
+        rows.append(ro_row)
     note = "Coverage target: 80-99% of the true values within two standard errors."
     if ro_refused:
         note += " Readout walks refused: " + "; ".join(ro_refused) + "."
@@ -149,6 +126,38 @@ def calibration_table(
         rows=rows,
         note=note,
     )
+
+
+def _readout_row(
+    seeds: tuple[int, ...], duration_s: float, progress: Progress | None
+) -> tuple[tuple[str, str, str, str, str] | None, list[str]]:
+    """The readout row of Table 2 (None: every walk refused) and the refusals: rolling-shutter
+    walks (as long as the others) whose row times are given as nominal (global)."""
+    errs, cells, covered, refused = [], [], [], []
+    for seed in seeds:
+        if progress:
+            progress(f"readout, walking seed {seed}")
+        rs, _g = _walk(seed, duration_s)
+        true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
+        nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
+        try:
+            cal = calibrate(nominal, estimate_readout=True)
+        except ValueError as exc:  # a refusal is a row of its own, not left out
+            refused.append(f"seed {seed}: {exc}")
+            continue
+        errs.append(100 * (cal.readout_s / true_ro - 1))
+        covered.append(abs(cal.readout_s - true_ro) <= 2 * cal.stderr.readout_s)
+        cells.append(f"{cal.readout_s * 1e3:.2f} +- {cal.stderr.readout_s * 1e3:.2f} ms (true {true_ro * 1e3:.2f})")
+    if not errs:
+        return None, refused
+    worst = int(np.argmax(np.abs(errs)))
+    return (
+        f"readout (%, {len(errs)} walks)",
+        f"{np.median(np.abs(errs)):.3g}",
+        f"{abs(errs[worst]):.3g}: {cells[worst]}",
+        f"{100 * np.mean(covered):.0f}% of {len(errs)}",
+        "< 5",
+    ), refused
 
 
 def _real_recordings(data: Path) -> list[tuple[str, Callable[[], Recording]]]:
