@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..recording import Recording
-from ._fit import _fine, _Fit, _jackknife, _prior
+from ._fit import _fine, _Fit, _jackknife, _param, _prior
 from ._gyro import _Data, _measure
 from ._refine import _good
 
@@ -54,19 +54,6 @@ def _crop(rec: Recording, c0: int, c1: int) -> Recording:
     return rec.replace(frames=rec.frames[:, :, c0:c1], mask=mask, camera=cam, truth=None)
 
 
-def _value(fit: _Fit, name: str) -> float:
-    kind, _, axis = name.partition("_")
-    j = "xyz".index(axis) if axis else 0
-    v = {
-        "offset": fit.offset,
-        "readout": math.nan if fit.readout is None else fit.readout,
-        "bias": fit.bias[j],
-        "gain": fit.gain[j],
-        "foe": fit.foe[j],
-    }[kind]
-    return float(v)
-
-
 def stderr_floors(
     rec: Recording,
     d: _Data,
@@ -91,15 +78,16 @@ def stderr_floors(
         return fit, 0
     prior = _prior(d, fit, M)
     values: dict[str, list[float]] = {k: [] for k in fit.se}
+    n = 0
     for c0, c1 in spans:
         dk = _measure(_crop(rec, c0, c1), bands, 1, prior, regions=d.regions, full_width=rec.camera.width)
         keep = _good(good, dk)
         if keep.sum() < 8:
             continue
         fk = _fine(dk, M, fit.offset, fit.readout, fit_gain, fit_bias, keep, still, max_offset_s, x_start=fit)
+        n += 1
         for name in values:
-            values[name].append(_value(fk, name))
-    n = len(next(iter(values.values()), []))
+            values[name].append(_param(fk, name))
     if n < 2:
         return fit, 0
     se = dict(fit.se)

@@ -281,6 +281,21 @@ def _prior(d: _Data, fit: _Fit, M: FloatArray) -> _GyroPrior:
     return _pose_prior(d, fit.offset, fit.readout, M, fit.bias, fit.gain, fit.foe * e[:, rows, None])
 
 
+def _param(fit: _Fit, name: str) -> float:
+    """The value of the fitted parameter ``name`` (a key of ``fit.se``: ``offset``, ``readout``,
+    ``bias_x``, ``gain_z``, ``foe_y``, ...); NaN for a readout that was not fitted."""
+    kind, _, axis = name.partition("_")
+    j = AXES.index(axis) if axis else 0
+    v = {
+        "offset": fit.offset,
+        "readout": math.nan if fit.readout is None else fit.readout,
+        "bias": fit.bias[j],
+        "gain": fit.gain[j],
+        "foe": fit.foe[j],
+    }[kind]
+    return float(v)
+
+
 def _jackknife(
     d: _Data,
     M: FloatArray,
@@ -308,15 +323,7 @@ def _jackknife(
         keep[part] = False
         f = _fine(d, M, fit.offset, fit.readout, fit_gain, fit_bias, keep, still, max_offset_s, x_start=fit)
         for name in values:
-            axis = AXES.index(name[-1]) if "_" in name else 0
-            v = {
-                "offset": f.offset,
-                "readout": f.readout if f.readout is not None else math.nan,
-                "bias": f.bias[axis],
-                "gain": f.gain[axis],
-                "foe": f.foe[axis],
-            }[name.split("_")[0]]
-            values[name].append(float(v))
+            values[name].append(_param(f, name))
     se = dict(fit.se)
     for name, vals in values.items():
         a = np.asarray(vals)
