@@ -26,7 +26,7 @@ lint: $(VENV)/.installed-test
 	$(BIN)/mypy
 
 test: lint chromium arm-gcc
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 # Debian's chromium renders the HTML report in its test (tests/report); where apt is missing the test skips
 chromium:

@@ -6,6 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # pytest-xdist's workers run with COLUMNS=80 LINES=24 set; the CLI's tables then wrap at 80
+    # columns where a serial run (no terminal, PIPE_WIDTH) prints them whole. Let the workers see
+    # what a serial run sees, before the CLI makes its consoles.
+    os.environ.pop("COLUMNS", None)
+    os.environ.pop("LINES", None)
+
 import halteres as ht
 
 # ../shared/data next to the repository, or wherever HALTERES_SHARED_DATA points
