@@ -59,8 +59,9 @@ def calibration_table(
     duration_s: float = 10.0,
     readout_seeds: tuple[int, ...] = (1, 2, 3, 4, 5),
     progress: Progress | None = None,
+    row_detail: bool = False,
 ) -> AccuracyTable:
-    """Table 2 (see the module docstring)."""
+    """Table 2 (see the module docstring); ``row_detail``: :func:`calibrate`'s."""
     errs: list[tuple[float, ...]] = []
     cover: list[tuple[float, ...]] = []
     for seed in seeds:
@@ -68,7 +69,7 @@ def calibration_table(
             progress(f"walking seed {seed}")
         rec, gyro = _walk(seed, duration_s)
         assert rec.truth is not None and rec.truth.bias_mean_rad_s is not None
-        cal = calibrate(rec)
+        cal = calibrate(rec, row_detail=row_detail)
         d_off = cal.time_offset_s - (gyro.time_offset_s + gyro.filter_delay_s())
         d_bias = cal.bias_rad_s - rec.truth.bias_mean_rad_s
         d_fx = cal.ifov_x_rad / rec.camera.ifov_x_rad - 1
@@ -108,13 +109,13 @@ def calibration_table(
         raw = rec.replace(
             gyro_rad_s=rec.gyro_rad_s @ axis_map_matrix(spec), meta={**rec.meta, "axis_map": "unknown"}, truth=None
         )
-        cal = calibrate(raw, outer=0)
+        cal = calibrate(raw, outer=0, row_detail=row_detail)
         right += cal.axis_map == spec
         margins.append(cal.diagnostics["axis_map_margin"])
     rows.append(
         (f"axis map (right of {n_maps})", f"{right}", f"min margin {min(margins):.2f}", "-", f"{n_maps} of {n_maps}")
     )
-    ro_row, ro_refused = _readout_row(readout_seeds, duration_s, progress)
+    ro_row, ro_refused = _readout_row(readout_seeds, duration_s, progress, row_detail)
     if ro_row is not None:
         rows.append(ro_row)
     note = "Coverage target: 80-99% of the true values within two standard errors."
@@ -129,7 +130,7 @@ def calibration_table(
 
 
 def _readout_row(
-    seeds: tuple[int, ...], duration_s: float, progress: Progress | None
+    seeds: tuple[int, ...], duration_s: float, progress: Progress | None, row_detail: bool = False
 ) -> tuple[tuple[str, str, str, str, str] | None, list[str]]:
     """The readout row of Table 2 (None: every walk refused) and the refusals: rolling-shutter
     walks (as long as the others) whose row times are given as nominal (global)."""
@@ -141,7 +142,7 @@ def _readout_row(
         true_ro = float(np.mean(rs.row_time_s[:, -1] - rs.row_time_s[:, 0]))
         nominal = rs.replace(row_time_s=retime_rows(rs, 0.0), meta={**rs.meta, "row_times": "nominal"})
         try:
-            cal = calibrate(nominal, estimate_readout=True)
+            cal = calibrate(nominal, estimate_readout=True, row_detail=row_detail)
         except ValueError as exc:  # a refusal is a row of its own, not left out
             refused.append(f"seed {seed}: {exc}")
             continue
@@ -187,8 +188,8 @@ def _real_recordings(data: Path) -> list[tuple[str, Callable[[], Recording]]]:
     return out
 
 
-def real_table(data: Path, *, progress: Progress | None = None) -> AccuracyTable:
-    """Table 3 (see the module docstring)."""
+def real_table(data: Path, *, progress: Progress | None = None, row_detail: bool = False) -> AccuracyTable:
+    """Table 3 (see the module docstring); ``row_detail``: :func:`calibrate`'s."""
     rows = []
     missing = []
     recs = _real_recordings(data)
@@ -203,7 +204,7 @@ def real_table(data: Path, *, progress: Progress | None = None) -> AccuracyTable
             missing.append(f"{name}: {exc}")
             continue
         t0 = time.perf_counter()
-        cal = calibrate(rec)
+        cal = calibrate(rec, row_detail=row_detail)
         secs = time.perf_counter() - t0
         before = global_motion_rms(global_motion(rec))
         raw_der = global_motion_rms(global_motion(derotate(rec, method="exact")))

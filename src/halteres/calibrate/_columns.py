@@ -80,7 +80,8 @@ def stderr_floors(
     values: dict[str, list[float]] = {k: [] for k in fit.se}
     n = 0
     for c0, c1 in spans:
-        dk = _measure(_crop(rec, c0, c1), bands, 1, prior, regions=d.regions, full_width=rec.camera.width)
+        crop = _crop(rec, c0, c1)
+        dk = _measure(crop, bands, 1, prior, regions=d.regions, full_width=rec.camera.width, row_detail=d.row_detail)
         keep = _good(good, dk)
         if keep.sum() < 8:
             continue

@@ -66,6 +66,7 @@ class _Data:
     second_order: FloatArray | None = None
     one_time: bool = False  # every row of every frame captured at its frame's one time (global shutter)
     row_region: NDArray[np.intp] | None = None  # (H,) each row's region (estimate), when measured by regions
+    row_detail: bool = False  # measured with rotation_flow's row-detail weights (re-measurements keep them)
 
     @property
     def regions(self) -> int:
@@ -113,12 +114,13 @@ def _measure(
     pyramids: Pyramids | None = None,
     regions: int = 1,
     full_width: int | None = None,
+    row_detail: bool = False,
 ) -> _Data:
     """Measure the images' rotations (in ``bands``, or in ``regions`` strips of rows measured on
     their own); with a ``prior``, what the images show on top of it (each pixel looked for with
     the orientation of the row it lands on), returned with the prior's same-row rotation added
     back (as weighed by each estimate); ``full_width``: measured at the pyramid level of an image
-    that wide (``rec`` being some of its columns)."""
+    that wide (``rec`` being some of its columns); ``row_detail``: as :func:`rotation_flow`'s."""
     lv, finest = _pyramid(rec, levels, regions, full_width)
     rot, cov, weights, expansion = rotation_flow(
         rec,
@@ -128,6 +130,7 @@ def _measure(
         prior=None if prior is None else prior.pose,
         finest_level=finest,
         pyramids=pyramids,
+        row_detail=row_detail,
     )
     row_region = None
     if regions > 1:
@@ -162,6 +165,7 @@ def _measure(
         second_order=second,
         one_time=bool(np.all(rec.row_time_s == rec.row_time_s[:, :1])),
         row_region=row_region,
+        row_detail=row_detail,
     )
 
 

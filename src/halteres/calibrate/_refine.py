@@ -99,7 +99,7 @@ def _refine(
         fit = dataclasses.replace(fit, gain=np.array([fit.gain[0], 1.0, 1.0]))  # relative to the new camera
         prior = _prior(cur.data, fit, M)
         shot = (rec.replace(camera=cam), nb, 2 if it == 0 else 1, prior, pyramids)  # few levels: the prior is close
-        dk = _measure(*shot, regions=regions)
+        dk = _measure(*shot, regions=regions, row_detail=cur.data.row_detail)
         good_k = _good(cur.good, dk)
         new = None
         if regions > 1:
@@ -123,7 +123,7 @@ def _refine(
                     )
             if note is not None:
                 regions, new, best, best_res = 1, None, cur, math.inf  # rounds of another layout do not compare
-                dk = _measure(*shot)
+                dk = _measure(*shot, row_detail=cur.data.row_detail)
                 good_k = _good(cur.good, dk)
         if good_k.sum() < 8:
             break
@@ -221,7 +221,7 @@ def _refine_model(
     state = _Refined(rec.camera, d, fit, good)
     if projection != rec.camera.projection:
         cam = dataclasses.replace(rec.camera, projection=projection)
-        d_p = _measure(rec.replace(camera=cam), nb, levels, pyramids=pyramids)
+        d_p = _measure(rec.replace(camera=cam), nb, levels, pyramids=pyramids, row_detail=d.row_detail)
         good_p = _good(good, d_p)
         fit_p = _fine(d_p, M, offset, readout_start, excited, measured, good_p, still, max_offset_s)
         state = _Refined(cam, d_p, fit_p, good_p)

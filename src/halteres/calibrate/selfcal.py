@@ -19,9 +19,9 @@ and readout together:
    the 24 signed axis permutations that are proper rotations);
 2. **fine**: nonlinear least squares (:func:`scipy.optimize.least_squares`) of every parameter
    together, each pair's residual whitened by the image measurement's covariance plus a model
-   error per axis estimated from the residuals of a first fit; then, a few
-   rounds of re-measuring the images warped by the fit (see ``outer``), in two strips of rows
-   each with its own model error, so that a near floor's flow weighs little (``regions``);
+   error per axis estimated from the residuals of a first fit; then, a few rounds of re-measuring
+   the images warped by the fit (``outer``), in two strips of rows each with its own model error,
+   so that a near floor's flow weighs little (``regions``);
 3. **bias**: measured again on pairs about 0.16 s apart, the other estimates kept (``bias_lag``,
    :mod:`halteres.calibrate._baseline`).
 
@@ -33,8 +33,7 @@ error, which follows the motion and so no resampling over time sees: ``stderr_co
 
 An axis whose rotation per frame is below ``min_excitation`` measurement-noise units is not
 excited: its gain (field of view, EMD scale) is not fitted, and ``reasons`` says so. The bias is
-fitted on every axis the images measure, moving or not, since the images then say how much of the
-gyro's mean rate is real.
+fitted on every axis the images measure, moving or not (the images say how much of its rate is real).
 """
 
 from __future__ import annotations
@@ -85,6 +84,7 @@ def calibrate(
     max_gain_stderr: float = 0.03,
     bias_lag: int | None = None,
     stderr_columns: int = 6,
+    row_detail: bool = False,
 ) -> Calibration:
     """Calibrate a recording's camera against its gyro from its own motion.
 
@@ -124,11 +124,10 @@ def calibrate(
         lens), else keep the recording's projection.
     estimate_readout : bool, optional, keyword-only
         Fit the rolling-shutter readout (the rotation measured in two bands down the image). Off by
-        default: on the phone and GoPro recordings in ``../shared/data`` (whose row times are
-        nominal) it made derotation worse (global motion cut 3.2x and 0.6x, where the fit without
-        it then cut 3.8x and 4.1x; measured before the expansion term kept its mean), the two-band
-        measurement being far noisier than the whole-image one. When it is off and the row times
-        are nominal, ``reasons["readout_s"]`` says so.
+        default: on the phone and GoPro recordings in ``../shared/data`` (nominal row times) it made
+        derotation worse (global motion cut 3.2x and 0.6x against 3.8x and 4.1x without, before the
+        expansion term kept its mean): two bands are far noisier than the whole image. When it is
+        off and the row times are nominal, ``reasons["readout_s"]`` says so.
     bands : int, optional, keyword-only
         Rows down the image in which the rotation is measured (default 2 when the readout is
         fitted, else 1: the rows' own capture times carry a rolling shutter either way).
@@ -160,6 +159,9 @@ def calibrate(
         :mod:`halteres.calibrate._columns`, ``diagnostics["stderr_column_groups"]``). On 20
         simulated walks 6 groups put 90 to 95% of the offsets and fields of view within two
         standard errors, 4 groups 70 to 90%, none 35 to 40%.
+    row_detail : bool, keyword-only
+        Measure with :func:`~halteres.flow.rotation.rotation_flow`'s row-detail weights. Off by
+        default: it cut the walks' offset and FOV errors, but see the README's "Row detail".
 
     Returns
     -------
@@ -188,11 +190,10 @@ def calibrate(
             f"the gyro covers [{g_lo:.3f}, {g_hi:.3f}] s and the frames [{t_lo:.3f}, {t_hi:.3f}] s: "
             f"no overlap within +-{max_offset_s:g} s, nothing to calibrate"
         )
+    for name, value in (("axis_map", axis_map), ("projection", projection)):
+        if value not in (None, "search"):
+            raise MethodError(f"{name} must be None or 'search'; got {value!r}")
     search = (axis_map == "search") or (axis_map is None and rec.meta.get("axis_map") == "unknown")
-    if axis_map not in (None, "search"):
-        raise MethodError(f"axis_map must be None or 'search'; got {axis_map!r}")
-    if projection not in (None, "search"):
-        raise MethodError(f"projection must be None or 'search'; got {projection!r}")
     search_projection = (projection == "search") or (projection is None and rec.meta.get("projection") == "unknown")
     fit_readout = bool(estimate_readout)  # opt-in: see the parameter's note
     nb = (2 if fit_readout else 1) if bands is None else int(bands)
@@ -205,7 +206,7 @@ def calibrate(
     if n_regions > 1 and nb > 1:
         raise MethodError(f"regions and bands do not combine: regions={n_regions} needs bands=1; got {nb}")
     pyramids = Pyramids()  # every measurement below reads these frames: each frame's pyramid is built once
-    d = _measure(rec, nb, levels, pyramids=pyramids)
+    d = _measure(rec, nb, levels, pyramids=pyramids, row_detail=bool(row_detail))
     good: NDArray[np.bool_] = np.asarray(np.isfinite(d.rot).all(axis=(1, 2)) & np.isfinite(d.cov).all(axis=(1, 2)))
     if good.sum() < 8:
         raise EmptyRecordingError(
@@ -245,15 +246,8 @@ def calibrate(
         still = (w.mean(axis=0), np.maximum(w.std(axis=0, ddof=1) / math.sqrt(sel.sum()), 1e-9))
         measured = np.ones(3, bool)  # the still interval measures the bias on every axis
     elif find_still:
-        spans, still = detect_still(
-            d,
-            good,
-            off0,
-            M,
-            rec.gyro_time_s,
-            rec.gyro_rad_s,
-            pixel_rad=min(rec.camera.ifov_x_rad, rec.camera.ifov_y_rad),
-        )
+        pixel_rad = min(rec.camera.ifov_x_rad, rec.camera.ifov_y_rad)
+        spans, still = detect_still(d, good, off0, M, rec.gyro_time_s, rec.gyro_rad_s, pixel_rad=pixel_rad)
         still_total = sum(b - a for a, b in spans)
         if still is not None:
             measured = np.ones(3, bool)
@@ -326,6 +320,7 @@ def calibrate(
         "pairs": float(good.size),
         "bands": float(nb),
         "regions": float(d.regions),
+        "row_detail": float(d.row_detail),
         "region_residual_ratio": refined[chosen].strip_ratio,
         "fit_evaluations": float(fit.nfev),
         "still_s": float(still_total if still_s is None else still_s[1] - still_s[0]),
@@ -373,6 +368,7 @@ def calibrate(
     skip = "a still interval measures the bias" if still is not None else "" if measured.any() else "no bias measured"
     opts: dict[str, Any] = {"method": method, "levels": levels, "min_excitation": min_excitation, "outer": outer}
     opts |= {"regions": int(d.regions), "max_gain_stderr": max_gain_stderr, "max_offset_s": min(max_offset_s, 0.05)}
+    opts["row_detail"] = d.row_detail
     partial, se_bias, diagnostics["bias_lag_frames"] = bias_pass(rec, partial, se_bias, bias_lag, skip, calibrate, opts)
     onclock = partial.apply(rec)
     fits, scales, scale_se, evaluations = _emd_scales(rec, onclock, flow, snr, min_excitation, method, reasons)

@@ -20,6 +20,18 @@ Two models:
     the two frames *as the images see it with the camera's nominal field of view*: an error of the
     field of view scales the measured yaw and pitch (see :mod:`halteres.calibrate`).
 
+Row detail (``row_detail``, on in :func:`~halteres.flow.rotation.rotation_flow`, off in
+:func:`metric_flow`): vertical detail finer than the kept rows sample (the thesis board keeps
+every 4th sensor row, so a scene's detail finer than four rows folds into them) is misplaced
+when the second frame is interpolated between its rows to warp it onto the first, by an amount
+that follows the motion, so it biases the fit the same way pair after pair (measured on simulated
+walks: see :mod:`halteres.calibrate._columns`). Each pixel is then weighed by
+``1 / (1 + (4 f (1 - f) c / (ROW_DETAIL_SCALE s)) ** 2)``, where ``c`` is how far the pixel departs
+from the straight line between the rows above and below it in the first frame, ``s`` the pair's
+robust spread of ``c`` and ``f`` the fraction of the way between two rows of the second frame
+where the current fit looks for it: the pixels the interpolation cannot follow count less, and
+a pixel looked for on a row (no interpolation, as under a pure yaw) counts fully.
+
 Sign convention: a positive column shift is image motion to the right, a positive row shift motion
 downward (the EMD's convention, :mod:`halteres.flow.emd`).
 
@@ -54,6 +66,18 @@ Displace = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 Basis = Callable[[int, int, int, slice], tuple[NDArray[np.float64], Displace | None]]
 _PIX_PER_CHUNK = 1_500_000  # pixels of frame pairs solved together
 _ORDER = 3
+#: the departure from a straight line, in robust spreads, that halves a pixel's weight halfway
+#: between two rows (``row_detail``): a setting chosen on six simulated 10 s walks
+#: (``bench_accuracy._walk``, seeds 0, 1, 2, 4, 11, 15), not derived. With the weight of the first
+#: frame's departure alone, off, 1, 0.5, 0.25 and 0.1 gave median offset errors of 0.112, 0.076,
+#: 0.064, 0.062 and 0.052 ms and pitch field-of-view errors of 1.63, 1.47, 1.41, 1.34 and 1.26%,
+#: but 0.1 doubled the roll bias's error (0.117 deg/s against 0.064 at 0.25)
+ROW_DETAIL_SCALE = 0.25
+#: the least weight a pixel keeps for its row detail: where the rows' detail is all a scene has
+#: to show a pitch or a roll (bar2d's horizontal edges), weighing it to nothing leaves those turns
+#: undetermined and the calibration's rounds diverge; 0.05 changed the six walks' errors by at most
+#: 0.01 ms and 0.1% against no floor
+ROW_DETAIL_FLOOR = 0.05
 
 
 def _check_levels(levels: int, H: int, W: int) -> int:
@@ -73,11 +97,13 @@ def _gauss_newton(
     iterations: int,
     min_valid: int,
     robust: bool = True,
+    row_detail: bool = False,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Refine parameters ``p`` (P, n) of the model ``B`` (n, H, W, 2) on one pyramid level.
 
     Returns the parameters and their covariance (P, n, n) from the last linearisation: the
-    residual variance times the inverse normal matrix.
+    residual variance times the inverse normal matrix. ``row_detail``: weigh down the pixels whose
+    row the rows above and below do not interpolate (see the module docstring).
     """
     P, H, W = I0.shape
     n = B.shape[0]
@@ -90,6 +116,7 @@ def _gauss_newton(
     valid1f = valid[1].astype(np.float32)
     rr, cc = np.meshgrid(np.arange(H, dtype=float), np.arange(W, dtype=float), indexing="ij")
     g0r, g0c = np.gradient(I0.astype(np.float64), axis=(1, 2))
+    departure = _row_departure(I0) if row_detail and H >= 3 else None
     ok: NDArray[np.bool_] = np.asarray(np.isfinite(p).all(axis=1))
     for it in range(iterations):
         p0 = np.where(ok[:, None], p, 0.0)
@@ -125,11 +152,13 @@ def _gauss_newton(
                 scale = 1.4826 * np.nanmedian(valid_r, axis=1)
             scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
             w = w / (1.0 + (r / (2.385 * scale[:, None, None])) ** 2)
+        n_ok = w.reshape(P, -1).sum(axis=1)  # the pixels a pair has, before the row-detail weights
+        if departure is not None:
+            w = w * _row_detail_weights(departure, src_r)
         Jf = J.reshape(P, n, H * W)
         Jw = Jf * w.reshape(P, 1, H * W)
         A = Jw @ Jf.transpose(0, 2, 1)
         b = (Jw @ r.reshape(P, H * W, 1))[..., 0]
-        n_ok = w.reshape(P, -1).sum(axis=1)
         tr = np.trace(A, axis1=1, axis2=2)
         good = ok & (n_ok >= min_valid) & (tr > 0)
         A = A + (1e-9 * np.where(good, tr, 1.0))[:, None, None] * np.eye(A.shape[1])
@@ -142,7 +171,7 @@ def _gauss_newton(
         ok = good
         if good.any():
             res = (w * r * r).reshape(P, -1).sum(axis=1)[good]
-            dof = np.maximum(n_ok[good] - n, 1.0)
+            dof = np.maximum(w.reshape(P, -1).sum(axis=1)[good] - n, 1.0)  # the weighted residual's
             cov[good] = np.linalg.inv(A[good]) * (res / dof)[:, None, None]
             per_row = (J * J * w[:, None]).sum(axis=3)[good]  # each row's share of each parameter's information
             rows[good] = per_row / np.maximum(per_row.sum(axis=2, keepdims=True), 1e-300)
@@ -151,6 +180,27 @@ def _gauss_newton(
         if np.nanmax(np.abs(step), initial=0.0) < 1e-5:
             break
     return p, cov, rows
+
+
+def _row_departure(I0: NDArray[np.float32]) -> FloatArray:
+    """(P, H, W): how far each pixel departs from the straight line between the rows above and
+    below it, in units of ``ROW_DETAIL_SCALE`` robust spreads of that departure over its frame."""
+    f = I0.astype(np.float64)
+    c = np.empty_like(f)
+    c[:, 1:-1] = 0.5 * (f[:, :-2] + f[:, 2:]) - f[:, 1:-1]
+    c[:, 0], c[:, -1] = c[:, 1], c[:, -2]
+    s = 1.4826 * np.median(np.abs(c).reshape(c.shape[0], -1), axis=1)
+    s = np.where(s > 0, s, np.maximum(np.abs(c).reshape(c.shape[0], -1).max(axis=1), 1e-12))
+    return np.asarray(c / (ROW_DETAIL_SCALE * s[:, None, None]))
+
+
+def _row_detail_weights(q: FloatArray, src_r: FloatArray) -> FloatArray:
+    """Each pixel's weight when it is looked for at rows ``src_r`` of the second frame: the error of
+    interpolating between two rows goes as the departure ``q`` times ``4 f (1 - f)`` at the
+    fraction ``f`` of the way from one row to the next (exact on a row, the most halfway); never
+    below ``ROW_DETAIL_FLOOR``."""
+    f = src_r - np.floor(src_r)
+    return np.asarray(np.maximum(1.0 / (1.0 + (q * 4.0 * f * (1.0 - f)) ** 2), ROW_DETAIL_FLOOR))
 
 
 def _fit_model(
@@ -166,10 +216,12 @@ def _fit_model(
     finest: int = 0,
     pyramids: Pyramids | None = None,
     reach_px: float | None = None,
+    row_detail: bool = False,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Fit the model ``basis`` to every pair of ``frames``, coarse to fine: (parameters (T - 1, n),
     covariances (T - 1, n, n), rows' shares (T - 1, n, H)). A fit that moves a pixel further than
-    ``reach_px`` (default: half the frames' smaller side) has diverged and gives NaN."""
+    ``reach_px`` (default: half the frames' smaller side) has diverged and gives NaN.
+    ``row_detail``: as :func:`_gauss_newton`'s."""
     T, H, W = frames.shape
     if T < 2:
         raise EmptyRecordingError(f"metric flow needs at least 2 frames; got {T}")
@@ -191,7 +243,9 @@ def _fit_model(
             assert fl is not None and ml is not None
             B, displace = basis(level, fl.shape[1], fl.shape[2], slice(s, e))
             valid = np.stack([ml[:-1], ml[1:]])
-            p, c, r = _gauss_newton(fl[:-1], fl[1:], valid, B, displace, p, iterations, max(8, min_valid // 4**level))
+            p, c, r = _gauss_newton(
+                fl[:-1], fl[1:], valid, B, displace, p, iterations, max(8, min_valid // 4**level), row_detail=row_detail
+            )
         if finest > 0:  # each coarse row's share goes to the fine row it sits on
             full = np.zeros((*r.shape[:2], H))
             full[..., np.minimum(np.arange(r.shape[2]) * 2**finest, H - 1)] = r

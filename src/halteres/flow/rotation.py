@@ -120,6 +120,7 @@ def rotation_flow(
     prior: FloatArray | None = None,
     finest_level: int = 0,
     pyramids: Pyramids | None = None,
+    row_detail: bool = False,
 ) -> RotationFlow:
     """The camera's rotation between consecutive frames as the images show it.
 
@@ -161,6 +162,11 @@ def rotation_flow(
     pyramids : Pyramids, optional, keyword-only
         Kept by a caller that fits the same frames again (the calibration's rounds): each frame's
         pyramid is then built once (:class:`halteres.flow._pyramid.Pyramids`; the same numbers).
+    row_detail : bool, keyword-only
+        Weigh down the pixels that the kept rows above and below them do not interpolate (vertical
+        detail finer than the rows sample, which the warp between the frames misplaces: see
+        :mod:`halteres.flow.metric`). Off by default: every valid pixel counts alike (but for the
+        robust weights on the residual).
 
     Returns
     -------
@@ -194,6 +200,7 @@ def rotation_flow(
         "min_valid": min_valid,
         "expansion": expansion,
         "finest_level": finest_level,
+        "row_detail": bool(row_detail),
     }
     if regions > 1:
         if bands != 1:
@@ -217,8 +224,10 @@ def _fit_rotation(
     finest_level: int,
     pyramids: Pyramids | None,
     reach_px: float | None = None,
+    row_detail: bool = False,
 ) -> RotationFlow:
-    """The body of :func:`rotation_flow` on checked frames (``reach_px``: see :func:`_fit_model`)."""
+    """The body of :func:`rotation_flow` on checked frames (``reach_px``, ``row_detail``: see
+    :func:`_fit_model`)."""
     full = rotation_basis(camera)
     hats = _hats(camera.sensor_rows, bands)
     basis_full = (hats[:, None, :, None, None] * full[None]).reshape(-1, camera.height, camera.width, 2)
@@ -297,6 +306,7 @@ def _fit_rotation(
         finest=finest_level,
         pyramids=pyramids,
         reach_px=reach_px,
+        row_detail=row_detail,
     )
     return RotationFlow(
         rotation=p[:, :k].reshape(-1, bands, 3),
