@@ -20,17 +20,18 @@ Two models:
     the two frames *as the images see it with the camera's nominal field of view*: an error of the
     field of view scales the measured yaw and pitch (see :mod:`halteres.calibrate`).
 
-Row detail (``row_detail``, on in :func:`~halteres.flow.rotation.rotation_flow`, off in
-:func:`metric_flow`): vertical detail finer than the kept rows sample (the thesis board keeps
-every 4th sensor row, so a scene's detail finer than four rows folds into them) is misplaced
-when the second frame is interpolated between its rows to warp it onto the first, by an amount
-that follows the motion, so it biases the fit the same way pair after pair (measured on simulated
-walks: see :mod:`halteres.calibrate._columns`). Each pixel is then weighed by
-``1 / (1 + (4 f (1 - f) c / (ROW_DETAIL_SCALE s)) ** 2)``, where ``c`` is how far the pixel departs
-from the straight line between the rows above and below it in the first frame, ``s`` the pair's
-robust spread of ``c`` and ``f`` the fraction of the way between two rows of the second frame
-where the current fit looks for it: the pixels the interpolation cannot follow count less, and
-a pixel looked for on a row (no interpolation, as under a pure yaw) counts fully.
+Row detail (``row_detail``, an option of :func:`~halteres.flow.rotation.rotation_flow` and
+:func:`halteres.calibrate`, off by default; not in :func:`metric_flow`): vertical detail finer
+than the kept rows sample (the thesis board keeps every 4th sensor row, so a scene's detail finer
+than four rows folds into them) is misplaced when the second frame is interpolated between its
+rows to warp it onto the first, by an amount that follows the motion, so it biases the fit the
+same way pair after pair (measured on simulated walks: see :mod:`halteres.calibrate._columns`).
+Each pixel is then weighed by ``1 / (1 + (4 f (1 - f) c / (ROW_DETAIL_SCALE s)) ** 2)``, where
+``c`` is how far the pixel departs from the straight line between the rows above and below it in
+the first frame, ``s`` the pair's robust spread of ``c`` and ``f`` the fraction of the way between
+two rows of the second frame where the current fit looks for it: the pixels the interpolation
+cannot follow count less, and a pixel looked for on a row (no interpolation, as under a pure yaw)
+counts fully.
 
 Sign convention: a positive column shift is image motion to the right, a positive row shift motion
 downward (the EMD's convention, :mod:`halteres.flow.emd`).
@@ -71,7 +72,8 @@ _ORDER = 3
 #: (``bench_accuracy._walk``, seeds 0, 1, 2, 4, 11, 15), not derived. With the weight of the first
 #: frame's departure alone, off, 1, 0.5, 0.25 and 0.1 gave median offset errors of 0.112, 0.076,
 #: 0.064, 0.062 and 0.052 ms and pitch field-of-view errors of 1.63, 1.47, 1.41, 1.34 and 1.26%,
-#: but 0.1 doubled the roll bias's error (0.117 deg/s against 0.064 at 0.25)
+#: but 0.1 doubled the roll bias's error (0.117 deg/s against 0.064 at 0.25); with the fraction
+#: ``f`` as below, 0.25 gave 0.073 ms and 1.22%
 ROW_DETAIL_SCALE = 0.25
 #: the least weight a pixel keeps for its row detail: where the rows' detail is all a scene has
 #: to show a pitch or a roll (bar2d's horizontal edges), weighing it to nothing leaves those turns
