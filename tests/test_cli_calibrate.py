@@ -274,6 +274,13 @@ def test_bias_lag_option_reaches_the_fit(runs, tmp_path, capsys):
     assert ht.Calibration.load(tmp_path / "c.json").diagnostics["bias_lag_frames"] == 2
 
 
+def test_row_detail_option_reaches_the_fit_and_is_saved(runs, tmp_path, capsys):
+    run(["calibrate", runs["bar"], "--row-detail", "-o", tmp_path / "c.json"], capsys)
+    assert ht.Calibration.load(tmp_path / "c.json").diagnostics["row_detail"] == 1.0
+    run(["calibrate", runs["bar"], "-o", tmp_path / "d.json"], capsys)
+    assert ht.Calibration.load(tmp_path / "d.json").diagnostics["row_detail"] == 0.0
+
+
 def test_calibration_options_need_derotation(runs, tmp_path, capsys):
     _, err = run(["flow", runs["bar"], "-o", tmp_path / "f.csv", "--fov", "50,20"], capsys, code=2)
     assert err.startswith("error: --fov applies only with --derotate exact or thesis")

@@ -314,6 +314,13 @@ def calibrate(
             show_default=False,
         ),
     ] = None,
+    row_detail: Annotated[
+        bool,
+        typer.Option(
+            "--row-detail",
+            help="Weigh down pixels that the rows around them do not interpolate (opt-in: see the README).",
+        ),
+    ] = False,
 ) -> None:
     """Calibrate the camera against its gyro from the recording's own motion.
 
@@ -331,12 +338,13 @@ def calibrate(
         given = [o for o, v in (("-o", out), ("--still", still), ("--axis-map", axis_map)) if v is not None]
         given += [o for o, v in (("--estimate-readout", estimate_readout), ("--bias-lag", bias_lag)) if v is not None]
         given += ["--method"] if method != "least_squares" else []
+        given += ["--row-detail"] if row_detail else []
         if given:
             raise MethodError(f"{', '.join(given)} applies to camera recordings, not to a flow-sensor log")
         _calibrate_flow_sensor(path)
         return
     rec = load(path)
-    how = {"axis_map": axis_map, "estimate_readout": estimate_readout, "bias_lag": bias_lag}
+    how = {"axis_map": axis_map, "estimate_readout": estimate_readout, "bias_lag": bias_lag, "row_detail": row_detail}
     cal = fit_calibration(rec, method=method, still_s=still_pair(still), **how)
     table, notes = calibration_table(cal, rec.camera, f"calibration of {path} (scales: {cal.method})")
     console.print(table)
