@@ -191,8 +191,9 @@ def _row_departure(I0: NDArray[np.float32]) -> FloatArray:
     c = np.empty_like(f)
     c[:, 1:-1] = 0.5 * (f[:, :-2] + f[:, 2:]) - f[:, 1:-1]
     c[:, 0], c[:, -1] = c[:, 1], c[:, -2]
-    s = 1.4826 * np.median(np.abs(c).reshape(c.shape[0], -1), axis=1)
-    s = np.where(s > 0, s, np.maximum(np.abs(c).reshape(c.shape[0], -1).max(axis=1), 1e-12))
+    size = np.abs(c).reshape(c.shape[0], -1)
+    s = 1.4826 * np.median(size, axis=1)
+    s = np.where(s > 0, s, np.maximum(size.max(axis=1), 1e-12))  # under half the pixels depart: the largest
     return np.asarray(c / (ROW_DETAIL_SCALE * s[:, None, None]))
 
 
